@@ -1,0 +1,54 @@
+cmake_minimum_required(VERSION 3.25)
+project(snaked VERSION 0.1.0 LANGUAGES CXX)
+
+# Options. The presets in CMakePresets.json set these; the defaults suit a developer build.
+option(SNAKE_WERROR "Treat compiler warnings as errors (CI turns this on)" OFF)
+option(SNAKE_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(SNAKE_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+option(SNAKE_BUILD_FUZZERS "Build the libFuzzer targets (needs clang)" OFF)
+set(SNAKE_SANITIZE "" CACHE STRING "Sanitizers to enable, e.g. 'address,undefined'")
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+list(APPEND CMAKE_MODULE_PATH "${PROJECT_SOURCE_DIR}/cmake")
+include(SnakeTargets)
+
+find_package(Threads REQUIRED)
+find_package(Protobuf REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+
+if(SNAKE_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest CONFIG REQUIRED)
+  include(GoogleTest)
+endif()
+if(SNAKE_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+endif()
+
+# Layering (a lower layer never depends on a higher one; tests/layering_check enforces it):
+#   common <- protocol <- drivers <- vcan_sim
+#   common <- estimators, common <- gaits, common <- scripting
+#   daemon links everything.
+add_subdirectory(common)
+add_subdirectory(protocol)
+add_subdirectory(drivers)
+add_subdirectory(vcan_sim)
+add_subdirectory(estimators)
+add_subdirectory(gaits)
+add_subdirectory(scripting)
+add_subdirectory(daemon)
+
+
+if(SNAKE_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()
+if(SNAKE_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()
+if(SNAKE_BUILD_FUZZERS)
+  add_subdirectory(tests/fuzz)
+endif()

@@ -1,0 +1,60 @@
+# Helpers that give every target of the project the same warnings, standard and sanitizers.
+
+add_library(snake_warnings INTERFACE)
+target_compile_options(snake_warnings INTERFACE
+  -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast -Wcast-align
+  -Woverloaded-virtual -Wconversion -Wsign-conversion -Wdouble-promotion
+  -Wimplicit-fallthrough -Wformat=2 -Wmissing-declarations -Wundef)
+if(SNAKE_WERROR)
+  target_compile_options(snake_warnings INTERFACE -Werror)
+endif()
+
+add_library(snake_sanitizers INTERFACE)
+if(SNAKE_SANITIZE)
+  target_compile_options(snake_sanitizers INTERFACE
+    -fsanitize=${SNAKE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  target_link_options(snake_sanitizers INTERFACE -fsanitize=${SNAKE_SANITIZE})
+endif()
+
+# snake_add_library(NAME <dir> [SOURCES ...] [DEPS ...])
+# Creates snake_<dir> with the alias snake::<dir>. Public headers live in <dir>/include/snake/<dir>/
+# and are included as "snake/<dir>/x.h". A folder whose code does not exist yet gets an INTERFACE
+# target, so the layering is declared before the code lands.
+function(snake_add_library)
+  cmake_parse_arguments(ARG "" "NAME" "SOURCES;DEPS" ${ARGN})
+  set(target snake_${ARG_NAME})
+  if(ARG_SOURCES)
+    add_library(${target} STATIC ${ARG_SOURCES})
+    target_include_directories(${target} PUBLIC
+      $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+    target_compile_features(${target} PUBLIC cxx_std_20)
+    target_link_libraries(${target} PUBLIC ${ARG_DEPS} snake_sanitizers PRIVATE snake_warnings)
+    set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  else()
+    add_library(${target} INTERFACE)
+    if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/include)
+      target_include_directories(${target} INTERFACE
+        $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+    endif()
+    target_link_libraries(${target} INTERFACE ${ARG_DEPS})
+  endif()
+  add_library(snake::${ARG_NAME} ALIAS ${target})
+endfunction()
+
+# snake_add_executable(NAME <name> SOURCES ... [DEPS ...])
+function(snake_add_executable)
+  cmake_parse_arguments(ARG "" "NAME" "SOURCES;DEPS" ${ARGN})
+  add_executable(${ARG_NAME} ${ARG_SOURCES})
+  target_link_libraries(${ARG_NAME} PRIVATE ${ARG_DEPS} snake_warnings snake_sanitizers)
+endfunction()
+
+# snake_add_test(NAME <name> SOURCES ... [DEPS ...] [LABELS ...])
+# One GoogleTest executable per unit; every TEST becomes its own CTest test.
+function(snake_add_test)
+  cmake_parse_arguments(ARG "" "NAME" "SOURCES;DEPS;LABELS" ${ARGN})
+  add_executable(${ARG_NAME} ${ARG_SOURCES})
+  target_link_libraries(${ARG_NAME} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main
+    snake_warnings snake_sanitizers)
+  set(labels unit ${ARG_LABELS})
+  gtest_discover_tests(${ARG_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${labels}")
+endfunction()

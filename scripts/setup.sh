@@ -1,0 +1,99 @@
+#!/usr/bin/env bash
+# snaked set-up script: installs the Debian 12 packages the project needs (only those that are
+# missing), configures a CMake preset, builds it, and then runs the requested job.
+#
+#   scripts/setup.sh demo            main job (see README.md)
+#   scripts/setup.sh test            build and run every test of the default suite
+#   scripts/setup.sh build           install, configure and build only
+#   scripts/setup.sh fuzz [SECONDS]  build the fuzz preset (clang + libFuzzer), run each target
+#   scripts/setup.sh bench           build the release preset and run the benchmarks
+#
+# Options (after the job):
+#   --preset NAME   CMake preset (default: dev; fuzz uses "fuzz", bench uses "release")
+#   --werror        treat warnings as errors (also on when SNAKE_WERROR=ON or CI is set)
+#   --jobs N        parallel build jobs (default: number of cores)
+#
+# The script is idempotent: re-running it only rebuilds what changed.
+set -euo pipefail
+
+repo_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$repo_root"
+
+job="${1:-}"
+[ $# -gt 0 ] && shift
+preset=""
+werror="${SNAKE_WERROR:-}"
+if [ -n "${CI:-}" ] && [ -z "$werror" ]; then werror=ON; fi
+jobs="$(nproc 2>/dev/null || echo 2)"
+fuzz_seconds=60
+
+die() { echo "setup.sh: $*" >&2; exit 2; }
+
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --preset) [ $# -ge 2 ] || die "--preset needs a name"; preset="$2"; shift 2 ;;
+    --werror) werror=ON; shift ;;
+    --jobs) [ $# -ge 2 ] || die "--jobs needs a number"; jobs="$2"; shift 2 ;;
+    [0-9]*) [ "$job" = fuzz ] || die "unexpected argument '$1'"; fuzz_seconds="$1"; shift ;;
+    *) die "unknown option '$1' (see the header of scripts/setup.sh)" ;;
+  esac
+done
+
+case "$job" in
+  demo|test|build) preset="${preset:-dev}" ;;
+  fuzz) preset="${preset:-fuzz}" ;;
+  bench) preset="${preset:-release}" ;;
+  ""|-h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+  *) die "unknown job '$job': expected demo, test, build, fuzz or bench" ;;
+esac
+
+# Debian packages. Everything comes from Debian 12; nothing is downloaded at build time.
+packages=(
+  cmake ninja-build g++ pkg-config
+  libboost-dev libeigen3-dev libprotobuf-dev protobuf-compiler libsqlite3-dev
+  libgtest-dev libgmock-dev libbenchmark-dev libsystemd-dev can-utils
+)
+if [ "$preset" = fuzz ]; then packages+=(clang libclang-rt-14-dev); fi
+
+missing=()
+for p in "${packages[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup.sh: installing missing Debian packages: ${missing[*]}"
+  sudo_cmd=()
+  if [ "$(id -u)" -ne 0 ]; then
+    command -v sudo >/dev/null || die "need root or sudo to install: ${missing[*]}"
+    sudo_cmd=(sudo)
+  fi
+  "${sudo_cmd[@]}" apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive "${sudo_cmd[@]}" apt-get install -y -qq --no-install-recommends \
+    "${missing[@]}"
+fi
+
+configure_args=(--preset "$preset")
+if [ "$werror" = ON ] || [ "$werror" = 1 ]; then
+  configure_args+=(-DSNAKE_WERROR=ON)
+else
+  configure_args+=(-DSNAKE_WERROR=OFF)
+fi
+echo "setup.sh: configuring preset '$preset' (SNAKE_WERROR=${werror:-OFF})"
+cmake "${configure_args[@]}" >/dev/null
+echo "setup.sh: building preset '$preset' with $jobs jobs"
+cmake --build --preset "$preset" --parallel "$jobs"
+
+build_dir="build/$preset"
+case "$job" in
+  build) ;;
+  demo)
+    exec "$build_dir/protocol/snake-wire" demo ;;
+  test)
+    ctest --preset "$preset" --parallel "$jobs" ;;
+  fuzz)
+    exec scripts/fuzz.sh "$build_dir" "$fuzz_seconds" ;;
+  bench)
+    exec "$build_dir/bench/snake_bench" --benchmark_repetitions=5 \
+      --benchmark_report_aggregates_only=true ;;
+esac

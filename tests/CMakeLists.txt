@@ -1,0 +1,10 @@
+# One GoogleTest executable per unit (tests/<folder>/<unit>_test.cc).
+add_subdirectory(utilities)
+add_subdirectory(common)
+add_subdirectory(protocol)
+
+# Layering: lower layers never include headers of higher ones (CMakeLists.txt states the order).
+add_test(NAME layering_check
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering_check.cmake)
+set_tests_properties(layering_check PROPERTIES LABELS "unit;lint")
