@@ -75,7 +75,7 @@ CanFrame ParseCanFrame(std::string_view text) {
   }
   if (bytes.size() > kCanMaxDlen) return fail("more than 8 data bytes");
   f.len = static_cast<uint8_t>(bytes.size());
-  std::memcpy(f.data.data(), bytes.data(), bytes.size());
+  if (!bytes.empty()) std::memcpy(f.data.data(), bytes.data(), bytes.size());
   return f;
 }
 

@@ -132,7 +132,7 @@ Abort Store::Read(uint16_t index, uint8_t subindex, std::span<uint8_t> out, size
   const Slot& slot = slots_[static_cast<size_t>(i)];
   if (e.access == Access::kWo) return Abort::kWriteOnly;
   if (slot.size > out.size()) return Abort::kOutOfMemory;
-  std::memcpy(out.data(), &storage_[slot.offset], slot.size);
+  if (slot.size > 0) std::memcpy(out.data(), &storage_[slot.offset], slot.size);
   *size = slot.size;
   return Abort::kNone;
 }
@@ -157,7 +157,7 @@ Abort Store::Write(uint16_t index, uint8_t subindex, std::span<const uint8_t> da
     const Abort a = write_hook_(e, data);
     if (a != Abort::kNone) return a;
   }
-  std::memcpy(&storage_[slot.offset], data.data(), data.size());
+  if (!data.empty()) std::memcpy(&storage_[slot.offset], data.data(), data.size());
   slot.size = data.size();
   return Abort::kNone;
 }
@@ -186,7 +186,7 @@ bool Store::SetString(uint16_t index, uint8_t subindex, std::string_view value) 
   if (!IsString(e.type)) return false;
   Slot& slot = slots_[static_cast<size_t>(i)];
   slot.size = std::min(value.size(), slot.capacity);
-  std::memcpy(&storage_[slot.offset], value.data(), slot.size);
+  if (slot.size > 0) std::memcpy(&storage_[slot.offset], value.data(), slot.size);
   return true;
 }
 

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "snake/protocol/can_timing.h"
+#include "snake/testing/limit_malloc.h"
 
 namespace snake::protocol::pdo {
 namespace {
@@ -169,6 +170,32 @@ TEST(PdoTest, DecodersRejectWrongIdsAndLengths) {
   EXPECT_EQ(DecodeMotion(ParseCanFrame("183#00"), &node, &m), DecodeStatus::kBadLength);
   EXPECT_EQ(DecodeMotion(ParseCanFrame("283#0000000000000000"), &node, &m), DecodeStatus::kWrongId);
   EXPECT_EQ(DecodeMotion(ParseCanFrame("183#R"), &node, &m), DecodeStatus::kWrongId);
+}
+
+// The cyclic path: a whole 16-module cycle of PDO encoding and decoding allocates nothing.
+TEST(PdoTest, CycleAllocatesNothing) {
+  CanFrame frames[4];
+  uint8_t node = 0;
+  CyclicCommand c;
+  MotionFeedback m;
+  ImuFeedback imu;
+  PowerFeedback p;
+  SpringFeedback s;
+  testing::LimitMalloc guard;
+  for (uint8_t n = 1; n <= 16; ++n) {
+    c.position_rad = 0.01f * n;
+    EncodeCommand(n, c, &frames[0]);
+    EncodeMotion(n, m, &frames[1]);
+    EncodeImu(n, imu, &frames[2]);
+    EncodePower(n, p, &frames[3]);
+    EXPECT_EQ(DecodeCommand(frames[0], &node, &c), DecodeStatus::kOk);
+    EXPECT_EQ(DecodeMotion(frames[1], &node, &m), DecodeStatus::kOk);
+    EXPECT_EQ(DecodeImu(frames[2], &node, &imu), DecodeStatus::kOk);
+    EXPECT_EQ(DecodePower(frames[3], &node, &p), DecodeStatus::kOk);
+    EncodeSpring(n, s, &frames[0]);
+    EXPECT_EQ(DecodeSpring(frames[0], &node, &s), DecodeStatus::kOk);
+  }
+  EXPECT_EQ(guard.allocations(), 0);
 }
 
 // Analytic budget: RPDO1 (7 bytes) 125 bits, TPDO1/TPDO2 135 bits each, TPDO3/TPDO4 135 bits

@@ -8,6 +8,7 @@
 
 #include "snake/common/bytes.h"
 #include "snake/protocol/object_dictionary.h"
+#include "snake/testing/limit_malloc.h"
 
 namespace snake::protocol::sdo {
 namespace {
@@ -219,6 +220,19 @@ TEST_F(SdoPair, EverySizeRoundTrips) {
     ASSERT_EQ(client_.state(), Client::State::kDone) << n;
     EXPECT_FALSE(server_.busy());
   }
+}
+
+// Transfers run on fixed buffers: once the dictionary exists, nothing is allocated.
+TEST_F(SdoPair, TransfersAllocateNothing) {
+  const std::vector<uint8_t> data(300, 0x5a);
+  CanFrame f;
+  testing::LimitMalloc guard;
+  ASSERT_TRUE(client_.StartDownload(5, 0x2500, 1, data, now_, &f));
+  Run(f);
+  ASSERT_TRUE(client_.StartUpload(5, 0x2500, 1, now_, &f));
+  Run(f);
+  EXPECT_EQ(guard.allocations(), 0);
+  EXPECT_EQ(client_.data().size(), 300u);
 }
 
 TEST_F(SdoPair, EmptyObjectUploadsAsOneEmptySegment) {

@@ -1,0 +1,8 @@
+# libFuzzer targets (fuzz preset: clang, -fsanitize=fuzzer plus address and undefined).
+# Run them with scripts/fuzz.sh (README: "Fuzzing").
+foreach(target meta_decode serial_framer delimited_framer cobs can_decoders)
+  add_executable(fuzz_${target} fuzz_${target}.cc)
+  target_link_libraries(fuzz_${target} PRIVATE snake::protocol snake_sanitizers)
+  target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+endforeach()
