@@ -24,6 +24,7 @@ include(SnakeTargets)
 find_package(Threads REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(Boost 1.74 REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 
 if(SNAKE_BUILD_TESTS)
   enable_testing()

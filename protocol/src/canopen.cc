@@ -178,6 +178,7 @@ uint16_t EmcyErrorCode(FaultCode code) {
     case FaultCode::kLimitJointStop: return 0xff13;
     case FaultCode::kLimitVelocity: return 0xff14;
     case FaultCode::kLimitBusVoltage: return 0x3200;         // voltage inside the device
+    case FaultCode::kLimitSpringDeflection: return 0xff15;
   }
   return 0x1000;  // generic error
 }

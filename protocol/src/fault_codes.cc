@@ -29,6 +29,7 @@ std::string_view FaultName(FaultCode c) {
     case FaultCode::kLimitJointStop: return "limit_joint_stop";
     case FaultCode::kLimitVelocity: return "limit_velocity";
     case FaultCode::kLimitBusVoltage: return "limit_bus_voltage";
+    case FaultCode::kLimitSpringDeflection: return "limit_spring_deflection";
   }
   return "unknown";
 }

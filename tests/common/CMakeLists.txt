@@ -1,2 +1,3 @@
-snake_add_test(NAME hex_test SOURCES hex_test.cc DEPS snake::common)
-snake_add_test(NAME bytes_test SOURCES bytes_test.cc DEPS snake::common)
+foreach(unit hex bytes random)
+  snake_add_test(NAME ${unit}_test SOURCES ${unit}_test.cc DEPS snake::common)
+endforeach()

@@ -31,11 +31,12 @@ enum class FaultCode : uint8_t {
   kLimitJointStop = 36,
   kLimitVelocity = 37,
   kLimitBusVoltage = 38,
+  kLimitSpringDeflection = 39,
 };
 
 inline constexpr uint8_t kFirstLimitCode = 32;
 inline constexpr uint8_t kLastFaultCode = 13;
-inline constexpr uint8_t kLastLimitCode = 38;
+inline constexpr uint8_t kLastLimitCode = 39;
 
 /// True for the latched fault codes 1..31.
 constexpr bool IsFault(FaultCode c) {

@@ -1,0 +1,3 @@
+foreach(unit sea_plant modified_pid thermal firmware)
+  snake_add_test(NAME vcan_sim_${unit}_test SOURCES ${unit}_test.cc DEPS snake::vcan_sim snake::tests)
+endforeach()

@@ -1,0 +1,122 @@
+#pragma once
+
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+// World models: where the body frame of the chain is in the world, and what the environment
+// does to the joints. Every module's world pose (and so its IMU reading) follows from the body
+// pose and the joint angles through forward kinematics. A physics-engine world can later
+// implement the same interface by computing the module poses itself.
+namespace snake::vcan_sim {
+
+/// Joint state handed to the world.
+struct JointState {
+  std::span<const double> angle_rad;
+  std::span<const double> rate_rad_s;
+};
+
+class World {
+ public:
+  virtual ~World() = default;
+  virtual std::string name() const = 0;
+  /// Pose of the chain's body frame in the world (z up) at time t.
+  virtual Eigen::Isometry3d BodyPose(double t_s) const = 0;
+  /// Torques the environment applies to the joints (added to each joint's external torque).
+  /// Default: none.
+  virtual void JointTorques(double t_s, const JointState& joints, std::span<double> torque_Nm) const;
+};
+
+/// The body frame held still, at a given tilt (roll about x, then pitch about y, then yaw about
+/// z: R = Rz(yaw) Ry(pitch) Rx(roll)) and position.
+class FixedWorld : public World {
+ public:
+  FixedWorld(double roll_rad = 0, double pitch_rad = 0, double yaw_rad = 0,
+             Eigen::Vector3d position_m = Eigen::Vector3d::Zero());
+  std::string name() const override { return "fixed"; }
+  Eigen::Isometry3d BodyPose(double t_s) const override;
+
+ private:
+  Eigen::Isometry3d pose_;
+};
+
+/// One segment of a prescribed motion: constant Euler-angle rates and linear velocity.
+struct MotionSegment {
+  double duration_s = 1.0;
+  double yaw_rate_rad_s = 0;
+  double pitch_rate_rad_s = 0;
+  double roll_rate_rad_s = 0;
+  Eigen::Vector3d velocity_m_s = Eigen::Vector3d::Zero();  // world frame
+};
+
+struct PrescribedMotion {
+  double initial_roll_rad = 0, initial_pitch_rad = 0, initial_yaw_rad = 0;
+  Eigen::Vector3d initial_position_m = Eigen::Vector3d::Zero();
+  std::vector<MotionSegment> segments;  // after the last one the motion holds still
+  /// Rates change between segments over this time with a smoothstep, so angular and linear
+  /// accelerations stay finite (an instant change would be an IMU impulse).
+  double blend_s = 0.2;
+  // Oscillations superimposed on roll and pitch (thesis_estimation.md 7.6: +-10 deg, 0.2 Hz).
+  double roll_amplitude_rad = 0, roll_frequency_Hz = 0;
+  double pitch_amplitude_rad = 0, pitch_frequency_Hz = 0;
+};
+
+/// A scripted world motion of the body frame (rolling at a gait's rate, yaw turns, the 7.6
+/// protocol's oscillations).
+class PrescribedWorld : public World {
+ public:
+  explicit PrescribedWorld(PrescribedMotion motion);
+  std::string name() const override { return "prescribed"; }
+  Eigen::Isometry3d BodyPose(double t_s) const override;
+
+ private:
+  /// Integral of the blended rates from 0 to t: (yaw, pitch, roll) angles and the position.
+  void Integrate(double t_s, Eigen::Vector3d* angles, Eigen::Vector3d* position) const;
+
+  PrescribedMotion m_;
+  std::vector<double> start_s_;
+};
+
+/// A pole (the snake wraps its outside) or pipe (the snake is inside) that stops the joints
+/// bending further than the shape it leaves room for: a stiff one-sided spring in joint space.
+/// Each lateral/dorsal joint pair (i, i+1) is a curvature vector (theta_i, theta_i+1); when its
+/// magnitude exceeds the contact amplitude A_env, the environment pushes it back radially with
+/// stiffness k (half to each joint of the pair). The contact amplitude follows a schedule, so a
+/// diameter change (Fig. 3.5: 10 cm to 5 cm, A_env 1.1 to 1.5 rad) is one step in it.
+struct ContactPhase {
+  double start_s = 0;
+  double contact_amplitude_rad = 1.0;
+};
+struct EnvironmentConstraint {
+  std::string kind = "pole";  // "pole" or "pipe" (the same joint-space model; named for reports)
+  std::vector<ContactPhase> schedule{ContactPhase{}};
+  double stiffness_Nm_rad = 50.0;
+  double damping_Nms_rad = 0.5;
+  /// For a helix of small pitch around a pole of radius r (the module radius added), a joint
+  /// amplitude a gives curvature a / (2 L) (thesis_gaits_compliance.md 1.2), so the contact
+  /// amplitude is 2 L / (r + r_module).
+  static double PoleContactAmplitude(double pole_radius_m, double link_length_m,
+                                     double module_radius_m);
+};
+
+/// Wraps a world and adds an environment constraint.
+class ConstrainedWorld : public World {
+ public:
+  ConstrainedWorld(std::unique_ptr<World> inner, EnvironmentConstraint constraint);
+  std::string name() const override { return inner_->name() + "+" + c_.kind; }
+  Eigen::Isometry3d BodyPose(double t_s) const override { return inner_->BodyPose(t_s); }
+  void JointTorques(double t_s, const JointState& joints, std::span<double> torque_Nm) const override;
+  double ContactAmplitude(double t_s) const;
+
+ private:
+  std::unique_ptr<World> inner_;
+  EnvironmentConstraint c_;
+};
+
+/// R = Rz(yaw) Ry(pitch) Rx(roll).
+Eigen::Matrix3d EulerZyx(double yaw, double pitch, double roll);
+
+}  // namespace snake::vcan_sim

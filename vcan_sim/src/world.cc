@@ -1,0 +1,119 @@
+#include "snake/vcan_sim/world.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace snake::vcan_sim {
+namespace {
+constexpr double kTwoPi = 6.283185307179586;
+}  // namespace
+
+Eigen::Matrix3d EulerZyx(double yaw, double pitch, double roll) {
+  return (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) *
+          Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+void World::JointTorques(double, const JointState&, std::span<double> torque_Nm) const {
+  std::fill(torque_Nm.begin(), torque_Nm.end(), 0.0);
+}
+
+FixedWorld::FixedWorld(double roll_rad, double pitch_rad, double yaw_rad, Eigen::Vector3d position_m) {
+  pose_.setIdentity();
+  pose_.linear() = EulerZyx(yaw_rad, pitch_rad, roll_rad);
+  pose_.translation() = position_m;
+}
+
+Eigen::Isometry3d FixedWorld::BodyPose(double) const { return pose_; }
+
+PrescribedWorld::PrescribedWorld(PrescribedMotion motion) : m_(std::move(motion)) {
+  double t = 0;
+  for (const auto& s : m_.segments) {
+    start_s_.push_back(t);
+    t += s.duration_s;
+  }
+  start_s_.push_back(t);  // end of the last segment
+}
+
+void PrescribedWorld::Integrate(double t, Eigen::Vector3d* angles, Eigen::Vector3d* position) const {
+  *angles = Eigen::Vector3d(m_.initial_yaw_rad, m_.initial_pitch_rad, m_.initial_roll_rad);
+  *position = m_.initial_position_m;
+  const size_t n = m_.segments.size();
+  // Rates of segment k apply on [start_k, start_k+1); at each start the rate blends from the
+  // previous one with a smoothstep over blend_s (the integral of the smoothstep is exact).
+  const auto rates = [&](size_t k) {
+    if (k >= n) return std::pair<Eigen::Vector3d, Eigen::Vector3d>{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+    const auto& s = m_.segments[k];
+    return std::pair<Eigen::Vector3d, Eigen::Vector3d>{
+        Eigen::Vector3d(s.yaw_rate_rad_s, s.pitch_rate_rad_s, s.roll_rate_rad_s), s.velocity_m_s};
+  };
+  Eigen::Vector3d prev_w = Eigen::Vector3d::Zero(), prev_v = Eigen::Vector3d::Zero();
+  for (size_t k = 0; k <= n; ++k) {
+    const double t0 = start_s_[k];
+    if (t <= t0) break;
+    const double t1 = k < n ? start_s_[k + 1] : t;
+    const double te = std::min(t, t1);
+    const auto [w, v] = rates(k);
+    const double T = std::max(1e-9, m_.blend_s);
+    const double d = te - t0;
+    // Integral over [t0, t0 + d] of prev + (cur - prev) * smoothstep((tau - t0) / T).
+    const double u = std::min(d / T, 1.0);
+    const double blend_integral = T * (u * u * u - 0.5 * u * u * u * u) + std::max(0.0, d - T);
+    *angles += prev_w * d + (w - prev_w) * blend_integral;
+    *position += prev_v * d + (v - prev_v) * blend_integral;
+    prev_w = w;
+    prev_v = v;
+    if (k == n) break;
+  }
+}
+
+Eigen::Isometry3d PrescribedWorld::BodyPose(double t_s) const {
+  Eigen::Vector3d angles, position;
+  Integrate(t_s, &angles, &position);
+  const double roll = angles(2) + m_.roll_amplitude_rad * std::sin(kTwoPi * m_.roll_frequency_Hz * t_s);
+  const double pitch = angles(1) + m_.pitch_amplitude_rad * std::sin(kTwoPi * m_.pitch_frequency_Hz * t_s);
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+  pose.linear() = EulerZyx(angles(0), pitch, roll);
+  pose.translation() = position;
+  return pose;
+}
+
+double EnvironmentConstraint::PoleContactAmplitude(double pole_radius_m, double link_length_m,
+                                                   double module_radius_m) {
+  return 2.0 * link_length_m / (pole_radius_m + module_radius_m);
+}
+
+ConstrainedWorld::ConstrainedWorld(std::unique_ptr<World> inner, EnvironmentConstraint constraint)
+    : inner_(std::move(inner)), c_(std::move(constraint)) {
+  std::sort(c_.schedule.begin(), c_.schedule.end(),
+            [](const ContactPhase& a, const ContactPhase& b) { return a.start_s < b.start_s; });
+}
+
+double ConstrainedWorld::ContactAmplitude(double t_s) const {
+  double a = c_.schedule.empty() ? 1e9 : c_.schedule.front().contact_amplitude_rad;
+  for (const auto& p : c_.schedule) {
+    if (t_s >= p.start_s) a = p.contact_amplitude_rad;
+  }
+  return a;
+}
+
+void ConstrainedWorld::JointTorques(double t_s, const JointState& j, std::span<double> torque_Nm) const {
+  inner_->JointTorques(t_s, j, torque_Nm);
+  const double limit = ContactAmplitude(t_s);
+  const size_t n = j.angle_rad.size();
+  for (size_t i = 0; i + 1 < n; ++i) {
+    const double a = j.angle_rad[i], b = j.angle_rad[i + 1];
+    const double r = std::hypot(a, b);
+    if (r <= limit || r == 0) continue;
+    const double ua = a / r, ub = b / r;
+    const double radial_rate = ua * j.rate_rad_s[i] + ub * j.rate_rad_s[i + 1];
+    // Push back along the curvature vector; damp only motion into the wall.
+    const double push = c_.stiffness_Nm_rad * (r - limit) +
+                        (radial_rate > 0 ? c_.damping_Nms_rad * radial_rate : 0.0);
+    torque_Nm[i] -= 0.5 * push * ua;
+    torque_Nm[i + 1] -= 0.5 * push * ub;
+  }
+}
+
+}  // namespace snake::vcan_sim
