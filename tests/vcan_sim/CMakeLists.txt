@@ -1,3 +1,3 @@
-foreach(unit sea_plant modified_pid thermal firmware)
+foreach(unit sea_plant modified_pid thermal firmware kinematics world module chain)
   snake_add_test(NAME vcan_sim_${unit}_test SOURCES ${unit}_test.cc DEPS snake::vcan_sim snake::tests)
 endforeach()

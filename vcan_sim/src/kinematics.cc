@@ -1,10 +1,17 @@
 #include "snake/vcan_sim/kinematics.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <Eigen/Eigenvalues>
 
 namespace snake::vcan_sim {
+namespace {
+// An eigenvalue gap below 1e-4 of the largest eigenvalue leaves the axes undetermined; above
+// 1e-2 the shape determines them; in between they are blended (log scale).
+constexpr double kAmbiguousLog10 = -4.0;
+constexpr double kDeterminedLog10 = -2.0;
+}  // namespace
 
 void ForwardKinematics(const ChainGeometry& g, std::span<const double> joint_rad,
                        std::span<Eigen::Isometry3d> out) {
@@ -52,21 +59,37 @@ Eigen::Isometry3d BodyFrameTracker::Compute(std::span<const Eigen::Isometry3d> m
   Eigen::Vector3d y = eig.eigenvectors().col(1);
   const Eigen::Matrix3d prev = have_previous_ ? previous_ : modules[0].linear();
   // Axes whose eigenvalues nearly coincide are not determined by the shape (a straight chain, a
-  // ring): there the previous axes are kept, projected (the emulator's stand-in for the
-  // thesis's A.4 fallback, so the prescribed world motion never jumps with a shape change).
-  const double eps = 1e-3 * std::max(lambda(2), 1e-12);
-  if (lambda(2) - lambda(1) < eps) {
-    // x and y are not determined (e.g. a ring): keep the previous x projected on the plane.
+  // ring). There the previous axes are kept, projected, and between "undetermined" and "well
+  // determined" the two are blended, so the body frame turns smoothly as a shape passes
+  // through an ambiguous one. (The emulator's stand-in for the thesis's A.4 fallback: the
+  // prescribed world motion of the body frame must never jump with a shape change.)
+  const auto weight = [&](double gap) {
+    const double ratio = gap / std::max(lambda(2), 1e-300);
+    return std::clamp((std::log10(std::max(ratio, 1e-300)) - kAmbiguousLog10) /
+                          (kDeterminedLog10 - kAmbiguousLog10),
+                      0.0, 1.0);
+  };
+  const auto blend = [](Eigen::Vector3d determined, Eigen::Vector3d kept, double w,
+                        const Eigen::Vector3d& normal_to) {
+    kept -= kept.dot(normal_to) * normal_to;
+    if (kept.norm() < 1e-9) return determined;
+    kept.normalize();
+    if (determined.dot(kept) < 0) determined = -determined;
+    Eigen::Vector3d v = w * determined + (1.0 - w) * kept;
+    v -= v.dot(normal_to) * normal_to;
+    return Eigen::Vector3d(v.normalized());
+  };
+  const double w_xy = weight(lambda(2) - lambda(1));
+  if (w_xy < 1.0) {
     const Eigen::Vector3d z = eig.eigenvectors().col(0);
-    x = (prev.col(0) - prev.col(0).dot(z) * z);
-    if (x.norm() < 1e-9) x = eig.eigenvectors().col(2);
-    x.normalize();
+    x = blend(x, prev.col(0), w_xy, z);
     y = z.cross(x);
-  } else if (lambda(1) - lambda(0) < eps) {
-    // A straight (or nearly straight) chain: y is any direction normal to x; keep the previous.
-    y = prev.col(1) - prev.col(1).dot(x) * x;
-    if (y.norm() < 1e-9) y = prev.col(2) - prev.col(2).dot(x) * x;
-    y.normalize();
+  }
+  const double w_yz = weight(lambda(1) - lambda(0));
+  if (w_yz < 1.0) {
+    Eigen::Vector3d kept = prev.col(1);
+    if ((kept - kept.dot(x) * x).norm() < 1e-9) kept = prev.col(2);
+    y = blend(y, kept, w_yz, x);
   }
   if (x.dot(prev.col(0)) < 0) x = -x;
   if (y.dot(prev.col(1)) < 0) y = -y;

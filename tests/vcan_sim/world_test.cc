@@ -1,0 +1,83 @@
+#include "snake/vcan_sim/world.h"
+
+#include <cmath>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+namespace snake::vcan_sim {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+Eigen::Vector3d Ypr(const Eigen::Matrix3d& R) { return R.eulerAngles(2, 1, 0); }
+
+TEST(WorldTest, FixedWorldHoldsItsTilt) {
+  const FixedWorld w(0.3, -0.2, 1.0, Eigen::Vector3d(1, 2, 3));
+  const Eigen::Isometry3d a = w.BodyPose(0), b = w.BodyPose(100);
+  EXPECT_TRUE(a.isApprox(b));
+  EXPECT_TRUE(a.linear().isApprox(EulerZyx(1.0, -0.2, 0.3)));
+  EXPECT_TRUE(a.translation().isApprox(Eigen::Vector3d(1, 2, 3)));
+}
+
+// Constant rates after a smoothstep blend: the yaw rate settles at the segment's value, the
+// yaw angle is the exact integral (blend_s / 2 lost to the ramp), and the motion holds after
+// the last segment.
+TEST(WorldTest, PrescribedRatesIntegrateExactly) {
+  PrescribedMotion m;
+  m.blend_s = 0.2;
+  MotionSegment turn;
+  turn.duration_s = 5;
+  turn.yaw_rate_rad_s = 0.3;
+  turn.velocity_m_s = Eigen::Vector3d(0.1, 0, 0);
+  m.segments.push_back(turn);
+  const PrescribedWorld w(m);
+  const double h = 1e-4;
+  const double yaw_rate = (Ypr(w.BodyPose(3 + h).linear())(0) - Ypr(w.BodyPose(3 - h).linear())(0)) / (2 * h);
+  EXPECT_NEAR(yaw_rate, 0.3, 1e-6);
+  EXPECT_NEAR(Ypr(w.BodyPose(3).linear())(0), 0.3 * (3 - 0.1), 1e-9);
+  EXPECT_NEAR(w.BodyPose(3).translation().x(), 0.1 * (3 - 0.1), 1e-9);
+  // After the segment the rates blend back to 0: the pose holds.
+  const Eigen::Isometry3d later = w.BodyPose(20), much_later = w.BodyPose(30);
+  EXPECT_TRUE(later.isApprox(much_later));
+  // Continuity at the blend start: no step in the angle.
+  EXPECT_NEAR(Ypr(w.BodyPose(1e-6).linear())(0), 0.0, 1e-9);
+}
+
+TEST(WorldTest, PrescribedOscillations) {
+  PrescribedMotion m;
+  m.roll_amplitude_rad = 10 * kPi / 180;
+  m.roll_frequency_Hz = 0.2;
+  const PrescribedWorld w(m);
+  const Eigen::Matrix3d R = w.BodyPose(1.25).linear();  // a quarter period: the roll peak
+  EXPECT_NEAR(std::atan2(R(2, 1), R(2, 2)), 10 * kPi / 180, 1e-9);
+}
+
+TEST(WorldTest, PoleContactAmplitude) {
+  // 2 L / (r + r_module): a 10 cm pole (r = 5 cm) and the SEA Snake's 6.39 cm modules.
+  EXPECT_NEAR(EnvironmentConstraint::PoleContactAmplitude(0.05, 0.0639, 0.0255), 2 * 0.0639 / 0.0755, 1e-12);
+}
+
+TEST(WorldTest, ConstraintPushesBackOnlyBeyondContact) {
+  EnvironmentConstraint c;
+  c.schedule = {{0.0, 1.1}, {10.0, 1.5}};  // the Fig. 3.5 diameter change
+  c.stiffness_Nm_rad = 50;
+  c.damping_Nms_rad = 0;
+  const ConstrainedWorld w(std::make_unique<FixedWorld>(), c);
+  std::vector<double> angle = {1.0, 0.0, 0.0};  // pair (0,1): |(1,0)| = 1 < 1.1
+  std::vector<double> rate(3, 0.0), tau(3, 0.0);
+  w.JointTorques(5, {angle, rate}, tau);
+  for (double t : tau) EXPECT_EQ(t, 0.0);
+  angle = {1.2, 0.5, 0.0};  // |(1.2, 0.5)| = 1.3: 0.2 inside the wall
+  w.JointTorques(5, {angle, rate}, tau);
+  EXPECT_NEAR(tau[0], -0.5 * 50 * 0.2 * 1.2 / 1.3, 1e-12);
+  EXPECT_NEAR(tau[1], -0.5 * 50 * 0.2 * 0.5 / 1.3, 1e-9);  // pair (1,2) has |0.5| < 1.1
+  EXPECT_EQ(tau[2], 0.0);
+  w.JointTorques(11, {angle, rate}, tau);  // after the step to 1.5 the wall is out of reach
+  for (double t : tau) EXPECT_EQ(t, 0.0);
+  EXPECT_DOUBLE_EQ(w.ContactAmplitude(9.99), 1.1);
+  EXPECT_DOUBLE_EQ(w.ContactAmplitude(10.0), 1.5);
+}
+
+}  // namespace
+}  // namespace snake::vcan_sim
