@@ -2,6 +2,7 @@
 # transports, fault injection). Layering: common <- protocol <- drivers <- vcan_sim.
 snake_add_library(NAME vcan_sim
   SOURCES
+    src/canopen_node.cc
     src/chain.cc
     src/firmware.cc
     src/kinematics.cc
@@ -9,6 +10,7 @@ snake_add_library(NAME vcan_sim
     src/module.cc
     src/sea_plant.cc
     src/sensors.cc
+    src/sim_can_bus.cc
     src/thermal.cc
     src/world.cc
   DEPS snake::drivers snake::protocol snake::common Eigen3::Eigen)

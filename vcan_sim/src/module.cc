@@ -116,6 +116,32 @@ FirmwareStatus Module::firmware_status() const {
 
 double Module::uptime_s(double now_s) const { return now_s - boot_s_; }
 
+bool Module::SubmitCommand(const CommandUpdate& command) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (faults_.dead || snapshot_.fault_mask != 0) return false;
+  Transaction t;
+  t.command = command;
+  inbox_.push_back(t);
+  return true;
+}
+
+uint32_t Module::ClearFaultsNow() {
+  std::lock_guard<std::mutex> lock(mu_);
+  const uint32_t left = firmware_.ClearFaults();
+  snapshot_.fault_mask = firmware_.status().fault_mask;
+  return left;
+}
+
+FeedbackSnapshot Module::snapshot() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return FeedbackSnapshot{snapshot_, imu_snapshot_, readings_snapshot_, reported_snapshot_, faults_.dead};
+}
+
+uint32_t Module::boot_count() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return stats_.boot_count;
+}
+
 void Module::Reboot(double now_s) {
   std::lock_guard<std::mutex> lock(mu_);
   firmware_.Reset(thermal_plant_.body_C());

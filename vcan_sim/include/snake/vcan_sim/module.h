@@ -85,6 +85,15 @@ struct ImuTruth {
   std::array<double, 3> angular_rate_rad_s{0, 0, 0};
 };
 
+/// What a module reports, as one consistent copy (for the CAN node's PDOs).
+struct FeedbackSnapshot {
+  FirmwareStatus status;
+  ImuReading imu;
+  SensorReadings readings;
+  double reported_position_rad = 0;
+  bool dead = false;
+};
+
 /// Per-module counters for tests and status lines.
 struct ModuleStats {
   uint64_t messages = 0;
@@ -128,6 +137,20 @@ class Module {
   /// Handles one meta-message from a transport. Returns the size of the reply written to
   /// `reply` (0: nothing to send back).
   size_t HandleMeta(std::span<const uint8_t> payload, double now_s, std::span<uint8_t> reply);
+
+  /// Queues a cyclic command from the CAN node (applied at the next tick). False while a fault
+  /// is latched (the command is refused, as on the other transports).
+  bool SubmitCommand(const CommandUpdate& command);
+  /// Settings changes from the CAN node's object dictionary (simulation thread).
+  template <typename F>
+  void WithConfig(F f) {
+    std::lock_guard<std::mutex> lock(mu_);
+    f(firmware_.mutable_config());
+  }
+  /// Clears latched faults now (CAN object 0x2300:1; simulation thread).
+  uint32_t ClearFaultsNow();
+  FeedbackSnapshot snapshot() const;
+  uint32_t boot_count() const;
 
   // Fault injection and introspection (any thread).
   void SetFaults(const ModuleFaults& faults);
