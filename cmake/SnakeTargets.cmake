@@ -58,3 +58,29 @@ function(snake_add_test)
   set(labels unit ${ARG_LABELS})
   gtest_discover_tests(${ARG_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${labels}")
 endfunction()
+
+# snake_add_protobuf(TARGET <target> ROOT <import root> FILES <paths relative to ROOT>)
+# Runs protoc with ROOT as the only import root (CMake 3.25's protobuf_generate adds the source
+# directory as a first root, which breaks the import paths), compiles the generated code into
+# <target> and exposes the headers as "<relative path>.pb.h".
+function(snake_add_protobuf)
+  cmake_parse_arguments(ARG "" "TARGET;ROOT" "FILES" ${ARGN})
+  set(out ${CMAKE_CURRENT_BINARY_DIR}/gen)
+  file(MAKE_DIRECTORY ${out})
+  set(generated)
+  foreach(rel ${ARG_FILES})
+    string(REGEX REPLACE "\\.proto$" "" stem ${rel})
+    set(outputs ${out}/${stem}.pb.h ${out}/${stem}.pb.cc)
+    add_custom_command(
+      OUTPUT ${outputs}
+      COMMAND protobuf::protoc --cpp_out=${out} -I ${ARG_ROOT} ${ARG_ROOT}/${rel}
+      DEPENDS ${ARG_ROOT}/${rel} protobuf::protoc
+      COMMENT "protoc ${rel}"
+      VERBATIM)
+    list(APPEND generated ${outputs})
+  endforeach()
+  target_sources(${ARG_TARGET} PRIVATE ${generated})
+  # Generated code is not ours to lint: its headers are SYSTEM and its sources compile quietly.
+  target_include_directories(${ARG_TARGET} SYSTEM PUBLIC $<BUILD_INTERFACE:${out}>)
+  set_source_files_properties(${generated} PROPERTIES COMPILE_OPTIONS "-w")
+endfunction()

@@ -1,4 +1,6 @@
-# snake_drivers: transports (UDP, TCP, serial, SocketCAN), CANopen master, discovery and
-# autonumbering. Not built yet (issue 4); the target exists so the layering is fixed:
-# common <- protocol <- drivers.
-snake_add_library(NAME drivers DEPS snake::protocol)
+# snake_drivers: the daemon's transports. So far: the CAN transport interface and a basic
+# SocketCAN bus (what the emulator needs). UDP/TCP/serial drivers, the CANopen master,
+# discovery, autonumbering and cyclic group I/O come with issue 4.
+snake_add_library(NAME drivers
+  SOURCES src/socketcan_bus.cc
+  DEPS snake::protocol)

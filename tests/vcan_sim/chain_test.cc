@@ -106,8 +106,8 @@ TEST(ChainTest, ReversedLinkIsFlaggedT29) {
   Chain chain(Config(4));
   auto* wiring = chain.mutable_wiring();
   // Module 2 plugged in the wrong way round: its ports swap sides.
-  (*wiring)[1] = SerialLink{{1, Port::kDistal}, {2, Port::kDistal}, false};
-  (*wiring)[2] = SerialLink{{2, Port::kProximal}, {3, Port::kProximal}, false};
+  (*wiring)[1] = SerialLink{{1, Port::kDistal}, {2, Port::kDistal}, false, {}};
+  (*wiring)[2] = SerialLink{{2, Port::kProximal}, {3, Port::kProximal}, false, {}};
   chain.RunUntil(0.3);
   const NeighborEntry a = chain.module(1).neighbor(Port::kDistal);
   const NeighborEntry b = chain.module(2).neighbor(Port::kDistal);

@@ -354,7 +354,7 @@ CanNetwork::CanNetwork(Chain* chain, std::shared_ptr<drivers::CanBus> external, 
   }
 }
 
-void CanNetwork::Service(double t_s) {
+void CanNetwork::Service(double t_s, bool timers) {
   if (external_) {
     for (;;) {
       const size_t n = external_->Poll(rx_);
@@ -364,7 +364,9 @@ void CanNetwork::Service(double t_s) {
       if (n < rx_.size()) break;
     }
   }
-  for (auto& node : nodes_) node->Poll(t_s);
+  if (timers) {
+    for (auto& node : nodes_) node->Poll(t_s);
+  }
 }
 
 }  // namespace snake::vcan_sim

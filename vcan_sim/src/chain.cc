@@ -31,7 +31,7 @@ Chain::Chain(const ChainConfig& config, std::unique_ptr<World> world)
   BuildIdentities();
   const size_t n = modules_.size();
   for (size_t i = 0; i + 1 < n; ++i) {
-    wiring_.push_back({{static_cast<int>(i), Port::kDistal}, {static_cast<int>(i + 1), Port::kProximal}, false});
+    wiring_.push_back({{static_cast<int>(i), Port::kDistal}, {static_cast<int>(i + 1), Port::kProximal}, false, {}});
   }
   parsers_.resize(2 * n);
   port_busy_until_.assign(2 * n, 0.0);
@@ -139,11 +139,19 @@ const SerialLink* Chain::LinkAt(LinkEnd end) const {
 Chain::PortParser& Chain::Parser(LinkEnd end) { return parsers_[static_cast<size_t>(PortIndex(end))]; }
 
 void Chain::Schedule(std::optional<LinkEnd> to, std::vector<uint8_t> bytes, double start_s,
-                     double* busy_until) {
+                     double* busy_until, const LinkImpairment* impairment) {
   const double begin = std::max(start_s, *busy_until);
   const double duration = static_cast<double>(bytes.size()) * 10.0 / config_.serial_baud;
   *busy_until = begin + duration;
-  events_.push(SerialEvent{begin + duration + config_.serial_latency_s, event_order_++, to, std::move(bytes)});
+  const double arrival = begin + duration + config_.serial_latency_s;
+  if (impairment == nullptr || !impairment->active()) {
+    events_.push(SerialEvent{arrival, event_order_++, to, std::move(bytes)});
+    return;
+  }
+  serial_faults_.set_impairment(*impairment);
+  double arrivals[2];
+  const int n = serial_faults_.Schedule(arrival, arrivals);
+  for (int i = 0; i < n; ++i) events_.push(SerialEvent{arrivals[i], event_order_++, to, bytes});
 }
 
 void Chain::SendFromPort(LinkEnd from, std::span<const uint8_t> payload, double t_s) {
@@ -157,7 +165,7 @@ void Chain::SendFromPort(LinkEnd from, std::span<const uint8_t> payload, double 
   const SerialLink* link = LinkAt(from);
   if (link == nullptr || link->cut) return;  // nothing plugged in, or a broken link
   const bool from_a = link->a.module == from.module && link->a.port == from.port;
-  Schedule(from_a ? link->b : link->a, std::move(frame), t_s, &busy);
+  Schedule(from_a ? link->b : link->a, std::move(frame), t_s, &busy, &link->impairment);
 }
 
 void Chain::ServiceSerial(double t_s) {

@@ -99,8 +99,9 @@ class CanNetwork {
   /// frames are exchanged when Service() polls it.
   CanNetwork(Chain* chain, std::shared_ptr<drivers::CanBus> external, const CanNodeOptions& options);
 
-  /// Runs the nodes' timers and, for an external bus, moves frames in and out.
-  void Service(double t_s);
+  /// For an external bus, moves frames in and out; with `timers`, also runs the nodes' timers
+  /// (heartbeats, EMCY, SDO timeouts: once per tick is enough).
+  void Service(double t_s, bool timers = true);
   CanopenNode& node(int chain_index) { return *nodes_[static_cast<size_t>(chain_index)]; }
   int size() const { return static_cast<int>(nodes_.size()); }
 

@@ -13,6 +13,7 @@
 
 #include "snake/protocol/framing.h"
 #include "snake/vcan_sim/kinematics.h"
+#include "snake/vcan_sim/link_impairment.h"
 #include "snake/vcan_sim/module.h"
 #include "snake/vcan_sim/world.h"
 
@@ -52,11 +53,13 @@ struct LinkEnd {
   Port port = Port::kDistal;
 };
 
-/// A serial link between two module ports. `cut` stops all traffic (a broken chain).
+/// A serial link between two module ports. `cut` stops all traffic (a broken chain);
+/// `impairment` loses, delays, duplicates or reorders its frames.
 struct SerialLink {
   LinkEnd a;
   LinkEnd b;
   bool cut = false;
+  LinkImpairment impairment;
 };
 
 /// Ground truth of one module at the current time.
@@ -128,7 +131,8 @@ class Chain {
   void BuildIdentities();
   void ComputeKinematics();
   void SendFromPort(LinkEnd from, std::span<const uint8_t> payload, double t_s);
-  void Schedule(std::optional<LinkEnd> to, std::vector<uint8_t> bytes, double start_s, double* busy_until);
+  void Schedule(std::optional<LinkEnd> to, std::vector<uint8_t> bytes, double start_s, double* busy_until,
+                const LinkImpairment* impairment = nullptr);
   const SerialLink* LinkAt(LinkEnd end) const;
   PortParser& Parser(LinkEnd end);
 
@@ -143,6 +147,7 @@ class Chain {
   std::vector<double> port_busy_until_;          // 2 per module: when the port's TX is free
   std::priority_queue<SerialEvent, std::vector<SerialEvent>, std::greater<SerialEvent>> events_;
   uint64_t event_order_ = 0;
+  ImpairedLink serial_faults_{LinkImpairment{}, 0x5e41a1};
   std::optional<LinkEnd> host_end_;
   std::function<void(std::span<const uint8_t>)> to_host_;
   double host_busy_until_ = 0;
