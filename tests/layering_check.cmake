@@ -17,8 +17,11 @@ foreach(dir common protocol drivers vcan_sim estimators gaits scripting)
     foreach(line ${lines})
       string(REGEX MATCH "snake/([a-z0-9_]+)/" m "${line}")
       set(target ${CMAKE_MATCH_1})
+      # Generated protobuf headers belong to the folder of their .proto.
       if(target STREQUAL "v1")
-        continue()  # generated protobuf headers belong to protocol
+        set(target protocol)
+      elseif(target STREQUAL "sim")
+        set(target vcan_sim)
       endif()
       list(FIND allowed_${dir} ${target} found)
       if(found EQUAL -1)
