@@ -490,7 +490,11 @@ void Emulator::ApplyFault(const sim::v1::Fault& f) {
       chain_->CutLinkAfter(static_cast<int>(f.serial_cut().after_module()));
       break;
     case sim::v1::Fault::kUdpLink:
-      warnings_.push_back("udp_link faults apply to new datagrams only when UDP is enabled");
+      if (udp_) {
+        udp_->SetImpairment(ToImpairment(f.udp_link().to_module()), ToImpairment(f.udp_link().to_host()));
+      } else {
+        warnings_.push_back("a udp_link fault at t=" + std::to_string(now) + " s: UDP is not enabled");
+      }
       break;
     case sim::v1::Fault::kCanBusOff:
       if (bus_) bus_->ForceBusOff(f.can_bus_off().node(), f.can_bus_off().recover());

@@ -97,6 +97,13 @@ UdpServer::~UdpServer() {
   }
 }
 
+void UdpServer::SetImpairment(const LinkImpairment& to_module, const LinkImpairment& to_host) {
+  asio::post(io_, [this, to_module, to_host] {
+    up_.set_impairment(to_module);
+    down_.set_impairment(to_host);
+  });
+}
+
 TransportStats UdpServer::stats() const {
   std::lock_guard<std::mutex> lock(stats_mu_);
   TransportStats s = stats_;

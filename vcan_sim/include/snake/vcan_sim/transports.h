@@ -70,6 +70,8 @@ class UdpServer {
   const std::string& discovery_warning() const { return discovery_warning_; }
   TransportStats stats() const;
   uint16_t port() const { return options_.port; }
+  /// Changes the link faults from now on (any thread; applied on the I/O thread).
+  void SetImpairment(const LinkImpairment& to_module, const LinkImpairment& to_host);
 
  private:
   struct Socket;
