@@ -34,6 +34,7 @@ Chain::Chain(const ChainConfig& config, std::unique_ptr<World> world)
     wiring_.push_back({{static_cast<int>(i), Port::kDistal}, {static_cast<int>(i + 1), Port::kProximal}, false, {}});
   }
   parsers_.resize(2 * n);
+  IndexWiring();
   port_busy_until_.assign(2 * n, 0.0);
   angles_.assign(n, 0.0);
   rates_.assign(n, 0.0);
@@ -126,14 +127,22 @@ void Chain::ComputeKinematics() {
   }
 }
 
-const SerialLink* Chain::LinkAt(LinkEnd end) const {
-  for (const SerialLink& l : wiring_) {
-    if ((l.a.module == end.module && l.a.port == end.port) ||
-        (l.b.module == end.module && l.b.port == end.port)) {
-      return &l;
+void Chain::IndexWiring() {
+  // Rebuilt every tick (the wiring may be changed between ticks): O(links), where a search
+  // per port would be O(modules x links).
+  port_link_.assign(2 * modules_.size(), -1);
+  for (size_t i = 0; i < wiring_.size(); ++i) {
+    const SerialLink& l = wiring_[i];
+    for (const LinkEnd& e : {l.a, l.b}) {
+      int& slot = port_link_[static_cast<size_t>(PortIndex(e))];
+      if (slot < 0) slot = static_cast<int>(i);
     }
   }
-  return nullptr;
+}
+
+const SerialLink* Chain::LinkAt(LinkEnd end) const {
+  const int i = port_link_[static_cast<size_t>(PortIndex(end))];
+  return i < 0 ? nullptr : &wiring_[static_cast<size_t>(i)];
 }
 
 Chain::PortParser& Chain::Parser(LinkEnd end) { return parsers_[static_cast<size_t>(PortIndex(end))]; }
@@ -213,6 +222,7 @@ void Chain::Step() {
   const double dt = config_.tick_s;
   const double t = time_s_;
   const size_t n = modules_.size();
+  IndexWiring();
   ComputeKinematics();
   // Neighbour announcements due now, then all serial traffic up to this tick.
   std::array<uint8_t, protocol::kMaxMetaBytes> buf{};

@@ -412,10 +412,11 @@ size_t Module::HandleLocked(const v1::MetaMessage& m, double now_s, std::span<ui
 }
 
 size_t Module::MakeAnnounce(Port port, double now_s, std::span<uint8_t> out) {
-  std::lock_guard<std::mutex> lock(mu_);
-  if (faults_.dead) return 0;
+  // next_announce_s_ belongs to the simulation thread: check it before taking the lock.
   double& next = next_announce_s_[static_cast<int>(port) - 1];
   if (now_s < next) return 0;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (faults_.dead) return 0;
   next += config_.announce_period_s;
   if (next < now_s) next = now_s + config_.announce_period_s;
   tx_msg_.Clear();

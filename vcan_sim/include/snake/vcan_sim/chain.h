@@ -134,6 +134,7 @@ class Chain {
   void Schedule(std::optional<LinkEnd> to, std::vector<uint8_t> bytes, double start_s, double* busy_until,
                 const LinkImpairment* impairment = nullptr);
   const SerialLink* LinkAt(LinkEnd end) const;
+  void IndexWiring();
   PortParser& Parser(LinkEnd end);
 
   ChainConfig config_;
@@ -145,6 +146,7 @@ class Chain {
   std::vector<SerialLink> wiring_;
   std::vector<PortParser> parsers_;              // 2 per module
   std::vector<double> port_busy_until_;          // 2 per module: when the port's TX is free
+  std::vector<int> port_link_;                   // 2 per module: index into wiring_, or -1
   std::priority_queue<SerialEvent, std::vector<SerialEvent>, std::greater<SerialEvent>> events_;
   uint64_t event_order_ = 0;
   ImpairedLink serial_faults_{LinkImpairment{}, 0x5e41a1};

@@ -98,8 +98,6 @@ class SeaPlant {
   }
 
  private:
-  double MotorTorque(double pwm, double motor_rate, double* current_A) const;
-
   SeaPlantParams params_;
   SeaState state_;
 };
