@@ -88,12 +88,14 @@ build_dir="build/$preset"
 case "$job" in
   build) ;;
   demo)
-    exec "$build_dir/protocol/snake-wire" demo ;;
+    exec scripts/demo.sh "$build_dir" ;;
   test)
     ctest --preset "$preset" --parallel "$jobs" ;;
   fuzz)
     exec scripts/fuzz.sh "$build_dir" "$fuzz_seconds" ;;
   bench)
-    exec "$build_dir/bench/snake_bench" --benchmark_repetitions=5 \
-      --benchmark_report_aggregates_only=true ;;
+    for b in snake_bench snake_sim_bench; do
+      "$build_dir/bench/$b" --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+    done
+    exec bench/sim_e2e.sh "$build_dir" 10 ;;
 esac

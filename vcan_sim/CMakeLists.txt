@@ -3,6 +3,7 @@
 snake_add_library(NAME vcan_sim
   SOURCES
     src/canopen_node.cc
+    src/clients.cc
     src/chain.cc
     src/emulator.cc
     src/firmware.cc
@@ -23,3 +24,7 @@ snake_add_protobuf(TARGET snake_vcan_sim ROOT ${CMAKE_CURRENT_SOURCE_DIR}/proto
 
 # snake-sim: the emulator as a process (real time or as fast as possible).
 snake_add_executable(NAME snake-sim SOURCES tools/snake_sim_main.cc DEPS snake::vcan_sim)
+
+# snake-probe: a client of a running snake-sim on every transport, built from the protocol
+# codecs alone (the client half of the README's demo until snaked exists).
+snake_add_executable(NAME snake-probe SOURCES tools/snake_probe_main.cc DEPS snake::vcan_sim)

@@ -626,13 +626,12 @@ void DemoPdo() {
 
 int CmdDemo() {
   const double t0 = NowSeconds();
-  std::printf("snaked protocol demo: what exists today is the protocol layer (issue 2).\n");
+  std::printf("snaked protocol demo: the protocol layer on its own.\n");
   DemoFramings();
   DemoCanopen();
   DemoPdo();
-  std::printf("\nNot built yet: the module emulator snake-sim (issue 3), the drivers (issue 4),\n"
-              "estimators (5), gaits (6), the mission language (7) and the daemon snaked (8).\n"
-              "When snaked exists, this command starts it on an emulated 16-module chain.\n");
+  std::printf("\nThese are the protocol's state machines on their own; the module emulator\n"
+              "(snake-sim) serves the same protocol on real sockets.\n");
   std::printf("\n%s: %d check(s) failed; %.0f ms wall time\n", failures ? "FAILED" : "OK",
               failures, (NowSeconds() - t0) * 1000);
   return failures ? 1 : 0;

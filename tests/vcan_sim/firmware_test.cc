@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "sea_loop.h"
+#include "snake/vcan_sim/module.h"
 
 namespace snake::vcan_sim {
 namespace {
@@ -388,6 +389,39 @@ TEST(FirmwareTest, PositionTargetsAreClampedAndReported) {
   fw.ApplyCommand(u, 0);
   fw.Tick(Still(), 0, 1e-3);
   EXPECT_NE(fw.status().limit_mask & protocol::FaultMaskBit(protocol::FaultCode::kLimitPositionTarget), 0u);
+}
+
+}  // namespace
+}  // namespace snake::vcan_sim
+
+namespace snake::vcan_sim {
+namespace {
+
+// With the default sensors (0.5 mrad encoder jitter) a module holding its position must stay
+// cool: the torque filter keeps the D term from turning jitter into winding current.
+TEST(FirmwareTest, HoldingStillDoesNotHeatTheWinding) {
+  ModuleConfig c;
+  Module m(c, ModuleIdentity{}, 3);
+  CommandUpdate u;
+  u.has_position = true;
+  u.position_rad = 0.0;
+  u.has_velocity = true;
+  u.velocity_rad_s = 0.0;
+  double t = 0;
+  double p_sum = 0;
+  int n = 0;
+  for (int i = 0; i < 10000; ++i, t += 1e-3) {
+    if (i % 10 == 0) m.SubmitCommand(u);
+    m.Tick(t, 1e-3, ImuTruth{});
+    m.StepPhysics(0, 1e-3, t);
+    if (i >= 5000) {
+      const double cur = m.plant().state().winding_current_A;
+      p_sum += cur * cur * 69.9;
+      ++n;
+    }
+  }
+  EXPECT_LT(p_sum / n, 0.3);  // watts; unfiltered this was several watts
+  EXPECT_LT(m.thermal_plant().winding_C() - c.thermal.ambient_C, 1.5);
 }
 
 }  // namespace

@@ -24,6 +24,7 @@ inline FirmwareConfig DimensionlessTorqueLoop(double kp, double kd_s, double ff,
   c.torque = PidGains{kp / tau_stall, 0, kd_s / tau_stall, 0, 0, 100.0, kNaN, true, false};
   c.torque_feedforward_pwm_per_Nm = ff / tau_stall;
   c.velocity_filter_hz = 0;  // unfiltered backward difference (T13)
+  c.torque_filter_hz = 0;    // the spec's runs act on the raw deflection torque
   c.command_lifetime_ms = 0; // no watchdog in the spec's runs
   c.deflection_fault_rad = 1e9;
   c.deflection_warn_rad = 1e9;

@@ -21,12 +21,13 @@
 
 #include "snake/drivers/socketcan_bus.h"
 #include "snake/protocol/lss.h"
+#include "snake/vcan_sim/clients.h"
 #include "snake/vcan_sim/emulator.h"
 
 namespace snake::vcan_sim {
 namespace {
 
-using Bytes = std::vector<uint8_t>;
+using clients::Bytes;
 
 Bytes Payload(const std::string& text) {
   Bytes out(protocol::kMaxMetaBytes);
@@ -54,50 +55,10 @@ sim::v1::Scenario Scenario(int slot, int modules = 4) {
   return s;
 }
 
-std::string Dotted(uint32_t ip) {
-  in_addr a{};
-  a.s_addr = htonl(ip);
-  return inet_ntoa(a);
-}
-
-class UdpClient {
- public:
-  UdpClient() {
-    fd_ = ::socket(AF_INET, SOCK_DGRAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    ::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a);
-    const in_addr iface{htonl(INADDR_LOOPBACK)};
-    ::setsockopt(fd_, IPPROTO_IP, IP_MULTICAST_IF, &iface, sizeof iface);
-    const unsigned char loop = 1;
-    ::setsockopt(fd_, IPPROTO_IP, IP_MULTICAST_LOOP, &loop, sizeof loop);
-  }
-  ~UdpClient() { ::close(fd_); }
-  void Send(const std::string& ip, uint16_t port, const Bytes& b) {
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(port);
-    ::inet_pton(AF_INET, ip.c_str(), &a.sin_addr);
-    ::sendto(fd_, b.data(), b.size(), 0, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  }
-  /// Waits up to timeout_ms for one datagram; empty on timeout. *from gets the source address.
-  Bytes Receive(int timeout_ms, uint32_t* from = nullptr) {
-    pollfd p{fd_, POLLIN, 0};
-    if (::poll(&p, 1, timeout_ms) <= 0) return {};
-    Bytes b(2048);
-    sockaddr_in a{};
-    socklen_t len = sizeof a;
-    const ssize_t n = ::recvfrom(fd_, b.data(), b.size(), 0, reinterpret_cast<sockaddr*>(&a), &len);
-    if (n < 0) return {};
-    b.resize(static_cast<size_t>(n));
-    if (from != nullptr) *from = ntohl(a.sin_addr.s_addr);
-    return b;
-  }
-
- private:
-  int fd_ = -1;
-};
+using clients::Dotted;
+using clients::SerialClient;
+using clients::TcpClient;
+using clients::UdpClient;
 
 TEST(UdpTransportTest, EachModuleAnswersOnItsOwnAddress) {
   auto s = Scenario(1);
@@ -160,42 +121,6 @@ TEST(UdpTransportTest, InjectedLossDropsReplies) {
   EXPECT_GT(emu.udp()->stats().lost, 50u);
 }
 
-class TcpClient {
- public:
-  TcpClient(const std::string& ip, uint16_t port) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(port);
-    ::inet_pton(AF_INET, ip.c_str(), &a.sin_addr);
-    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
-  }
-  ~TcpClient() { ::close(fd_); }
-  bool connected() const { return connected_; }
-  void Send(const Bytes& payload) {
-    Bytes f(protocol::DelimitedMaxSize(payload.size()));
-    f.resize(protocol::EncodeDelimited(payload, f));
-    ASSERT_EQ(::write(fd_, f.data(), f.size()), static_cast<ssize_t>(f.size()));
-  }
-  Bytes Receive(int timeout_ms) {
-    protocol::DelimitedParser parser;
-    for (;;) {
-      pollfd p{fd_, POLLIN, 0};
-      if (::poll(&p, 1, timeout_ms) <= 0) return {};
-      uint8_t b[512];
-      const ssize_t n = ::read(fd_, b, 1);  // byte by byte: the parser must cope
-      if (n <= 0) return {};
-      const auto [r, next] = parser.Consume(b, b + n);
-      (void)next;
-      if (r == protocol::FrameResult::kComplete) return Bytes(parser.payload().begin(), parser.payload().end());
-    }
-  }
-
- private:
-  int fd_ = -1;
-  bool connected_ = false;
-};
-
 TEST(TcpTransportTest, DelimitedRequestsOnEachModule) {
   auto s = Scenario(4);
   s.mutable_transports()->mutable_tcp()->set_enabled(true);
@@ -214,45 +139,6 @@ TEST(TcpTransportTest, DelimitedRequestsOnEachModule) {
     EXPECT_TRUE(b.has_feedback());
   }
 }
-
-// Opens the emulator's pty, raw, and exchanges COBS frames with the chain.
-class SerialClient {
- public:
-  explicit SerialClient(const std::string& path) {
-    fd_ = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK);
-    termios t{};
-    ::tcgetattr(fd_, &t);
-    ::cfmakeraw(&t);
-    ::tcsetattr(fd_, TCSANOW, &t);
-  }
-  ~SerialClient() { ::close(fd_); }
-  bool ok() const { return fd_ >= 0; }
-  void Send(const Bytes& payload) {
-    Bytes f(protocol::SerialFrameMaxSize(payload.size()));
-    f.resize(protocol::EncodeSerialFrame(payload, f));
-    ASSERT_EQ(::write(fd_, f.data(), f.size()), static_cast<ssize_t>(f.size()));
-  }
-  /// Every complete frame available now.
-  std::vector<Bytes> Receive() {
-    std::vector<Bytes> out;
-    uint8_t b[4096];
-    for (;;) {
-      const ssize_t n = ::read(fd_, b, sizeof b);
-      if (n <= 0) break;
-      const uint8_t* p = b;
-      while (p != b + n) {
-        const auto [r, next] = parser_.Consume(p, b + n);
-        p = next;
-        if (r == protocol::FrameResult::kComplete) out.emplace_back(parser_.payload().begin(), parser_.payload().end());
-      }
-    }
-    return out;
-  }
-
- private:
-  int fd_ = -1;
-  protocol::SerialFrameParser parser_;
-};
 
 void RunFor(Emulator* emu, double seconds) {
   const double end = emu->chain().time_s() + seconds;

@@ -30,6 +30,8 @@ void Firmware::Reset(double board_C) {
   PidReset(&torque_state_);
   have_previous_position_ = false;
   filtered_velocity_ = 0;
+  filtered_torque_ = 0;
+  have_torque_ = false;
   last_command_s_ = 0;
 }
 
@@ -118,6 +120,13 @@ double Firmware::Tick(const SensorReadings& s, double now_s, double dt) {
   st.motor_rad = s.motor_rad;
   st.deflection_rad = s.motor_rad - s.output_rad;
   st.torque_Nm = config_.spring_constant_Nm_rad * (st.deflection_rad - config_.deflection_offset_rad);
+  if (config_.torque_filter_hz > 0 && have_torque_) {
+    const double a = dt / (dt + 1.0 / (kTwoPi * config_.torque_filter_hz));
+    filtered_torque_ += a * (st.torque_Nm - filtered_torque_);
+  } else {
+    filtered_torque_ = st.torque_Nm;
+  }
+  have_torque_ = true;
 
   thermal_.Step(s.current_A, s.board_C, dt);
   st.winding_C = thermal_.winding_C();
@@ -171,7 +180,7 @@ double Firmware::Tick(const SensorReadings& s, double now_s, double dt) {
                                       config_.torque_reference_max_Nm);
     SetLimit(FaultCode::kLimitTorqueClamped, clamped != tau_ref);
     st.torque_reference_Nm = clamped;
-    u = PidStep(config_.torque, &torque_state_, clamped, st.torque_Nm, dt) +
+    u = PidStep(config_.torque, &torque_state_, clamped, filtered_torque_, dt) +
         config_.torque_feedforward_pwm_per_Nm * clamped;
   } else {
     // Nothing commanded: the motor is released (PWM 0), not held at zero torque.

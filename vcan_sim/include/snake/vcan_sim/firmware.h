@@ -38,6 +38,11 @@ struct FirmwareConfig {
   double position_limit_rad = 1.5707963267948966;  // targets are clamped to +-pi/2
   /// First-order low-pass on the backward-difference velocity; 0 = unfiltered (spec 5.3).
   double velocity_filter_hz = 80.0;
+  /// First-order low-pass on the measured torque the torque loop acts on; 0 = unfiltered. The
+  /// D term differentiates the deflection of two encoders: unfiltered, 0.5 mrad of encoder
+  /// jitter becomes about 0.3 of PWM noise (and watts of winding heat at rest). Default 28 Hz:
+  /// the External gain file's torque output low-pass of 0.15 per 1 ms sample (spec 5.3).
+  double torque_filter_hz = 28.0;
   /// Command lifetime (0 = watchdog off) and what happens at expiry.
   uint32_t command_lifetime_ms = 250;
   LifetimePolicy lifetime_policy = LifetimePolicy::kZeroTorque;
@@ -136,6 +141,8 @@ class Firmware {
   bool have_previous_position_ = false;
   double previous_position_ = 0;
   double filtered_velocity_ = 0;
+  double filtered_torque_ = 0;
+  bool have_torque_ = false;
 };
 
 }  // namespace snake::vcan_sim
