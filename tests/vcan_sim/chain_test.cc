@@ -262,3 +262,57 @@ TEST(ChainTest, ConstraintStopsTheJointsAtContact) {
 
 }  // namespace
 }  // namespace snake::vcan_sim
+
+namespace snake::vcan_sim {
+namespace {
+
+// The hook a physics-engine world will use: the world places the modules itself. Here every
+// module is rotated by 90 degrees about x, and the accelerometers must read gravity in that
+// orientation.
+class PlacingWorld final : public World {
+ public:
+  std::string name() const override { return "placing"; }
+  Eigen::Isometry3d BodyPose(double) const override { return Eigen::Isometry3d::Identity(); }
+  bool ModulePoses(double, const JointState& joints, std::span<Eigen::Isometry3d> out) const override {
+    for (size_t i = 0; i < out.size(); ++i) {
+      out[i] = Eigen::Isometry3d::Identity();
+      out[i].linear() = Eigen::AngleAxisd(1.5707963267948966, Eigen::Vector3d::UnitX()).toRotationMatrix();
+      out[i].translation() = Eigen::Vector3d(0.1 * static_cast<double>(i), 0, 0.3 + 0 * joints.angle_rad[i]);
+    }
+    return true;
+  }
+};
+
+TEST(ChainTest, AWorldCanPlaceTheModulesItself) {
+  ChainConfig c;
+  c.num_modules = 3;
+  Chain chain(c, std::make_unique<PlacingWorld>());
+  chain.RunUntil(0.01);
+  for (const ModuleTruth& t : chain.truth().modules) {
+    // Rx(90)^T (0, 0, g) = (0, g, 0).
+    EXPECT_NEAR(t.specific_force_m_s2.y(), 9.81, 1e-6);
+    EXPECT_NEAR(t.specific_force_m_s2.z(), 0.0, 1e-6);
+    EXPECT_NEAR(t.angular_rate_rad_s.norm(), 0.0, 1e-9);
+  }
+  EXPECT_NEAR(chain.truth().modules[2].world_pose.translation().x(), 0.2, 1e-12);
+}
+
+// Serial-link faults: a link that loses every frame looks like a cut one; a slow one still
+// carries the announcements.
+TEST(ChainTest, SerialLinkImpairments) {
+  ChainConfig c;
+  c.num_modules = 4;
+  Chain chain(c);
+  (*chain.mutable_wiring())[1].impairment.loss = 1.0;
+  (*chain.mutable_wiring())[2].impairment.delay_s = 0.02;
+  (*chain.mutable_wiring())[2].impairment.jitter_s = 0.01;
+  chain.RunUntil(0.5);
+  EXPECT_FALSE(chain.module(1).neighbor(Port::kDistal).present);
+  EXPECT_FALSE(chain.module(2).neighbor(Port::kProximal).present);
+  EXPECT_TRUE(chain.module(2).neighbor(Port::kDistal).present);
+  EXPECT_TRUE(chain.module(3).neighbor(Port::kProximal).present);
+  EXPECT_GT(chain.time_s() - chain.module(3).neighbor(Port::kProximal).last_rx_s, 0.0);
+}
+
+}  // namespace
+}  // namespace snake::vcan_sim

@@ -121,6 +121,22 @@ TEST(UdpTransportTest, InjectedLossDropsReplies) {
   EXPECT_GT(emu.udp()->stats().lost, 50u);
 }
 
+TEST(UdpTransportTest, InjectedDelayHoldsReplies) {
+  auto s = Scenario(9, 1);
+  s.mutable_transports()->mutable_udp()->set_enabled(true);
+  s.mutable_transports()->mutable_udp()->mutable_to_host()->set_delay_ms(50);
+  Emulator emu(s);
+  UdpClient client;
+  const std::string ip = Dotted(emu.chain().module(0).identity().ipv4);
+  const auto t0 = std::chrono::steady_clock::now();
+  client.Send(ip, 27190, Payload("request { feedback: true }"));
+  EXPECT_TRUE(client.Receive(30).empty());  // not yet
+  ASSERT_FALSE(client.Receive(2000).empty());
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_GE(waited, 0.049);
+  EXPECT_LT(waited, 0.5);
+}
+
 TEST(TcpTransportTest, DelimitedRequestsOnEachModule) {
   auto s = Scenario(4);
   s.mutable_transports()->mutable_tcp()->set_enabled(true);

@@ -97,6 +97,9 @@ void Chain::ComputeKinematics() {
     const Eigen::Isometry3d body = body_tracker_.Compute(fk_[k], k == 1);
     const Eigen::Isometry3d body_world = world_->BodyPose(t + d);
     if (k == 1) truth_.body_pose = body_world;
+    if (world_->ModulePoses(t + d, JointState{projected_, rates_}, std::span<Eigen::Isometry3d>(world_pose[k], n))) {
+      continue;  // a world that simulates the bodies itself
+    }
     const Eigen::Isometry3d to_world = body_world * body.inverse();
     for (size_t i = 0; i < n; ++i) world_pose[k][i] = to_world * fk_[k][i];
   }

@@ -28,6 +28,16 @@ class World {
   /// Torques the environment applies to the joints (added to each joint's external torque).
   /// Default: none.
   virtual void JointTorques(double t_s, const JointState& joints, std::span<double> torque_Nm) const;
+  /// A world that simulates the modules' bodies itself (a physics engine) returns true and
+  /// writes every module's world pose for these joint angles at time t; the IMU truth is then
+  /// differentiated from those poses. Kinematic worlds return false: the chain composes
+  /// BodyPose() with forward kinematics and the body frame.
+  virtual bool ModulePoses(double t_s, const JointState& joints, std::span<Eigen::Isometry3d> out) const {
+    (void)t_s;
+    (void)joints;
+    (void)out;
+    return false;
+  }
 };
 
 /// The body frame held still, at a given tilt (roll about x, then pitch about y, then yaw about
