@@ -1,5 +1,7 @@
 #include "snake/vcan_sim/transports.h"
 
+#include "snake/vcan_sim/clients.h"
+
 #include <fcntl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
@@ -19,10 +21,7 @@ namespace {
 using asio::ip::udp;
 using asio::ip::tcp;
 
-std::string Dotted(uint32_t ipv4) {
-  return std::to_string(ipv4 >> 24) + "." + std::to_string((ipv4 >> 16) & 0xff) + "." +
-         std::to_string((ipv4 >> 8) & 0xff) + "." + std::to_string(ipv4 & 0xff);
-}
+using clients::Dotted;
 
 std::chrono::steady_clock::duration Seconds(double s) {
   return std::chrono::duration_cast<std::chrono::steady_clock::duration>(
