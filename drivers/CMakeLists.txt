@@ -1,6 +1,16 @@
-# snake_drivers: the daemon's transports. So far: the CAN transport interface and a basic
-# SocketCAN bus (what the emulator needs). UDP/TCP/serial drivers, the CANopen master,
-# discovery, autonumbering and cyclic group I/O come with issue 4.
+# snake_drivers: the daemon's transports (UDP, TCP, serial, SocketCAN and the emulator's virtual
+# CAN buses behind small interfaces), the CANopen master, discovery, physical-order
+# autonumbering, the module registry and manifest, and cyclic group I/O.
 snake_add_library(NAME drivers
-  SOURCES src/socketcan_bus.cc
-  DEPS snake::protocol)
+  SOURCES
+    src/chain_order.cc
+    src/group_io.cc
+    src/latency_histogram.cc
+    src/meta_link.cc
+    src/registry.cc
+    src/socketcan_bus.cc
+    src/time_source.cc
+  DEPS snake::protocol snake::common protobuf::libprotobuf Boost::headers Threads::Threads)
+
+snake_add_protobuf(TARGET snake_drivers ROOT ${CMAKE_CURRENT_SOURCE_DIR}/proto
+  FILES snake/drivers/v1/manifest.proto)

@@ -2,6 +2,7 @@
 add_subdirectory(utilities)
 add_subdirectory(common)
 add_subdirectory(protocol)
+add_subdirectory(drivers)
 add_subdirectory(vcan_sim)
 
 # Layering: lower layers never include headers of higher ones (CMakeLists.txt states the order).
