@@ -4,11 +4,14 @@
 snake_add_library(NAME drivers
   SOURCES
     src/chain_order.cc
+    src/discovery.cc
     src/group_io.cc
     src/latency_histogram.cc
+    src/meta_group.cc
     src/meta_link.cc
     src/registry.cc
     src/socketcan_bus.cc
+    src/tcp_client.cc
     src/time_source.cc
   DEPS snake::protocol snake::common protobuf::libprotobuf Boost::headers Threads::Threads)
 

@@ -103,6 +103,15 @@ ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_cou
     }
     out.segments.push_back(std::move(seg));
   }
+  // Report order: the segment that starts at the head module first, the one that ends at the
+  // tail module last, the others by their first serial (stable across runs).
+  const auto rank = [&](const std::vector<uint32_t>& seg) {
+    if (by_serial[seg.front()]->type == 1) return 0;
+    if (by_serial[seg.back()]->type == 3) return 2;
+    return 1;
+  };
+  std::stable_sort(out.segments.begin(), out.segments.end(),
+                   [&](const auto& a, const auto& b) { return rank(a) < rank(b); });
   if (placed.size() < by_serial.size()) {
     std::string ring;
     for (const auto& [serial, m] : by_serial) {

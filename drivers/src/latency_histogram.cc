@@ -35,7 +35,9 @@ int64_t LatencyHistogram::QuantileNs(double q) const {
   uint64_t seen = 0;
   for (int b = 0; b < kBins; ++b) {
     seen += bins_[static_cast<size_t>(b)];
-    if (seen >= std::max<uint64_t>(target, 1)) return std::min(UpperEdgeNs(b), max_ns_);
+    if (seen >= std::max<uint64_t>(target, 1)) {
+      return b == kBins - 1 ? max_ns_ : std::min(UpperEdgeNs(b), max_ns_);  // the last bin is open-ended
+    }
   }
   return max_ns_;
 }

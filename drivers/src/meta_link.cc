@@ -8,6 +8,7 @@
 #include <termios.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <ctime>
@@ -21,10 +22,12 @@ namespace {
 namespace asio = boost::asio;
 using asio::ip::udp;
 
-int TimeoutMs(int64_t deadline_ns) {
-  const int64_t left = deadline_ns - MonotonicClock::Instance().NowNs();
-  if (left <= 0) return 0;
-  return static_cast<int>((left + 999999) / 1000000);
+// ppoll, not poll: a 1 kHz cycle's deadline needs better than poll's millisecond timeout.
+void WaitFd(int fd, int64_t deadline_ns) {
+  const int64_t left = std::max<int64_t>(0, deadline_ns - MonotonicClock::Instance().NowNs());
+  const timespec ts{static_cast<time_t>(left / 1000000000), static_cast<long>(left % 1000000000)};
+  pollfd p{fd, POLLIN, 0};
+  ::ppoll(&p, 1, &ts, nullptr);
 }
 
 }  // namespace
@@ -114,14 +117,22 @@ bool UdpLink::Receive(MetaRx* out) {
   }
   out->payload = std::span<const uint8_t>(buffer_.data(), static_cast<size_t>(n));
   out->source_ipv4 = ntohl(from.sin_addr.s_addr);
+  out->source_port = ntohs(from.sin_port);
   out->rx_ns = stamp != 0 ? stamp : MonotonicClock::Instance().NowNs();
   ++stats_.received;
   return true;
 }
 
 void UdpLink::WaitReadable(int64_t deadline_ns) {
-  pollfd p{socket_.native_handle(), POLLIN, 0};
-  ::poll(&p, 1, TimeoutMs(deadline_ns));
+  WaitFd(socket_.native_handle(), deadline_ns);
+}
+
+void UdpLink::FlushQueues() {
+  // UDP has no transmit queue to speak of (a datagram is on the wire when sendto returns);
+  // drain replies so a late one is never taken for an answer to a later request.
+  MetaRx rx;
+  while (Receive(&rx)) {
+  }
 }
 
 SerialLink::SerialLink(const Options& options)
@@ -188,10 +199,16 @@ bool SerialLink::Receive(MetaRx* out) {
   }
 }
 
+void SerialLink::FlushQueues() {
+  // TCIOFLUSH drops bytes written but not yet transmitted (the stale commands) and unread input.
+  ::tcflush(port_.native_handle(), TCIOFLUSH);
+  rx_pos_ = rx_size_ = 0;
+  parser_.Reset();
+}
+
 void SerialLink::WaitReadable(int64_t deadline_ns) {
   if (rx_pos_ < rx_size_) return;
-  pollfd p{port_.native_handle(), POLLIN, 0};
-  ::poll(&p, 1, TimeoutMs(deadline_ns));
+  WaitFd(port_.native_handle(), deadline_ns);
 }
 
 }  // namespace snake::drivers

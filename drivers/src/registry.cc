@@ -224,4 +224,38 @@ v1::Manifest Registry::LoadManifest(const std::string& path) {
   return m;
 }
 
+ManifestCheck CheckManifest(const Registry& registry, const std::string& path, const std::string& chain,
+                            const std::string& transport) {
+  ManifestCheck c;
+  if (registry.Ordered().empty()) {
+    c.status = ManifestCheck::Status::kIncomplete;
+    c.message = "chain '" + chain + "' is not numbered; manifest " + path + " not checked";
+    return c;
+  }
+  if (!std::ifstream(path)) {
+    Registry::SaveManifest(registry.ToManifest(chain, transport), path);
+    c.status = ManifestCheck::Status::kCreated;
+    c.message = "chain '" + chain + "': no manifest yet; saved " + std::to_string(registry.Ordered().size()) +
+                " modules to " + path;
+    return c;
+  }
+  const v1::Manifest m = Registry::LoadManifest(path);
+  c.diff = registry.Compare(m);
+  if (c.diff.matches()) {
+    c.status = ManifestCheck::Status::kMatches;
+    c.message = "chain '" + chain + "' matches " + path;
+  } else {
+    c.status = ManifestCheck::Status::kDiffers;
+    c.message = "chain '" + chain + "' differs from " + path + " (" + std::to_string(c.diff.items.size()) +
+                " difference(s); accept explicitly to use it):\n" + c.diff.Summary();
+  }
+  return c;
+}
+
+void AcceptManifest(const Registry& registry, const std::string& path, const std::string& chain,
+                    const std::string& transport) {
+  if (registry.Ordered().empty()) throw std::runtime_error("manifest: chain '" + chain + "' is not numbered");
+  Registry::SaveManifest(registry.ToManifest(chain, transport), path);
+}
+
 }  // namespace snake::drivers

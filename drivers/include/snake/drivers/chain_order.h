@@ -51,7 +51,8 @@ struct ChainOrder {
   /// Serials in physical order (index 0 = the head end), when exactly one segment covers every
   /// module and no error was found.
   std::vector<uint32_t> order;
-  /// The segments found, each in physical order (one segment when the chain is whole).
+  /// The segments found, each in physical order (one segment when the chain is whole); the
+  /// segment starting at the head module first, the one ending at the tail module last.
   std::vector<std::vector<uint32_t>> segments;
   std::vector<OrderIssue> issues;
   bool complete() const { return !order.empty(); }

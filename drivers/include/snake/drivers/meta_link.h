@@ -31,6 +31,7 @@ struct MetaAddress {
 struct MetaRx {
   std::span<const uint8_t> payload;
   uint32_t source_ipv4 = 0;  // UDP: the sender; the serial chain: 0 (use header.source_serial)
+  uint16_t source_port = 0;  // UDP
   int64_t rx_ns = 0;         // CLOCK_MONOTONIC at reception (kernel timestamp where available)
 };
 
@@ -53,6 +54,9 @@ class MetaLink {
   /// True for the serial chain: requests carry header.destination_serial and replies are told
   /// apart by header.source_serial. False for UDP, where the source address identifies a module.
   virtual bool routed() const = 0;
+  /// Stop / e-stop: discards everything queued in both directions (unsent bytes in the tty
+  /// queue, replies waiting in the socket), so nothing stale is sent or mistaken for new.
+  virtual void FlushQueues() = 0;
   virtual MetaLinkStats stats() const = 0;
   virtual std::string name() const = 0;
 };
@@ -74,6 +78,7 @@ class UdpLink final : public MetaLink {
   bool Receive(MetaRx* out) override;
   void WaitReadable(int64_t deadline_ns) override;
   bool routed() const override { return false; }
+  void FlushQueues() override;
   MetaLinkStats stats() const override { return stats_; }
   std::string name() const override;
   /// Sends to a multicast group or broadcast address (discovery).
@@ -102,6 +107,7 @@ class SerialLink final : public MetaLink {
   bool Receive(MetaRx* out) override;
   void WaitReadable(int64_t deadline_ns) override;
   bool routed() const override { return true; }
+  void FlushQueues() override;
   MetaLinkStats stats() const override { return stats_; }
   std::string name() const override { return "serial:" + options_.device; }
   const protocol::FramerStats& framer_stats() const { return parser_.stats(); }

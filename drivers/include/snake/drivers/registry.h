@@ -92,4 +92,23 @@ class Registry {
   bool armed_ = false;
 };
 
+/// The start-up check of a chain against its saved manifest. A first start (no file) saves
+/// the manifest; a chain that differs is reported and must not be armed until the change is
+/// accepted explicitly (AcceptManifest, e.g. `snakectl chain accept`).
+struct ManifestCheck {
+  enum class Status : uint8_t { kCreated, kMatches, kDiffers, kIncomplete };
+  Status status = Status::kIncomplete;
+  ManifestDiff diff;
+  std::string message;  // one line, plus the diff's lines when it differs
+  bool may_arm() const { return status == Status::kCreated || status == Status::kMatches; }
+};
+
+/// @throws std::invalid_argument for a manifest file that exists but cannot be parsed.
+ManifestCheck CheckManifest(const Registry& registry, const std::string& path, const std::string& chain,
+                            const std::string& transport);
+/// Saves the registry's current numbering as the manifest (the explicit accept).
+/// @throws std::runtime_error when the chain is not numbered or the file cannot be written.
+void AcceptManifest(const Registry& registry, const std::string& path, const std::string& chain,
+                    const std::string& transport);
+
 }  // namespace snake::drivers

@@ -1,0 +1,296 @@
+// Cyclic group I/O over UDP and the serial chain, in closed loop against the emulator.
+#include "snake/drivers/meta_group.h"
+
+#include <cmath>
+#include <functional>
+
+#include <gtest/gtest.h>
+
+#include "sim_fixture.h"
+#include "snake/drivers/discovery.h"
+#include "snake/testing/limit_malloc.h"
+
+namespace snake::drivers {
+namespace {
+
+using testing::RunningSim;
+using testing::SimSlot;
+using testing::SlotScenario;
+
+constexpr int64_t kMs = 1000000;
+
+int64_t Now() { return MonotonicClock::Instance().NowNs(); }
+
+// Discovers and numbers the chain, returning the registry (asserts success).
+Registry NumberedChain(MetaLink& link, const SimSlot& slot, int n, bool routed = false) {
+  DiscoveryOptions o;
+  if (!routed) {
+    o.groups.clear();
+    AddressRange r = ParseAddressRange(slot.first_address() + "-" + std::to_string(10 + n - 1));
+    r.port = slot.module_port();
+    o.addresses = {r};
+  }
+  o.expected_count = n;
+  const DiscoveryResult d = Discover(link, o);
+  EXPECT_TRUE(d.order.complete()) << d.Summary();
+  Registry reg;
+  for (const ModuleRecord& m : d.modules) reg.Update(m);
+  EXPECT_TRUE(reg.Number(n).complete());
+  return reg;
+}
+
+UdpLink::Options Loopback() {
+  UdpLink::Options o;
+  o.local_address = "127.0.0.1";
+  return o;
+}
+
+struct Loop {
+  std::vector<JointCommand> commands;
+  std::vector<JointFeedback> feedback;
+  explicit Loop(int n) : commands(static_cast<size_t>(n)), feedback(static_cast<size_t>(n)) {}
+};
+
+// Runs `cycles` cycles at `period_ns`, each with `deadline_ns` after its start. Returns the
+// results.
+std::vector<CycleResult> RunCycles(GroupIo& g, Loop& loop, int cycles, int64_t period_ns, int64_t deadline_ns,
+                             const std::function<void(Loop&, int64_t)>& fill = {}) {
+  std::vector<CycleResult> out;
+  int64_t next = Now();
+  for (int c = 0; c < cycles; ++c) {
+    MonotonicClock::Instance().SleepUntilNs(next);
+    const int64_t start = Now();
+    if (fill) fill(loop, start);
+    out.push_back(g.Cycle(loop.commands, start + deadline_ns, loop.feedback));
+    next += period_ns;
+  }
+  return out;
+}
+
+TEST(MetaGroupTest, UdpCyclesReachEveryModuleAndCloseThePositionLoop) {
+  const SimSlot slot{11};
+  RunningSim sim(SlotScenario(slot, 16));
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 16);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  ASSERT_EQ(group.size(), 16);
+  Loop loop(16);
+  // Module 4 to 0.3 rad, the rest held at 0, for 1.5 s at 100 Hz with 100 ms command lifetimes.
+  const auto results = RunCycles(group, loop, 150, 10 * kMs, 20 * kMs, [](Loop& l, int64_t now) {
+    for (size_t i = 0; i < l.commands.size(); ++i) {
+      l.commands[i].position_rad = i == 4 ? 0.3f : 0.0f;
+      l.commands[i].expires_ns = now + 100 * kMs;
+    }
+  });
+  int ok = 0;
+  for (const CycleResult& r : results) ok += r.status == CycleStatus::kOk;
+  EXPECT_GE(ok, 145) << "cycles with every module answering";
+  EXPECT_TRUE(loop.feedback[4].fresh);
+  EXPECT_NEAR(loop.feedback[4].position_rad, 0.3, 0.03);
+  EXPECT_NEAR(loop.feedback[3].position_rad, 0.0, 0.03);
+  // The feedback came from the module the registry put at index 4: the emulator agrees.
+  EXPECT_NEAR(sim.emulator().chain().module(4).firmware_status().position_command_rad, 0.3, 1e-6);
+  const ModuleLinkStats& s = group.link_stats(4);
+  EXPECT_EQ(s.requests, 150u);
+  EXPECT_EQ(s.commands_sent, 150u);
+  EXPECT_EQ(s.fresh + s.missed, 150u);
+  EXPECT_EQ(s.round_trip.count(), s.fresh);
+  EXPECT_GT(s.round_trip.QuantileNs(0.5), 0);
+  EXPECT_LT(loop.feedback[4].bus_voltage_V, 60.f);
+  EXPECT_GT(loop.feedback[4].bus_voltage_V, 40.f);
+  // Gravity is in the accelerometer reading (within the sensor's 4 g range).
+  const double g = std::hypot(loop.feedback[4].accel_m_s2[0], loop.feedback[4].accel_m_s2[1], loop.feedback[4].accel_m_s2[2]);
+  EXPECT_GT(g, 5.0);
+  EXPECT_LT(g, 40.0);
+}
+
+TEST(MetaGroupTest, ExpiredCommandsAreNeverSent) {
+  const SimSlot slot{12};
+  RunningSim sim(SlotScenario(slot, 4));
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 4);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(4);
+  const auto results = RunCycles(group, loop, 20, 5 * kMs, 20 * kMs, [](Loop& l, int64_t now) {
+    for (auto& c : l.commands) c = JointCommand{};
+    l.commands[1].position_rad = 0.5f;
+    l.commands[1].expires_ns = now - 1;  // already stale when the cycle runs
+    l.commands[2].position_rad = 0.2f;
+    l.commands[2].expires_ns = now + 50 * kMs;
+  });
+  for (const CycleResult& r : results) EXPECT_EQ(r.expired_commands, 1);
+  EXPECT_EQ(group.link_stats(1).commands_expired, 20u);
+  EXPECT_EQ(group.link_stats(1).commands_sent, 0u);
+  EXPECT_EQ(group.link_stats(2).commands_sent, 20u);
+  // Feedback is still requested from the module whose command expired.
+  EXPECT_GE(group.link_stats(1).fresh, 19u);
+  EXPECT_TRUE(std::isnan(sim.emulator().chain().module(1).firmware_status().position_command_rad));
+  EXPECT_NEAR(sim.emulator().chain().module(2).firmware_status().position_command_rad, 0.2, 1e-6);
+}
+
+TEST(MetaGroupTest, TwentyPercentLossGivesPartialFeedbackAndNoStall) {
+  const SimSlot slot{13};
+  auto sc = SlotScenario(slot, 16);
+  RunningSim sim(sc);
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 16);
+  // Loss both ways from now on: a reply arrives with probability 0.8 x 0.8 = 0.64.
+  vcan_sim::LinkImpairment loss;
+  loss.loss = 0.2;
+  sim.emulator().udp()->SetImpairment(loss, loss);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(16);
+  const int cycles = 400;
+  const auto results = RunCycles(group, loop, cycles, 4 * kMs, 3 * kMs);
+  int partial = 0, fresh = 0;
+  int64_t worst_overrun = 0;
+  for (const CycleResult& r : results) {
+    partial += r.status == CycleStatus::kPartial;
+    fresh += r.fresh;
+    EXPECT_EQ(r.fresh + r.missing, 16);
+    worst_overrun = std::max(worst_overrun, r.finished_ns - (r.started_ns + 3 * kMs));
+  }
+  const double rate = fresh / (16.0 * cycles);
+  EXPECT_NEAR(rate, 0.64, 0.04);  // binomial sd over 6400 replies is 0.006
+  EXPECT_GT(partial, cycles * 9 / 10);  // P(all 16 answer) = 0.64^16 < 0.1 %
+  // No stall: a cycle ends at its deadline (generous bound for a loaded 2-core machine).
+  EXPECT_LT(worst_overrun, 20 * kMs);
+  uint64_t missed = 0;
+  for (int i = 0; i < 16; ++i) missed += group.link_stats(i).missed;
+  EXPECT_EQ(missed, static_cast<uint64_t>(16 * cycles - fresh));
+}
+
+TEST(MetaGroupTest, LateAndDuplicatedRepliesAreToldApartFromFreshOnes) {
+  const SimSlot slot{14};
+  RunningSim sim(SlotScenario(slot, 4));
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 4);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(4);
+  vcan_sim::LinkImpairment delay;
+  delay.delay_s = 0.008;  // replies arrive 8 ms late; the deadline is 3 ms
+  sim.emulator().udp()->SetImpairment({}, delay);
+  auto results = RunCycles(group, loop, 30, 5 * kMs, 3 * kMs);
+  for (size_t c = 0; c < results.size(); ++c) EXPECT_EQ(results[c].status, CycleStatus::kNoFeedback) << c;
+  EXPECT_GE(group.link_stats(0).late, 25u);
+  EXPECT_EQ(group.link_stats(0).fresh, 0u);
+
+  vcan_sim::LinkImpairment dup;
+  dup.duplicate = 1.0;  // every reply twice
+  sim.emulator().udp()->SetImpairment({}, dup);
+  usleep(20000);
+  link.FlushQueues();
+  results = RunCycles(group, loop, 30, 5 * kMs, 10 * kMs);
+  int ok = 0;
+  for (const CycleResult& r : results) ok += r.status == CycleStatus::kOk;
+  EXPECT_GE(ok, 28);
+  // The second copy of a reply arrives after the cycle ended or within it; either way it is
+  // never counted as fresh twice.
+  EXPECT_LE(group.link_stats(0).fresh, 30u);
+  EXPECT_GE(group.link_stats(0).duplicates + group.link_stats(0).late, 20u);
+}
+
+TEST(MetaGroupTest, ModuleRebootMidRunIsDetectedBySequenceAndUptime) {
+  const SimSlot slot{15};
+  auto sc = SlotScenario(slot, 6);
+  auto* f = sc.add_faults();
+  f->set_at_s(1.0);  // 0.3 s warm-up, then about 0.7 s of cycles before the reboot
+  f->mutable_reboot()->add_modules(2);
+  RunningSim sim(sc);
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 6);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(6);
+  int detected = 0;
+  const auto results = RunCycles(group, loop, 150, 10 * kMs, 8 * kMs);
+  for (const CycleResult& r : results) detected += r.reboots_detected;
+  ASSERT_GE(sim.emulator().now_s(), 1.1) << "the reboot was not reached";
+  EXPECT_EQ(detected, 1);
+  EXPECT_EQ(group.link_stats(2).reboots, 1u);
+  for (int i : {0, 1, 3, 4, 5}) EXPECT_EQ(group.link_stats(i).reboots, 0u) << i;
+}
+
+TEST(MetaGroupTest, FlushStopsAllTrafficUntilResume) {
+  const SimSlot slot{16};
+  RunningSim sim(SlotScenario(slot, 4));
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 4);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(4);
+  RunCycles(group, loop, 5, 5 * kMs, 10 * kMs);
+  group.Flush();
+  const uint64_t before = sim.emulator().chain().module(0).stats().messages;
+  const auto stopped = RunCycles(group, loop, 5, 5 * kMs, 10 * kMs);
+  for (const CycleResult& r : stopped) EXPECT_EQ(r.status, CycleStatus::kNotConfigured);
+  usleep(20000);
+  EXPECT_EQ(sim.emulator().chain().module(0).stats().messages, before);
+  group.Resume();
+  const auto resumed = RunCycles(group, loop, 5, 5 * kMs, 10 * kMs);
+  for (const CycleResult& r : resumed) EXPECT_EQ(r.status, CycleStatus::kOk);
+}
+
+TEST(MetaGroupTest, CycleDoesNotAllocate) {
+  const SimSlot slot{17};
+  RunningSim sim(SlotScenario(slot, 16));
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 16);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(16);
+  for (auto& c : loop.commands) c.position_rad = 0;
+  RunCycles(group, loop, 5, 5 * kMs, 10 * kMs);  // warm: first replies size protobuf's buffers
+  long allocations = 0;
+  int fresh = 0;
+  for (int c = 0; c < 50; ++c) {
+    const int64_t now = Now();
+    for (auto& cmd : loop.commands) cmd.expires_ns = now + 50 * kMs;
+    snake::testing::LimitMalloc guard;
+    const CycleResult r = group.Cycle(loop.commands, now + 10 * kMs, loop.feedback);
+    allocations += guard.allocations();
+    fresh += r.fresh;
+  }
+  EXPECT_EQ(allocations, 0);
+  EXPECT_GT(fresh, 700);  // the cycles did real work
+}
+
+TEST(MetaGroupTest, SerialChainCyclesThroughTheTail) {
+  const SimSlot slot{18};
+  auto sc = SlotScenario(slot, 8);
+  const std::string path = ::testing::TempDir() + "snake-group-" + std::to_string(::getpid()) + ".tty";
+  sc.mutable_transports()->mutable_serial()->set_enabled(true);
+  sc.mutable_transports()->mutable_serial()->set_link(path);
+  RunningSim sim(sc);
+  SerialLink link({path, 1000000});
+  const Registry reg = NumberedChain(link, slot, 8, true);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(8);
+  // Eight ~100-byte replies share the tail's 1 Mbaud link: about 10 ms per cycle.
+  const auto results = RunCycles(group, loop, 40, 50 * kMs, 40 * kMs, [](Loop& l, int64_t now) {
+    for (size_t i = 0; i < l.commands.size(); ++i) {
+      l.commands[i].position_rad = i == 0 ? -0.2f : 0.0f;
+      l.commands[i].expires_ns = now + 200 * kMs;
+    }
+  });
+  int ok = 0;
+  for (const CycleResult& r : results) ok += r.status == CycleStatus::kOk;
+  EXPECT_GE(ok, 38);
+  EXPECT_NEAR(loop.feedback[0].position_rad, -0.2, 0.03);
+  EXPECT_NEAR(sim.emulator().chain().module(0).firmware_status().position_command_rad, -0.2, 1e-6);
+  // Round trip through up to 8 hops.
+  EXPECT_GT(group.link_stats(0).round_trip.QuantileNs(0.5), group.link_stats(7).round_trip.QuantileNs(0.5));
+}
+
+TEST(MetaGroupTest, BadConstructionIsNamed) {
+  UdpLink link(Loopback());
+  EXPECT_THROW(MetaGroup(&link, {}), std::invalid_argument);
+  MetaMember m{{0x7f000001, 7100, 0}, 5, "module 0"};
+  try {
+    MetaGroup g(&link, {m, m});
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("module 0 appears twice"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(MetaGroup::MembersFrom(Registry{}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace snake::drivers
