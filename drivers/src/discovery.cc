@@ -1,6 +1,7 @@
 #include "snake/drivers/discovery.h"
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdio>
 #include <map>
 #include <set>
@@ -254,6 +255,78 @@ DiscoveryResult Discover(MetaLink& link, const DiscoveryOptions& o, TimeSource& 
   }
   result.elapsed_s = static_cast<double>(time.NowNs() - start) * 1e-9;
   return result;
+}
+
+const char* ToString(ChainEvent::Kind k) {
+  switch (k) {
+    case ChainEvent::Kind::kNew: return "new";
+    case ChainEvent::Kind::kLost: return "lost";
+    case ChainEvent::Kind::kRejoined: return "rejoined";
+    case ChainEvent::Kind::kIdentityChanged: return "identity_changed";
+    case ChainEvent::Kind::kMoved: return "moved";
+    case ChainEvent::Kind::kRebooted: return "rebooted";
+  }
+  return "?";
+}
+
+std::string RefreshResult::Summary() const {
+  std::string s;
+  for (const ChainEvent& e : events) s += std::string(e.error ? "error: " : "") + ToString(e.kind) + ": " + e.message + "\n";
+  s += order.Summary();
+  return s;
+}
+
+RefreshResult RefreshRegistry(Registry& registry, const DiscoveryResult& discovery, int expected_count) {
+  RefreshResult out;
+  std::set<uint32_t> answered;
+  std::vector<std::pair<uint32_t, int>> before;
+  for (const ModuleRecord& m : registry.modules()) before.emplace_back(m.identity.serial, m.chain_index);
+  for (const ModuleRecord& seen : discovery.modules) {
+    answered.insert(seen.identity.serial);
+    const ModuleRecord* known = registry.Find(seen.identity.serial);
+    if (known == nullptr) {
+      out.events.push_back({ChainEvent::Kind::kNew, seen.identity.serial, registry.armed(),
+                            "module " + Hex(seen.identity.serial) + " at " + seen.address_text + " is new"});
+      registry.Update(seen);
+      continue;
+    }
+    const bool identity_changed = !(known->identity == seen.identity);
+    const bool moved = !known->address_text.empty() && known->address_text != seen.address_text;
+    const bool rebooted = known->boot_count != 0 && seen.boot_count > known->boot_count;
+    const bool was_stale = known->stale;
+    const std::optional<std::string> problem = registry.Update(seen);
+    const std::string text = problem.value_or("module " + Hex(seen.identity.serial));
+    if (identity_changed) {
+      out.events.push_back({ChainEvent::Kind::kIdentityChanged, seen.identity.serial, true, text});
+    } else if (moved) {
+      out.events.push_back({ChainEvent::Kind::kMoved, seen.identity.serial, registry.armed(), text});
+    } else if (rebooted) {
+      out.events.push_back({ChainEvent::Kind::kRebooted, seen.identity.serial, false, text});
+    } else if (was_stale) {
+      out.events.push_back({ChainEvent::Kind::kRejoined, seen.identity.serial, false,
+                            text + " (identity checked: serial, MAC, vendor, product, revision and type match)"});
+    }
+  }
+  for (const ModuleRecord& m : registry.modules()) {
+    if (!m.stale && !answered.count(m.identity.serial)) {
+      out.events.push_back({ChainEvent::Kind::kLost, m.identity.serial, registry.armed(),
+                            "module " + Hex(m.identity.serial) + " (" + m.address_text + ", index " +
+                                std::to_string(m.chain_index) + ") did not answer"});
+    }
+  }
+  // Mark exactly the modules that did not answer as stale.
+  int64_t newest = 0;
+  for (const ModuleRecord& m : registry.modules()) newest = std::max(newest, m.last_seen_ns);
+  for (const ModuleRecord& m : discovery.modules) newest = std::max(newest, m.last_seen_ns);
+  int64_t oldest_answer = newest;
+  for (const ModuleRecord& m : discovery.modules) oldest_answer = std::min(oldest_answer, m.last_seen_ns);
+  registry.MarkStale(discovery.modules.empty() ? INT64_MAX : oldest_answer);
+  out.order = registry.Number(expected_count);
+  for (const auto& [serial, index] : before) {
+    const ModuleRecord* m = registry.Find(serial);
+    if (m != nullptr && m->chain_index != index && index >= 0) out.renumbered = true;
+  }
+  return out;
 }
 
 }  // namespace snake::drivers

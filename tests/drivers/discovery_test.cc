@@ -208,3 +208,91 @@ TEST(DiscoveryTest, BadOptionsAreNamed) {
 
 }  // namespace
 }  // namespace snake::drivers
+
+namespace snake::drivers {
+namespace {
+
+// Polls until the emulator's simulated time passes t_s (it runs in real time on its thread).
+void WaitForSimTime(testing::RunningSim& sim, double t_s) {
+  while (sim.emulator().now_s() < t_s) usleep(5000);
+}
+
+TEST(RefreshTest, LostAndRejoinedModulesWhileArmedKeepTheirIndices) {
+  const SimSlot slot{9};
+  auto sc = SlotScenario(slot, 6);
+  auto* death = sc.add_faults();
+  death->set_at_s(1.0);
+  death->mutable_death()->add_modules(2);
+  auto* revive = sc.add_faults();
+  revive->set_at_s(1.5);
+  revive->mutable_revive()->add_modules(2);
+  RunningSim sim(sc);
+  UdpLink link(LoopbackLink());
+  DiscoveryOptions o = ListOptions(slot, 6);
+  o.timeout_s = 0.25;
+
+  Registry reg;
+  RefreshResult r = RefreshRegistry(reg, Discover(link, o), 6);
+  ASSERT_TRUE(r.order.complete()) << r.Summary();
+  EXPECT_EQ(r.events.size(), 6u);  // six new modules
+  for (const ChainEvent& e : r.events) EXPECT_EQ(e.kind, ChainEvent::Kind::kNew);
+  const uint32_t victim = sim.TruthOrder()[2];
+  EXPECT_EQ(reg.Find(victim)->chain_index, 2);
+  reg.Arm();
+
+  WaitForSimTime(sim, 1.1);
+  r = RefreshRegistry(reg, Discover(link, o), 6);
+  ASSERT_EQ(r.events.size(), 1u) << r.Summary();
+  EXPECT_EQ(r.events[0].kind, ChainEvent::Kind::kLost);
+  EXPECT_EQ(r.events[0].serial, victim);
+  EXPECT_TRUE(r.events[0].error);  // armed: an operator must know
+  EXPECT_FALSE(r.order.complete());
+  EXPECT_FALSE(r.renumbered);
+  EXPECT_TRUE(reg.Find(victim)->stale);
+  EXPECT_EQ(reg.Find(victim)->chain_index, 2);
+
+  WaitForSimTime(sim, 1.8);  // revived at 1.5 s; its neighbours hear it again within 0.1 s
+  r = RefreshRegistry(reg, Discover(link, o), 6);
+  ASSERT_GE(r.events.size(), 1u) << r.Summary();
+  const ChainEvent& back = r.events[0];
+  EXPECT_TRUE(back.kind == ChainEvent::Kind::kRejoined || back.kind == ChainEvent::Kind::kRebooted) << r.Summary();
+  EXPECT_EQ(back.serial, victim);
+  EXPECT_FALSE(back.error);
+  EXPECT_TRUE(r.order.complete()) << r.Summary();
+  EXPECT_FALSE(r.renumbered);
+  EXPECT_FALSE(reg.Find(victim)->stale);
+  EXPECT_EQ(reg.Find(victim)->chain_index, 2);
+}
+
+TEST(RefreshTest, AnIdentityChangeIsAnErrorEvenWhenTheOrderHolds) {
+  // Pure: a hand-made discovery where serial 2 comes back with another MAC.
+  DiscoveryResult d;
+  for (uint32_t s : {1u, 2u, 3u}) {
+    ModuleRecord m;
+    m.identity.serial = s;
+    m.identity.mac = 100 + s;
+    m.identity.type = s == 1 ? 1 : (s == 3 ? 3 : 2);
+    m.address_text = "m" + std::to_string(s);
+    m.last_seen_ns = 10;
+    if (s > 1) m.proximal = NeighborReport{s - 1, PortName::kDistal, false};
+    if (s < 3) m.distal = NeighborReport{s + 1, PortName::kProximal, false};
+    d.modules.push_back(m);
+  }
+  Registry reg;
+  ASSERT_TRUE(RefreshRegistry(reg, d, 3).order.complete());
+  for (ModuleRecord& m : d.modules) m.last_seen_ns = 20;
+  d.modules[1].identity.mac = 999;
+  const RefreshResult r = RefreshRegistry(reg, d, 3);
+  ASSERT_EQ(r.events.size(), 1u) << r.Summary();
+  EXPECT_EQ(r.events[0].kind, ChainEvent::Kind::kIdentityChanged);
+  EXPECT_TRUE(r.events[0].error);
+  EXPECT_NE(r.Summary().find("error: identity_changed: module 00000002 came back with another identity"), std::string::npos)
+      << r.Summary();
+  // Nobody answering marks everyone lost.
+  const RefreshResult none = RefreshRegistry(reg, DiscoveryResult{}, 3);
+  EXPECT_EQ(none.events.size(), 3u);
+  for (const ModuleRecord& m : reg.modules()) EXPECT_TRUE(m.stale);
+}
+
+}  // namespace
+}  // namespace snake::drivers

@@ -73,4 +73,33 @@ std::string AddressText(const MetaAddress& address, bool routed);
 DiscoveryResult Discover(MetaLink& link, const DiscoveryOptions& options,
                          TimeSource& time = MonotonicClock::Instance());
 
+/// What changed in a chain between two discoveries (supervision while running).
+struct ChainEvent {
+  enum class Kind : uint8_t {
+    kNew,              // a serial never seen before
+    kLost,             // a known module did not answer (now stale)
+    kRejoined,         // a stale module answered again, with the identity on record
+    kIdentityChanged,  // a known serial answered with another MAC, vendor, product, revision or type
+    kMoved,            // a known module answered from another address
+    kRebooted,         // its boot count went up
+  };
+  Kind kind;
+  uint32_t serial = 0;
+  bool error = false;  // needs an operator: identity changes, and any change while armed
+  std::string message;
+};
+const char* ToString(ChainEvent::Kind k);
+
+struct RefreshResult {
+  std::vector<ChainEvent> events;
+  ChainOrder order;          // the numbering attempted after the update
+  bool renumbered = false;   // indices changed (never while the registry is armed)
+  std::string Summary() const;
+};
+
+/// Folds a new discovery into `registry`: every answer is checked against the record of its
+/// serial, modules that did not answer become stale, and the chain is renumbered unless the
+/// registry is armed (then a changed order is an error event and the indices stay).
+RefreshResult RefreshRegistry(Registry& registry, const DiscoveryResult& discovery, int expected_count);
+
 }  // namespace snake::drivers
