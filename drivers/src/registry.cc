@@ -205,11 +205,17 @@ v1::Manifest Registry::LoadManifest(const std::string& path) {
   if (!in) throw std::invalid_argument("manifest: cannot read " + path);
   std::stringstream ss;
   ss << in.rdbuf();
+  return ParseManifest(ss.str(), path);
+}
+
+v1::Manifest Registry::ParseManifest(const std::string& text, const std::string& path) {
   v1::Manifest m;
   google::protobuf::TextFormat::Parser parser;
   FirstError errors(path);
   parser.RecordErrorsTo(&errors);
-  if (!parser.ParseFromString(ss.str(), &m)) throw std::invalid_argument(errors.first());
+  if (!parser.ParseFromString(text, &m)) {
+    throw std::invalid_argument(errors.first().empty() ? path + ": not a manifest" : errors.first());
+  }
   if (m.version() != 1) throw std::invalid_argument(path + ": version: " + std::to_string(m.version()) + " is not 1");
   std::set<uint32_t> serials, indices;
   for (int i = 0; i < m.module_size(); ++i) {

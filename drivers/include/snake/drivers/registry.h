@@ -84,6 +84,8 @@ class Registry {
   static void SaveManifest(const v1::Manifest& m, const std::string& path);
   /// @throws std::invalid_argument "<file>:<line>:<col>: ..." or naming the bad entry.
   static v1::Manifest LoadManifest(const std::string& path);
+  /// The parser behind LoadManifest (pure: text in, manifest out); `source` names the text.
+  static v1::Manifest ParseManifest(const std::string& text, const std::string& source);
 
  private:
   ModuleRecord* FindMutable(uint32_t serial);
