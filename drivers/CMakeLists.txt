@@ -17,3 +17,6 @@ snake_add_library(NAME drivers
 
 snake_add_protobuf(TARGET snake_drivers ROOT ${CMAKE_CURRENT_SOURCE_DIR}/proto
   FILES snake/drivers/v1/manifest.proto)
+
+# snake-chain: discovery, autonumbering, manifest check and group cycles from the command line.
+snake_add_executable(NAME snake-chain SOURCES tools/snake_chain_main.cc DEPS snake::drivers)

@@ -177,7 +177,16 @@ DiscoveryResult Discover(MetaLink& link, const DiscoveryOptions& o, TimeSource& 
     // plus every direct address that has not answered plus every module still lacking a
     // neighbour report (a module that booted recently has not heard its neighbours yet).
     if (routed) {
-      link.Send(MetaAddress{}, encode(kBroadcastSerial));
+      // Every module answers a broadcast, and all answers share the tail's link (16 Info
+      // replies are about 25 ms at 1 Mbaud): rebroadcasting each round would pile replies up
+      // faster than the link drains them. Broadcast now and then; ask the incomplete directly.
+      if (result.rounds % 10 == 1) {
+        link.Send(MetaAddress{}, encode(kBroadcastSerial));
+      } else {
+        for (const ModuleRecord& m : result.modules) {
+          if (!m.proximal || !m.distal) link.Send(m.address, encode(m.identity.serial));
+        }
+      }
     } else {
       for (uint32_t g : group_ips) link.Send(MetaAddress{g, o.discovery_port, 0}, encode(0));
       for (const MetaAddress& a : direct) {
