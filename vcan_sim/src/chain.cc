@@ -21,7 +21,10 @@ int PortIndex(LinkEnd e) { return 2 * e.module + (e.port == Port::kProximal ? 0 
 Chain::Chain(const ChainConfig& config) : Chain(config, std::make_unique<FixedWorld>()) {}
 
 Chain::Chain(const ChainConfig& config, std::unique_ptr<World> world)
-    : config_(config), world_(std::move(world)), body_tracker_(config.body_frame) {
+    : config_(config),
+      world_(std::move(world)),
+      anchor_tracker_(config.body_frame, config.geometry),
+      truth_vc_(BodyFrameKind::kVirtualChassis, config.geometry, config.truth_virtual_chassis_blend) {
   if (config_.num_modules < 1 || config_.num_modules > 64) {
     throw std::invalid_argument("chain: num_modules = " + std::to_string(config_.num_modules) +
                                 " (must be 1..64)");
@@ -87,6 +90,7 @@ void Chain::ComputeKinematics() {
   const double t = time_s_;
   const double dts[3] = {-h, 0.0, h};
   Eigen::Isometry3d world_pose[3][64];
+  bool placed_by_world = false;
   for (int k : {1, 0, 2}) {  // the committed (t) frame first: the others keep continuity with it
     const double d = dts[k];
     for (size_t i = 0; i < n; ++i) {
@@ -94,16 +98,26 @@ void Chain::ComputeKinematics() {
       projected_[i] = s.output_rad + s.output_rate_rad_s * d + 0.5 * s.output_accel_rad_s2 * d * d;
     }
     ForwardKinematics(config_.geometry, projected_, fk_[k]);
-    const Eigen::Isometry3d body = body_tracker_.Compute(fk_[k], k == 1);
+    const Eigen::Isometry3d body = anchor_tracker_.Compute(fk_[k], k == 1);
     const Eigen::Isometry3d body_world = world_->BodyPose(t + d);
     if (k == 1) truth_.body_pose = body_world;
     if (world_->ModulePoses(t + d, JointState{projected_, rates_}, std::span<Eigen::Isometry3d>(world_pose[k], n))) {
+      placed_by_world = true;
       continue;  // a world that simulates the bodies itself
     }
     const Eigen::Isometry3d to_world = body_world * body.inverse();
     for (size_t i = 0; i < n; ++i) world_pose[k][i] = to_world * fk_[k][i];
   }
   truth_.time_s = t;
+  // The truth's virtual chassis comes from the world poses rather than the anchor, so that it
+  // is that of the true module poses also in a world that places the modules itself. The mean
+  // frame is covariant, so a module-mean anchor's world pose is the world poses' mean frame:
+  // it is passed instead of being computed again.
+  const Eigen::Matrix3d anchor_rotation = truth_.body_pose.linear();
+  const bool anchor_is_mean = config_.body_frame == BodyFrameKind::kModuleMean && !placed_by_world;
+  truth_.virtual_chassis_pose = truth_vc_.Compute(std::span<const Eigen::Isometry3d>(world_pose[1], n), true,
+                                                  anchor_is_mean ? &anchor_rotation : nullptr);
+  truth_.virtual_chassis_singular_values_m = truth_vc_.singular_values_m();
   for (size_t i = 0; i < n; ++i) {
     const Eigen::Vector3d& pm = world_pose[0][i].translation();
     const Eigen::Vector3d& p0 = world_pose[1][i].translation();

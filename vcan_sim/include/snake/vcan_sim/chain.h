@@ -35,7 +35,18 @@ struct ChainConfig {
   uint64_t seed = 1;
   ChainGeometry geometry;
   ModuleConfig module;
-  BodyFrameKind body_frame = BodyFrameKind::kVirtualChassis;
+  /// The anchor: the frame of the chain the world holds still (FixedWorld) or moves
+  /// (PrescribedWorld); every module's world pose is the world's pose of it composed with the
+  /// modules' poses relative to it. The default, the modules' mean frame, moves smoothly with
+  /// the joint angles for every shape. kVirtualChassis is the thesis's body frame, but as an
+  /// anchor it swings the whole chain through up to 90 deg when a nearly straight or otherwise
+  /// ambiguous shape bends slightly (A.4). The true virtual chassis is in the truth either way.
+  BodyFrameKind body_frame = BodyFrameKind::kModuleMean;
+  /// The truth's virtual chassis takes axes from the mean frame only where the shape is nearly
+  /// degenerate (two singular values with S_a^2 - S_b^2 below 1e-6 S1^2 fully, 1e-4 S1^2
+  /// partly: S2/S1 < 0.001 and 0.01 for a flat shape), so it is the thesis's principal axes
+  /// wherever an estimator would use them (the extract's class-2 flag: S2/S1 < 0.02).
+  VirtualChassisBlend truth_virtual_chassis_blend{1e-6, 1e-4};
   double tick_s = 1e-3;
   /// Step of the finite differences that give the IMU truth from the true world poses
   /// (thesis_estimation.md 7.6: dt = 1e-4).
@@ -78,7 +89,17 @@ struct ModuleTruth {
 
 struct ChainTruth {
   double time_s = 0;
-  Eigen::Isometry3d body_pose = Eigen::Isometry3d::Identity();  // body frame in world
+  /// The anchor (ChainConfig::body_frame) in the world: what World::BodyPose() gives, the frame
+  /// a FixedWorld holds still and a PrescribedWorld moves. Its origin is the module centroid
+  /// for the module-mean and virtual-chassis anchors.
+  Eigen::Isometry3d body_pose = Eigen::Isometry3d::Identity();
+  /// The thesis's virtual chassis (A.2: centroid and principal axes, x toward the head at the
+  /// start, signs continuous in time) of the true module world poses, whatever the anchor: the
+  /// body frame B of the estimators (thesis_estimation.md 1), for their accuracy tables.
+  Eigen::Isometry3d virtual_chassis_pose = Eigen::Isometry3d::Identity();
+  /// Its singular values S1 >= S2 >= S3 (m). Where two nearly coincide (A.4: S2 ~ S3 ~ 0 for a
+  /// straight chain) the virtual chassis is not determined by the shape and can turn fast.
+  Eigen::Vector3d virtual_chassis_singular_values_m = Eigen::Vector3d::Zero();
   std::vector<ModuleTruth> modules;  // chain order, 0 = head
 };
 
@@ -142,7 +163,8 @@ class Chain {
   std::vector<std::unique_ptr<Module>> modules_;
   double time_s_ = 0;
   ChainTruth truth_;
-  BodyFrameTracker body_tracker_;
+  BodyFrameTracker anchor_tracker_;  // ChainConfig::body_frame, in the base frame
+  BodyFrameTracker truth_vc_;        // the virtual chassis of the true world poses
   std::vector<SerialLink> wiring_;
   std::vector<PortParser> parsers_;              // 2 per module
   std::vector<double> port_busy_until_;          // 2 per module: when the port's TX is free

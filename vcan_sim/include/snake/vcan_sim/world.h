@@ -7,10 +7,11 @@
 
 #include <Eigen/Geometry>
 
-// World models: where the body frame of the chain is in the world, and what the environment
-// does to the joints. Every module's world pose (and so its IMU reading) follows from the body
-// pose and the joint angles through forward kinematics. A physics-engine world can later
-// implement the same interface by computing the module poses itself.
+// World models: where the chain's anchor (ChainConfig::body_frame: by default the modules' mean
+// frame) is in the world, and what the environment does to the joints. Every module's world
+// pose (and so its IMU reading) follows from the anchor's pose and the joint angles through
+// forward kinematics. A physics-engine world can later implement the same interface by
+// computing the module poses itself.
 namespace snake::vcan_sim {
 
 /// Joint state handed to the world.
@@ -23,7 +24,7 @@ class World {
  public:
   virtual ~World() = default;
   virtual std::string name() const = 0;
-  /// Pose of the chain's body frame in the world (z up) at time t.
+  /// Pose of the chain's anchor (ChainConfig::body_frame) in the world (z up) at time t.
   virtual Eigen::Isometry3d BodyPose(double t_s) const = 0;
   /// Torques the environment applies to the joints (added to each joint's external torque).
   /// Default: none.
@@ -31,7 +32,7 @@ class World {
   /// A world that simulates the modules' bodies itself (a physics engine) returns true and
   /// writes every module's world pose for these joint angles at time t; the IMU truth is then
   /// differentiated from those poses. Kinematic worlds return false: the chain composes
-  /// BodyPose() with forward kinematics and the body frame.
+  /// BodyPose() with forward kinematics and the anchor.
   virtual bool ModulePoses(double t_s, const JointState& joints, std::span<Eigen::Isometry3d> out) const {
     (void)t_s;
     (void)joints;
@@ -40,7 +41,7 @@ class World {
   }
 };
 
-/// The body frame held still, at a given tilt (roll about x, then pitch about y, then yaw about
+/// The anchor held still, at a given tilt (roll about x, then pitch about y, then yaw about
 /// z: R = Rz(yaw) Ry(pitch) Rx(roll)) and position.
 class FixedWorld : public World {
  public:
@@ -74,7 +75,7 @@ struct PrescribedMotion {
   double pitch_amplitude_rad = 0, pitch_frequency_Hz = 0;
 };
 
-/// A scripted world motion of the body frame (rolling at a gait's rate, yaw turns, the 7.6
+/// A scripted world motion of the anchor (rolling at a gait's rate, yaw turns, the 7.6
 /// protocol's oscillations).
 class PrescribedWorld : public World {
  public:
