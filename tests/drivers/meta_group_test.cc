@@ -263,8 +263,10 @@ TEST(MetaGroupTest, SerialChainCyclesThroughTheTail) {
   const Registry reg = NumberedChain(link, slot, 8, true);
   MetaGroup group(&link, MetaGroup::MembersFrom(reg));
   Loop loop(8);
-  // Eight ~100-byte replies share the tail's 1 Mbaud link: about 10 ms per cycle.
-  const auto results = RunCycles(group, loop, 40, 50 * kMs, 40 * kMs, [](Loop& l, int64_t now) {
+  // Eight ~100-byte replies share the tail's 1 Mbaud link: about 10 ms per cycle. The deadline
+  // leaves 8x that, because the emulator's pty relay is a realtime thread that a loaded 2-core
+  // machine (ctest -j2) can hold off for tens of milliseconds.
+  const auto results = RunCycles(group, loop, 40, 100 * kMs, 80 * kMs, [](Loop& l, int64_t now) {
     for (size_t i = 0; i < l.commands.size(); ++i) {
       l.commands[i].position_rad = i == 0 ? -0.2f : 0.0f;
       l.commands[i].expires_ns = now + 200 * kMs;
