@@ -9,3 +9,8 @@ target_link_libraries(snake_sim_bench PRIVATE snake::vcan_sim benchmark::benchma
 # (bench/udp_e2e.sh runs both).
 add_executable(snake-udp-bench udp_group_e2e.cc)
 target_link_libraries(snake-udp-bench PRIVATE snake::drivers snake_warnings)
+
+# End-to-end CAN in simulated time: the drivers' CANopen master (LSS discovery and autonumbering,
+# the SYNC/PDO group cycle back to back) against vcan_sim's modules on the in-process bus.
+add_executable(snake-can-bench can_e2e.cc)
+target_link_libraries(snake-can-bench PRIVATE snake::drivers snake::vcan_sim snake_warnings)

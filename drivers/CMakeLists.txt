@@ -3,10 +3,15 @@
 # autonumbering, the module registry and manifest, and cyclic group I/O.
 snake_add_library(NAME drivers
   SOURCES
+    src/can_autonumber.cc
+    src/can_group.cc
+    src/canopen_master.cc
+    src/can_bus_state.cc
     src/chain_order.cc
     src/discovery.cc
     src/group_io.cc
     src/latency_histogram.cc
+    src/lss_master.cc
     src/meta_group.cc
     src/meta_link.cc
     src/registry.cc

@@ -97,5 +97,6 @@ case "$job" in
     for b in snake_bench snake_sim_bench; do
       "$build_dir/bench/$b" --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
     done
+    "$build_dir/bench/snake-can-bench" --runs 5
     exec bench/sim_e2e.sh "$build_dir" 10 ;;
 esac

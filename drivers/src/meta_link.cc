@@ -22,14 +22,6 @@ namespace {
 namespace asio = boost::asio;
 using asio::ip::udp;
 
-// ppoll, not poll: a 1 kHz cycle's deadline needs better than poll's millisecond timeout.
-void WaitFd(int fd, int64_t deadline_ns) {
-  const int64_t left = std::max<int64_t>(0, deadline_ns - MonotonicClock::Instance().NowNs());
-  const timespec ts{static_cast<time_t>(left / 1000000000), static_cast<long>(left % 1000000000)};
-  pollfd p{fd, POLLIN, 0};
-  ::ppoll(&p, 1, &ts, nullptr);
-}
-
 }  // namespace
 
 UdpLink::UdpLink(const Options& options) : socket_(io_), options_(options) {
@@ -107,12 +99,7 @@ bool UdpLink::Receive(MetaRx* out) {
     if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
       timespec ts{};
       std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
-      // SO_TIMESTAMPNS is CLOCK_REALTIME: shift it onto the monotonic clock.
-      timespec real{}, mono{};
-      clock_gettime(CLOCK_REALTIME, &real);
-      clock_gettime(CLOCK_MONOTONIC, &mono);
-      const int64_t offset = (static_cast<int64_t>(mono.tv_sec) - real.tv_sec) * 1000000000 + (mono.tv_nsec - real.tv_nsec);
-      stamp = static_cast<int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec + offset;
+      stamp = RealtimeStampToMonotonicNs(ts.tv_sec, ts.tv_nsec);
     }
   }
   out->payload = std::span<const uint8_t>(buffer_.data(), static_cast<size_t>(n));
@@ -124,7 +111,7 @@ bool UdpLink::Receive(MetaRx* out) {
 }
 
 void UdpLink::WaitReadable(int64_t deadline_ns) {
-  WaitFd(socket_.native_handle(), deadline_ns);
+  WaitFdReadable(socket_.native_handle(), deadline_ns);
 }
 
 void UdpLink::FlushQueues() {
@@ -208,7 +195,7 @@ void SerialLink::FlushQueues() {
 
 void SerialLink::WaitReadable(int64_t deadline_ns) {
   if (rx_pos_ < rx_size_) return;
-  WaitFd(port_.native_handle(), deadline_ns);
+  WaitFdReadable(port_.native_handle(), deadline_ns);
 }
 
 }  // namespace snake::drivers

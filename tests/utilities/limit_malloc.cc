@@ -95,6 +95,9 @@ LimitMalloc::LimitMalloc() : start_(g_allocations), outer_active_(g_active) { g_
 LimitMalloc::~LimitMalloc() { g_active = outer_active_; }
 long LimitMalloc::allocations() const { return g_allocations - start_; }
 
+UncountedScope::UncountedScope() : outer_active_(g_active) { g_active = false; }
+UncountedScope::~UncountedScope() { g_active = outer_active_; }
+
 bool CountsMalloc() {
 #if defined(SNAKE_HAVE_ASAN)
   return false;

@@ -51,5 +51,16 @@ TEST(LimitMallocTest, NestedGuardsCountIndependently) {
   EXPECT_EQ(outer.allocations(), 2);
 }
 
+TEST(LimitMallocTest, UncountedScopeSuspendsCounting) {
+  LimitMalloc guard;
+  {
+    UncountedScope pause;
+    auto a = std::make_unique<int>(1);
+  }
+  EXPECT_EQ(guard.allocations(), 0);
+  auto b = std::make_unique<int>(2);
+  EXPECT_EQ(guard.allocations(), 1);  // counting resumes after the scope
+}
+
 }  // namespace
 }  // namespace snake::testing

@@ -76,6 +76,25 @@ TEST(ScenarioTest, AFullScenarioParses) {
   EXPECT_EQ(emu.chain().world().name(), "prescribed+pole");
 }
 
+// physics.body_frame names the anchor: the module mean by default, the virtual chassis or the
+// head on request.
+TEST(ScenarioTest, BodyFrameNamesTheAnchor) {
+  EXPECT_EQ(Error("physics { body_frame: \"vc\" }"),
+            "test.pb.txt: physics.body_frame: 'vc' is not one of: module_mean, virtual_chassis, head");
+  const std::pair<const char*, BodyFrameKind> cases[] = {{nullptr, BodyFrameKind::kModuleMean},
+                                                         {"module_mean", BodyFrameKind::kModuleMean},
+                                                         {"virtual_chassis", BodyFrameKind::kVirtualChassis},
+                                                         {"head", BodyFrameKind::kHead}};
+  for (const auto& [name, kind] : cases) {
+    sim::v1::Scenario s;
+    s.set_modules(3);
+    s.set_realtime(false);
+    if (name != nullptr) s.mutable_physics()->set_body_frame(name);
+    Emulator emu(s);
+    EXPECT_EQ(emu.chain().config().body_frame, kind) << (name != nullptr ? name : "(default)");
+  }
+}
+
 class FaultTest : public ::testing::Test {
  protected:
   static sim::v1::Scenario Base(int modules = 4) {

@@ -220,7 +220,9 @@ TEST(SocketCanTransportTest, ModulesOnAVcanInterface) {
   } catch (const std::runtime_error& e) {
     GTEST_SKIP() << e.what();
   }
-  drivers::SocketCanBus client({"vcan0", false});
+  drivers::SocketCanBus::Options client_options;
+  client_options.interface = "vcan0";
+  drivers::SocketCanBus client(client_options);
   ASSERT_TRUE(client.TrySend(protocol::lss::Fastscan(0, protocol::lss::kFastscanReset, 0, 0)));
   std::vector<drivers::CanRxFrame> rx(16);
   size_t n = 0;

@@ -129,8 +129,8 @@ void ValidateScenario(const sim::v1::Scenario& s, const std::string& src) {
   if (p.has_load_damping_nms_per_rad()) CheckRange(src, "physics.load_damping_nms_per_rad", p.load_damping_nms_per_rad(), 0, 100);
   if (p.has_output_friction_nm()) CheckRange(src, "physics.output_friction_nm", p.output_friction_nm(), 0, 10);
   if (p.has_link_length_m()) CheckRange(src, "physics.link_length_m", p.link_length_m(), 0.01, 1);
-  if (p.has_body_frame() && p.body_frame() != "virtual_chassis" && p.body_frame() != "head") {
-    Bad(src, "physics.body_frame", "'" + p.body_frame() + "' is not one of: virtual_chassis, head");
+  if (p.has_body_frame() && !BodyFrameKindFromName(p.body_frame())) {
+    Bad(src, "physics.body_frame", "'" + p.body_frame() + "' is not one of: module_mean, virtual_chassis, head");
   }
   if (p.has_command_lifetime_ms()) CheckRange(src, "physics.command_lifetime_ms", p.command_lifetime_ms(), 0, 60000);
   if (p.has_lifetime_policy() && p.lifetime_policy() != "zero_torque" && p.lifetime_policy() != "hold_position" &&
@@ -272,7 +272,7 @@ Emulator::Emulator(const sim::v1::Scenario& scenario) : scenario_(scenario) {
     c.geometry.joint_from_input_m *= scale;
     c.geometry.output_from_joint_m *= scale;
   }
-  if (p.body_frame() == "head") c.body_frame = BodyFrameKind::kHead;
+  if (p.has_body_frame()) c.body_frame = *BodyFrameKindFromName(p.body_frame());
   if (p.has_command_lifetime_ms()) c.module.firmware.command_lifetime_ms = p.command_lifetime_ms();
   if (p.lifetime_policy() == "hold_position") c.module.firmware.lifetime_policy = LifetimePolicy::kHoldPosition;
   if (p.lifetime_policy() == "damp") c.module.firmware.lifetime_policy = LifetimePolicy::kDamp;
@@ -351,7 +351,9 @@ Emulator::Emulator(const sim::v1::Scenario& scenario) : scenario_(scenario) {
     if (cc.has_initial_node_id()) node.initial_node_id = static_cast<uint8_t>(cc.initial_node_id());
     if (cc.has_fastscan_node_id()) node.fastscan_node_id = static_cast<uint8_t>(cc.fastscan_node_id());
     if (cc.mode() == "socketcan") {
-      socketcan_ = std::make_shared<drivers::SocketCanBus>(drivers::SocketCanBus::Options{cc.interface(), false});
+      drivers::SocketCanBus::Options so;
+      so.interface = cc.interface();
+      socketcan_ = std::make_shared<drivers::SocketCanBus>(so);
       network_ = std::make_unique<CanNetwork>(chain_.get(), socketcan_, node);
     } else {
       SimCanBusOptions bo;
@@ -540,6 +542,7 @@ void Emulator::WriteTruth() {
 }
 
 void Emulator::ServiceComms(double t_s) {
+  served_s_ = std::max(served_s_, t_s);
   if (pty_) pty_->Drain(chain_.get());
   chain_->ServiceSerial(t_s);
   if (bus_) bus_->AdvanceTo(t_s);
@@ -556,6 +559,42 @@ void Emulator::Tick() {
   WriteTruth();
   sim_now_.store(t);
   sim_wall_ns_.store(MonotonicNs());
+}
+
+void Emulator::AdvanceTo(double t_s) {
+  if (realtime_) {
+    throw std::logic_error("Emulator::AdvanceTo: the scenario runs in real time (realtime: false for simulated time)");
+  }
+  constexpr double kEps = 1e-12;
+  for (;;) {
+    const double tick_start = chain_->time_s();
+    const double tick_end = tick_start + kTick_s;
+    // The next point to serve: the next 100 us sub-step of this tick after what was served
+    // (Run()'s grid), or the tick itself.
+    double next = tick_end;
+    if (fine_service_) {
+      const double k = std::floor((served_s_ - tick_start) / kFineStep_s + 1e-6) + 1;
+      next = std::min(tick_end, tick_start + k * kFineStep_s);
+    }
+    if (next > t_s + kEps) break;
+    if (next >= tick_end - kEps) {
+      Tick();
+    } else {
+      ServiceComms(next);
+    }
+  }
+  if (t_s > served_s_) ServiceComms(t_s);
+}
+
+int64_t EmulatorTime::NowNs() {
+  last_ns_ = std::max(last_ns_, static_cast<int64_t>(std::llround(emulator_->served_s() * 1e9)));
+  return last_ns_;
+}
+
+void EmulatorTime::SleepUntilNs(int64_t t_ns) {
+  emulator_->AdvanceTo(static_cast<double>(t_ns) * 1e-9);
+  // Simulated time reaches t_ns exactly; the max() keeps NowNs() >= t_ns despite rounding.
+  last_ns_ = std::max({last_ns_, t_ns, static_cast<int64_t>(std::llround(emulator_->served_s() * 1e9))});
 }
 
 std::string Emulator::StatusLine() {

@@ -44,6 +44,16 @@ class SimCanBus::Endpoint final : public drivers::CanBus {
     return n;
   }
 
+  size_t FlushTx() override {
+    std::lock_guard<std::recursive_mutex> lock(bus_->mu_);
+    // Only frames still waiting for arbitration: the one on the wire (if any) has already
+    // been delivered in this model, as it would be on a real bus.
+    Participant& p = bus_->participants_[static_cast<size_t>(index_)];
+    const size_t dropped = p.tx.size();
+    p.tx.clear();
+    return dropped;
+  }
+
   drivers::CanBusStats stats() const override {
     std::lock_guard<std::recursive_mutex> lock(bus_->mu_);
     drivers::CanBusStats s = stats_;

@@ -1,5 +1,7 @@
 #include "snake/vcan_sim/transports.h"
 
+#include "snake/drivers/time_source.h"
+
 #include "snake/vcan_sim/clients.h"
 
 #include <fcntl.h>
@@ -465,6 +467,9 @@ void CanHub::Read(const std::shared_ptr<Client>& c) {
       protocol::CanFrame f;
       std::memcpy(static_cast<void*>(&f), c->buffer.data(), sizeof f);
       (void)c->endpoint->TrySend(f);  // a full queue is counted by the endpoint
+    } else if (n == kCanHubFlushTxRequest.size() &&
+               std::memcmp(c->buffer.data(), kCanHubFlushTxRequest.data(), n) == 0) {
+      c->endpoint->FlushTx();
     }
     Read(c);
   });
@@ -531,6 +536,20 @@ size_t UnixCanClient::Poll(std::span<drivers::CanRxFrame> out) {
   }
   stats_.rx_frames += count;
   return count;
+}
+
+bool UnixCanClient::WaitReadable(int64_t deadline_ns) {
+  drivers::WaitFdReadable(fd_, deadline_ns);
+  return true;
+}
+
+size_t UnixCanClient::FlushTx() {
+  // Frames already in the socket are ahead of this request and are dropped by the hub if they
+  // are still queued when it arrives. A full socket cannot take the request: nothing more can
+  // be done without blocking, and the refusal is counted.
+  const ssize_t n = ::send(fd_, kCanHubFlushTxRequest.data(), kCanHubFlushTxRequest.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
+  if (n != static_cast<ssize_t>(kCanHubFlushTxRequest.size())) ++stats_.tx_refused;
+  return 0;
 }
 
 drivers::CanBusStats UnixCanClient::stats() const { return stats_; }

@@ -26,6 +26,9 @@ struct CanBusStats {
   uint64_t rx_dropped = 0;   // frames lost because the receive queue overflowed
   uint64_t error_frames = 0;
   CanBusState state = CanBusState::kErrorActive;
+  uint64_t bus_offs = 0;     // entries into bus-off
+  uint64_t restarts = 0;     // controller restarts after bus-off
+  bool no_ack = false;       // transmissions are not acknowledged (bus unpowered or alone on it)
 };
 
 class CanBus {
@@ -35,6 +38,18 @@ class CanBus {
   [[nodiscard]] virtual bool TrySend(const protocol::CanFrame& frame) = 0;
   /// Moves up to out.size() received frames into `out`; returns how many. Non-blocking.
   virtual size_t Poll(std::span<CanRxFrame> out) = 0;
+  /// Stop / e-stop: drops every frame queued for transmission but not yet on the bus, so no
+  /// stale frame is sent later (yarp-devices #246). Returns how many frames were dropped where
+  /// the transport can count them (a queue it does not own may be dropped without a count).
+  /// Non-blocking.
+  virtual size_t FlushTx() = 0;
+  /// Blocks until a frame may be readable or until deadline_ns (CLOCK_MONOTONIC). Returns
+  /// false, at once, where the transport cannot wait (vcan_sim's in-process bus, whose time is
+  /// advanced through a TimeSource): the caller then sleeps through its TimeSource instead.
+  virtual bool WaitReadable(int64_t deadline_ns) {
+    (void)deadline_ns;
+    return false;
+  }
   virtual CanBusStats stats() const = 0;
   virtual std::string name() const = 0;
 };

@@ -24,4 +24,11 @@ class MonotonicClock final : public TimeSource {
   static MonotonicClock& Instance();
 };
 
+/// Waits until `fd` is readable or CLOCK_MONOTONIC reaches deadline_ns. ppoll, not poll: a
+/// 1 kHz cycle's deadline needs better than poll's millisecond timeout.
+void WaitFdReadable(int fd, int64_t deadline_ns);
+
+/// A kernel receive stamp (SO_TIMESTAMPNS gives CLOCK_REALTIME) moved onto CLOCK_MONOTONIC.
+int64_t RealtimeStampToMonotonicNs(int64_t realtime_sec, int64_t realtime_nsec);
+
 }  // namespace snake::drivers

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "snake/drivers/can_bus.h"
+#include "snake/drivers/time_source.h"
 #include "snake/sim/v1/scenario.pb.h"
 #include "snake/vcan_sim/canopen_node.h"
 #include "snake/vcan_sim/chain.h"
@@ -44,6 +45,14 @@ class Emulator {
   void Run(double max_sim_s = -1);
   /// Advances exactly one control tick (simulation mode; for tests and benchmarks).
   void Tick();
+  /// Simulation mode: advances simulated time to t_s the way Run() does (chain ticks every
+  /// 1 ms, the buses served every 100 us inside a tick), then serves the buses at t_s itself,
+  /// so a frame a client queued is answered within the call when the answer is due by t_s.
+  /// Does nothing when t_s is not ahead of served_s().
+  /// @throws std::logic_error for a real-time scenario (Run() paces those).
+  void AdvanceTo(double t_s);
+  /// The simulated time up to which the buses have been served (>= chain().time_s()).
+  double served_s() const { return served_s_; }
   /// Safe from any thread and from a signal handler.
   void Stop() { stop_.store(true); }
 
@@ -95,6 +104,7 @@ class Emulator {
   std::atomic<int64_t> sim_wall_ns_{0};
   bool realtime_ = true;
   bool fine_service_ = false;  // serve the buses every 100 us inside each tick
+  double served_s_ = 0;         // simulation thread: the buses are served up to here
   std::function<void(const std::string&)> status_sink_;
   std::vector<std::string> warnings_;
   // Status bookkeeping.
@@ -102,6 +112,21 @@ class Emulator {
   int64_t last_status_wall_ns_ = 0;
   int64_t last_status_cpu_ns_ = 0;
   uint64_t faults_applied_ = 0;
+};
+
+/// The emulator's simulated time as a drivers::TimeSource, so drivers code (LSS, SDO, the
+/// cyclic group) runs unchanged against an in-process chain: SleepUntilNs advances the
+/// emulator (Emulator::AdvanceTo) instead of sleeping. Simulation thread only; the emulator
+/// must outlive it and run in simulation mode (realtime: false).
+class EmulatorTime final : public drivers::TimeSource {
+ public:
+  explicit EmulatorTime(Emulator* emulator) : emulator_(emulator) {}
+  int64_t NowNs() override;
+  void SleepUntilNs(int64_t t_ns) override;
+
+ private:
+  Emulator* emulator_;
+  int64_t last_ns_ = 0;
 };
 
 }  // namespace snake::vcan_sim

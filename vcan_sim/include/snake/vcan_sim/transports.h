@@ -153,6 +153,10 @@ class PtyBridge {
   TransportStats stats_;
 };
 
+/// A hub client's request to drop what its bus endpoint still has queued for transmission
+/// (UnixCanClient::FlushTx). 8 bytes, so it cannot be mistaken for a 16-byte frame.
+inline constexpr std::array<uint8_t, 8> kCanHubFlushTxRequest = {'F', 'L', 'U', 'S', 'H', 'T', 'X', 0};
+
 struct CanHubOptions {
   std::string socket_path = "snake-sim-can.sock";
 };
@@ -189,6 +193,11 @@ class UnixCanClient final : public drivers::CanBus {
   ~UnixCanClient() override;
   bool TrySend(const protocol::CanFrame& frame) override;
   size_t Poll(std::span<drivers::CanRxFrame> out) override;
+  /// Asks the hub to drop the frames this client queued that are not yet on the bus. The
+  /// request travels behind the frames already sent (the socket keeps order), so exactly those
+  /// still waiting are dropped; the count is not known here, so this returns 0.
+  size_t FlushTx() override;
+  bool WaitReadable(int64_t deadline_ns) override;
   drivers::CanBusStats stats() const override;
   std::string name() const override { return "hub:" + path_; }
   int fd() const { return fd_; }

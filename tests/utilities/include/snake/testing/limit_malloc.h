@@ -27,6 +27,20 @@ class LimitMalloc {
   bool outer_active_;
 };
 
+/// Inside a LimitMalloc, suspends counting on this thread while alive: for code the test does
+/// not hold to the rule, such as the emulator advancing simulated time from inside a
+/// TimeSource, or an emulated transport. Outside a LimitMalloc it does nothing.
+class UncountedScope {
+ public:
+  UncountedScope();
+  ~UncountedScope();
+  UncountedScope(const UncountedScope&) = delete;
+  UncountedScope& operator=(const UncountedScope&) = delete;
+
+ private:
+  bool outer_active_;
+};
+
 /// True when malloc() itself is counted (false under AddressSanitizer: only operator new is).
 bool CountsMalloc();
 

@@ -1,0 +1,146 @@
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "snake/drivers/canopen_master.h"
+#include "snake/drivers/group_io.h"
+#include "snake/protocol/pdo.h"
+
+// Cyclic group I/O over CANopen (GroupIo): per cycle one RPDO1 per module that has a live
+// command, then SYNC; TPDO1 (motion) and TPDO2 (IMU) from every module, TPDO3/4 every N-th
+// SYNC, collected until every module answered or the deadline. The fixed mapping and the bus
+// budget are protocol/CAN.md section 3.
+//
+// Sequence numbers: every cycle's RPDO1 carries the cycle's sequence (1..255); TPDO1 echoes the
+// sequence of the RPDO1 applied at that SYNC (round trip, late and duplicate answers), and its
+// 4-bit counter gives lost and reordered feedback. A boot-up heartbeat is a reboot.
+//
+// Real-time: Cycle(), Flush() and Resume() never allocate, lock, throw or block beyond the
+// deadline (they wait through TimeSource::SleepUntilNs, which in simulated time advances the
+// emulator). The transport's own calls are what they are (SimCanBus endpoints take a mutex).
+// Bus thread only, like the CanopenMaster it uses.
+namespace snake::drivers {
+
+/// CAN-specific counters per module, beside ModuleLinkStats.
+struct CanModuleStats {
+  uint64_t tpdo1_lost = 0;               // gaps in the TPDO1 counter (feedback lost on the bus)
+  uint64_t commands_unacknowledged = 0;  // fresh feedback that acknowledged an older command
+  uint64_t commands_clamped = 0;         // a setpoint saturated in the RPDO1 encoding
+  uint64_t imu = 0;                      // TPDO2 received
+  uint64_t power = 0;                    // TPDO3 received
+  uint64_t spring = 0;                   // TPDO4 received
+};
+
+/// Whole-group counters.
+struct CanGroupStats {
+  uint64_t cycles = 0;
+  uint64_t syncs_sent = 0;
+  uint64_t sync_refused = 0;     // SYNC not accepted by the bus (queue full, bus-off)
+  uint64_t flushes = 0;
+  uint64_t frames_flushed = 0;   // dropped from the transmit queue by Flush()
+  uint64_t releases_sent = 0;    // "not commanded" RPDO1s of the first cycle after Resume()
+  uint64_t foreign_frames = 0;   // PDOs from node-IDs outside the group
+};
+
+class CanGroup final : public GroupIo {
+ public:
+  struct Options {
+    /// Node-IDs in chain order: node_ids[i] is chain index i (head first). 1..127, unique.
+    std::vector<uint8_t> node_ids;
+    double bitrate_bps = 1e6;
+    double rate_hz = 100;           // the rate the group is admitted for (the bus budget)
+    /// TPDO3/TPDO4 every N-th SYNC (1..240); Start() writes it to 0x1802:2 and 0x1803:2.
+    int slow_divider = 10;
+    /// Admission: the cyclic traffic may use at most this fraction of the bus (worst-case bit
+    /// stuffing), leaving room for SDO, heartbeats, EMCY and retransmissions.
+    double utilisation_limit = 0.75;
+    double poll_step_s = 20e-6;     // on buses that cannot wait (in-process), the step between polls
+    size_t rx_batch = 128;          // frames per Poll()
+    std::string name = "can";
+  };
+
+  /// Checks the options and the bus budget and allocates everything Cycle() needs.
+  /// @throws std::invalid_argument naming the bad option, or, when the rate needs more than
+  /// utilisation_limit of the bus, e.g. "16 modules at 200 Hz need 136 % of 1 Mbit/s; the
+  /// highest rate within 75 % is 110.2 Hz".
+  CanGroup(CanopenMaster& master, const Options& options);
+
+  /// Setup (blocking, not real-time): writes the slow-PDO divider to every module by SDO, starts
+  /// them (NMT start) and has the master watch their heartbeats. Cycle() works from here on.
+  /// @throws std::runtime_error naming the module and the SDO failure.
+  void Start();
+
+  int size() const override { return static_cast<int>(modules_.size()); }
+  CycleResult Cycle(std::span<const JointCommand> commands, int64_t deadline_ns,
+                    std::span<JointFeedback> feedback) override;
+  /// Stop / e-stop: drops every frame still queued for the bus (CanBus::FlushTx) and refuses
+  /// Cycle() until Resume().
+  void Flush() override;
+  /// Accepts cycles again. The first cycle after it gives every module without a command an
+  /// RPDO1 with nothing commanded, which replaces any RPDO1 a module buffered before the
+  /// Flush (synchronous RPDOs wait in the module for the next SYNC), so nothing from before
+  /// the stop is applied.
+  void Resume() override;
+  const ModuleLinkStats& link_stats(int index) const override { return link_[static_cast<size_t>(index)]; }
+  std::string name() const override { return options_.name; }
+
+  const CanModuleStats& can_stats(int index) const { return can_[static_cast<size_t>(index)]; }
+  const CanGroupStats& stats() const { return stats_; }
+  const protocol::pdo::CyclicBudget& budget() const { return budget_; }
+  uint8_t node_id(int index) const { return modules_[static_cast<size_t>(index)].node_id; }
+  /// The bus state as the master last saw it (bus-off: Cycle() returns kSendFailed).
+  CanBusState bus_state() const { return master_.bus_state(); }
+  bool started() const { return started_; }
+  bool flushed() const { return flushed_; }
+
+ private:
+  struct ModuleState {
+    uint8_t node_id = 0;
+    uint8_t sent_seq = 0;        // sequence of the RPDO1 sent this cycle (0: none)
+    bool answered = false;       // fresh TPDO1 this cycle
+    bool imu_seen = false;
+    bool power_seen = false;
+    bool spring_seen = false;
+    int last_counter = -1;       // TPDO1 counter of the last accepted TPDO1; -1 unknown
+    uint64_t last_sync_index = 0;  // the SYNC that TPDO1 answered
+    int slow_phase = -1;         // SYNC index mod slow_divider at which TPDO3/4 come; -1 unknown
+    uint32_t boot_ups = 0;       // the master's count when last looked at
+    bool release_pending = false;
+  };
+
+  void HandleRx(const CanRxFrame& rx, bool in_window, std::span<JointFeedback> feedback, CycleResult* result);
+  void HandleMotion(int index, const CanRxFrame& rx, bool in_window, std::span<JointFeedback> feedback);
+  void CheckReboots(CycleResult* result);
+  bool Complete() const;
+
+  CanopenMaster& master_;
+  CanBus& bus_;
+  TimeSource& time_;
+  Options options_;
+  protocol::pdo::CyclicBudget budget_;
+  int64_t poll_step_ns_ = 0;
+  std::vector<ModuleState> modules_;
+  std::vector<ModuleLinkStats> link_;
+  std::vector<CanModuleStats> can_;
+  std::array<int16_t, 128> index_of_node_{};
+  std::vector<CanRxFrame> rx_;
+  std::array<int64_t, 256> sync_tx_ns_{};  // by RPDO1 sequence: when that cycle's SYNC was queued
+  int64_t earliest_answer_ns_ = 0;  // this cycle: no answer to its SYNC can arrive before
+  int min_rpdo_bits_ = 0, min_sync_bits_ = 0, min_tpdo_bits_ = 0;
+  uint8_t seq_ = 0;
+  uint64_t sync_index_ = 0;
+  bool started_ = false;
+  bool flushed_ = false;
+  CanGroupStats stats_;
+};
+
+/// "16 modules at 200 Hz need 136 % of 1 Mbit/s; the highest rate within 75 % is 110.2 Hz"
+/// when the budget does not fit, else empty. For tools and the admission check.
+std::string CanBudgetRefusal(const protocol::pdo::BudgetOptions& options);
+
+}  // namespace snake::drivers
