@@ -4,6 +4,7 @@
 //
 //   snake-udp-bench --modules 16 --first-address 127.0.8.10 --port 27910 [--rate-hz 1000]
 //                   [--duration-s 60] [--deadline-fraction 0.8] [--rt-priority 0]
+//                   [--per-second 0|1] [--busy-poll 0|1] [--spin-us 0]
 #include <sched.h>
 #include <sys/mman.h>
 
@@ -31,11 +32,13 @@ struct Options {
   double deadline_fraction = 0.8;
   int rt_priority = 0;
   bool per_second = false;  // one line per second: cycles with missed feedback
+  bool busy_poll = false;   // MetaGroup::Options::busy_poll
+  double spin_us = 0;       // sleep until this long before each cycle start, then spin
 };
 
 [[noreturn]] void Usage(const std::string& why) {
   std::fprintf(stderr, "snake-udp-bench: %s\nusage: snake-udp-bench --modules N --first-address A --port P "
-                       "[--rate-hz R] [--duration-s S] [--deadline-fraction F] [--rt-priority P]\n", why.c_str());
+                       "[--rate-hz R] [--duration-s S] [--deadline-fraction F] [--rt-priority P] [--per-second 0|1] [--busy-poll 0|1] [--spin-us US]\n", why.c_str());
   std::exit(2);
 }
 
@@ -62,6 +65,8 @@ Options Parse(int argc, char** argv) {
     else if (a == "--deadline-fraction") o.deadline_fraction = Number("--deadline-fraction", v, 0.05, 1);
     else if (a == "--rt-priority") o.rt_priority = static_cast<int>(Number("--rt-priority", v, 0, 99));
     else if (a == "--per-second") o.per_second = std::string(v) == "1";
+    else if (a == "--busy-poll") o.busy_poll = std::string(v) == "1";
+    else if (a == "--spin-us") o.spin_us = Number("--spin-us", v, 0, 10000);
     else Usage("unknown option " + a);
   }
   return o;
@@ -103,7 +108,9 @@ int main(int argc, char** argv) {
       return 1;
     }
 
-    MetaGroup group(&link, MetaGroup::MembersFrom(registry));
+    MetaGroup::Options go;
+    go.busy_poll = o.busy_poll;
+    MetaGroup group(&link, MetaGroup::MembersFrom(registry), go);
     const size_t n = static_cast<size_t>(group.size());
     std::vector<JointCommand> commands(n);
     std::vector<JointFeedback> feedback(n);
@@ -114,7 +121,10 @@ int main(int argc, char** argv) {
     int64_t missed = 0, partial = 0, not_ok = 0;
     int64_t next = MonotonicClock::Instance().NowNs() + period_ns;
     for (int64_t c = 0; c < cycles; ++c) {
-      MonotonicClock::Instance().SleepUntilNs(next);
+      const auto spin_ns = static_cast<int64_t>(o.spin_us * 1e3);
+      MonotonicClock::Instance().SleepUntilNs(next - spin_ns);
+      while (MonotonicClock::Instance().NowNs() < next) {
+      }
       const int64_t start = MonotonicClock::Instance().NowNs();
       wake_error.Record(start - next);
       for (JointCommand& cmd : commands) {

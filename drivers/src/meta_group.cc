@@ -202,7 +202,7 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
     MetaRx rx;
     if (!link_->Receive(&rx)) {
       if (time_.NowNs() >= deadline_ns) break;
-      link_->WaitReadable(deadline_ns);
+      if (!options_.busy_poll) link_->WaitReadable(deadline_ns);
       continue;
     }
     if (!protocol::DecodeMeta(rx.payload, &reply_).ok()) continue;  // counted by nobody: garbage

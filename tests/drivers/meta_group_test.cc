@@ -1,6 +1,8 @@
 // Cyclic group I/O over UDP and the serial chain, in closed loop against the emulator.
 #include "snake/drivers/meta_group.h"
 
+#include <time.h>
+
 #include <cmath>
 #include <functional>
 
@@ -98,10 +100,10 @@ TEST(MetaGroupTest, UdpCyclesReachEveryModuleAndCloseThePositionLoop) {
   EXPECT_GT(s.round_trip.QuantileNs(0.5), 0);
   EXPECT_LT(loop.feedback[4].bus_voltage_V, 60.f);
   EXPECT_GT(loop.feedback[4].bus_voltage_V, 40.f);
-  // Gravity is in the accelerometer reading (within the sensor's 4 g range).
+  // The chain has settled 1.5 s after the step: the accelerometer reads gravity alone (the
+  // emulator's sensor noise is about 0.1 m/s^2 per axis).
   const double g = std::hypot(loop.feedback[4].accel_m_s2[0], loop.feedback[4].accel_m_s2[1], loop.feedback[4].accel_m_s2[2]);
-  EXPECT_GT(g, 5.0);
-  EXPECT_LT(g, 40.0);
+  EXPECT_NEAR(g, 9.81, 0.5);
 }
 
 TEST(MetaGroupTest, ExpiredCommandsAreNeverSent) {
@@ -279,6 +281,42 @@ TEST(MetaGroupTest, SerialChainCyclesThroughTheTail) {
   EXPECT_NEAR(sim.emulator().chain().module(0).firmware_status().position_command_rad, -0.2, 1e-6);
   // Round trip through up to 8 hops.
   EXPECT_GT(group.link_stats(0).round_trip.QuantileNs(0.5), group.link_stats(7).round_trip.QuantileNs(0.5));
+}
+
+int64_t ThreadCpuNs() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec;
+}
+
+// busy_poll spins through the collection window instead of sleeping in ppoll: against a module
+// that never answers (a bound, silent socket) each cycle runs to its deadline, burning the
+// thread's CPU for it with busy_poll and almost none without.
+TEST(MetaGroupTest, BusyPollSpinsThroughTheCollectionWindow) {
+  boost::asio::io_context io;
+  boost::asio::ip::udp::socket silent(io, {boost::asio::ip::make_address_v4("127.0.0.1"), 0});
+  const MetaMember m{{0x7f000001, silent.local_endpoint().port(), 0}, 7, "silent module"};
+  double cpu_fraction[2] = {0, 0};
+  for (const bool busy : {false, true}) {
+    UdpLink link(Loopback());
+    MetaGroup::Options o;
+    o.busy_poll = busy;
+    MetaGroup group(&link, {m}, o);
+    Loop loop(1);
+    int64_t wall = 0;
+    const int64_t cpu0 = ThreadCpuNs();
+    for (int c = 0; c < 20; ++c) {
+      const int64_t now = Now();
+      loop.commands[0].expires_ns = now + 50 * kMs;
+      const CycleResult r = group.Cycle(loop.commands, now + 5 * kMs, loop.feedback);
+      EXPECT_EQ(r.missing, 1);
+      EXPECT_GE(r.finished_ns - r.started_ns, 5 * kMs);  // waited for the deadline either way
+      wall += r.finished_ns - r.started_ns;
+    }
+    cpu_fraction[busy] = static_cast<double>(ThreadCpuNs() - cpu0) / static_cast<double>(wall);
+  }
+  EXPECT_LT(cpu_fraction[0], 0.1) << "sleeping in ppoll";
+  EXPECT_GT(cpu_fraction[1], 0.3) << "spinning (0.3: a loaded machine may preempt the spin)";
 }
 
 TEST(MetaGroupTest, BadConstructionIsNamed) {

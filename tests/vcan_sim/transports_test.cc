@@ -12,6 +12,7 @@
 
 #include <chrono>
 #include <cstring>
+#include <memory>
 #include <set>
 #include <string>
 #include <thread>
@@ -84,6 +85,29 @@ TEST(UdpTransportTest, EachModuleAnswersOnItsOwnAddress) {
   emu.Tick();
   EXPECT_NEAR(emu.chain().module(0).firmware_status().torque_command_Nm, 0.25, 1e-6);
   EXPECT_GE(emu.udp()->stats().received, 5u);
+}
+
+// io_busy_poll (real time only): the spinning I/O thread answers like the sleeping one and
+// stops when the emulator goes away.
+TEST(UdpTransportTest, BusyPollingIoThreadAnswersAndStops) {
+  auto s = Scenario(10);
+  s.set_realtime(true);
+  s.mutable_transports()->mutable_udp()->set_enabled(true);
+  s.mutable_transports()->set_io_busy_poll(true);
+  auto emu = std::make_unique<Emulator>(s);
+  UdpClient client;
+  for (int round = 0; round < 3; ++round) {
+    for (int i = 0; i < emu->chain().size(); ++i) {
+      const ModuleIdentity& id = emu->chain().module(i).identity();
+      client.Send(Dotted(id.ipv4), 27200, Payload("header { sequence: 9 } request { feedback: true }"));
+      uint32_t from = 0;
+      const Bytes reply = client.Receive(2000, &from);
+      ASSERT_FALSE(reply.empty()) << "module " << i;
+      EXPECT_EQ(Decode(reply).header().ack_sequence(), 9u);
+      EXPECT_EQ(from, id.ipv4);
+    }
+  }
+  emu.reset();  // joins the spinning thread
 }
 
 TEST(UdpTransportTest, DiscoveryByMulticastReachesEveryModule) {

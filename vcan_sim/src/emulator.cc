@@ -1,5 +1,7 @@
 #include "snake/vcan_sim/emulator.h"
 
+#include <pthread.h>
+#include <sched.h>
 #include <time.h>
 
 #include <algorithm>
@@ -395,7 +397,18 @@ Emulator::Emulator(const sim::v1::Scenario& scenario) : scenario_(scenario) {
     hub_ = std::make_unique<CanHub>(io_, bus_.get(), CanHubOptions{t.can().hub_path()});
   }
   work_ = std::make_unique<asio::executor_work_guard<asio::io_context::executor_type>>(io_.get_executor());
-  io_thread_ = std::thread([this] { io_.run(); });
+  const bool busy_poll = t.io_busy_poll() && realtime_;
+  io_thread_ = std::thread([this, busy_poll] {
+    if (!busy_poll) {
+      io_.run();
+      return;
+    }
+    // Normal priority even when the process runs SCHED_FIFO: a real-time thread that never
+    // sleeps would starve its core and be throttled by the kernel (sched_rt_runtime_us).
+    sched_param normal{};
+    pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
+    while (!io_.stopped()) io_.poll();
+  });
 
   for (const auto& f : s.faults()) faults_.push_back({f.at_s(), f});
   std::stable_sort(faults_.begin(), faults_.end(),

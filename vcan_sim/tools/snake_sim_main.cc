@@ -42,6 +42,8 @@ Transports
                          shuffled), port --udp-port; discovery on --discovery-port
   --udp-port P           (default 7100)
   --discovery-port P     (default 7101)
+  --io-busy-poll         the I/O thread spins instead of sleeping: answers in microseconds on
+                         machines whose idle CPUs wake slowly (VMs); costs one core
   --tcp                  each module accepts TCP on its address, port --tcp-port
   --tcp-port P           (default 7102)
   --serial LINK          the serial chain on a pseudo-terminal, reachable through the tail
@@ -126,6 +128,8 @@ Scenario ParseArgs(int argc, char** argv) {
       t->mutable_udp()->set_port(static_cast<uint32_t>(Number(flag, value(), 1, 65535)));
     } else if (flag == "--discovery-port") {
       t->mutable_udp()->set_discovery_port(static_cast<uint32_t>(Number(flag, value(), 1, 65535)));
+    } else if (flag == "--io-busy-poll") {
+      t->set_io_busy_poll(true);
     } else if (flag == "--tcp") {
       t->mutable_tcp()->set_enabled(true);
     } else if (flag == "--tcp-port") {

@@ -33,6 +33,10 @@ class MetaGroup final : public GroupIo {
     /// command.command_lifetime_ms, so the module's own watchdog enforces the same expiry
     /// even if the host stops. False: the module keeps its configured lifetime.
     bool lifetime_from_expiry = true;
+    /// Poll the link in a loop while collecting feedback instead of sleeping in ppoll. An idle
+    /// CPU of a virtual machine can take hundreds of microseconds to wake for a datagram; this
+    /// keeps the collection window short there, at the cost of the core for that window.
+    bool busy_poll = false;
   };
 
   /// Members in chain order. The link must outlive the group.
