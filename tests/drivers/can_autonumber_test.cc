@@ -4,6 +4,8 @@
 
 #include <chrono>
 #include <cstdio>
+#include <functional>
+#include <memory>
 #include <map>
 #include <set>
 #include <thread>
@@ -12,6 +14,7 @@
 
 #include "can_sim_fixture.h"
 #include "snake/drivers/can_group.h"
+#include "snake/drivers/socketcan_bus.h"
 #include "snake/vcan_sim/canopen_node.h"
 #include "snake/vcan_sim/sim_can_bus.h"
 #include "snake/vcan_sim/transports.h"
@@ -81,26 +84,22 @@ TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderInProcess) {
   }
 }
 
-TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderOverTheHub) {
-  // Real time: the emulator runs paced on its own thread, the master talks to it through the
-  // cross-process Unix-socket hub with the monotonic clock.
-  auto s = CanScenario(6, 23);
-  s.set_realtime(true);
-  const std::string path = ::testing::TempDir() + "snake-can-autonumber-" + std::to_string(::getpid()) + ".sock";
-  s.mutable_transports()->mutable_can()->set_mode("hub");
-  s.mutable_transports()->mutable_can()->set_hub_path(path);
-  vcan_sim::Emulator emu(s);
+// Real time: the emulator runs paced on its own thread and the master talks to it over `bus`
+// (the cross-process hub or SocketCAN) with the monotonic clock. Numbers the shuffled chain,
+// then runs cyclic I/O on the same bus.
+void NumberInRealTime(vcan_sim::Emulator& emu, const std::function<std::unique_ptr<CanBus>()>& connect) {
   emu.set_status_sink([](const std::string&) {});
   while (emu.now_s() < 0.3) emu.Tick();  // neighbour tables first, as fast as possible
   std::vector<uint32_t> truth;
   for (int i = 0; i < emu.chain().size(); ++i) truth.push_back(emu.chain().module(i).identity().serial);
+  const int n = emu.chain().size();
   std::thread runner([&] { emu.Run(); });
   try {
-    vcan_sim::UnixCanClient client(path);
-    CanopenMaster master(client, MonotonicClock::Instance());
+    const std::unique_ptr<CanBus> bus = connect();
+    CanopenMaster master(*bus, MonotonicClock::Instance());
     Registry registry;
     CanAutonumber::Options o;
-    o.expected_count = 6;
+    o.expected_count = n;
     const vcan_sim::ModuleIdentity& id = emu.chain().module(0).identity();
     o.lss.known = {id.vendor_id, id.product_code, id.revision, std::nullopt};
     // Real time on a shared, loaded machine (the emulator thread may be late by milliseconds):
@@ -116,20 +115,20 @@ TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderOverTheHub) {
     // on temporary node-IDs answer as configured ones).
     AutonumberReport r = a.Run();
     for (int attempt = 1; attempt < 3 && !r.ok; ++attempt) {
-      std::printf("hub run %d did not number the chain (host overloaded?):\n%s", attempt, r.Summary().c_str());
+      std::printf("%s run %d did not number the chain (host overloaded?):\n%s", bus->name().c_str(), attempt,
+                  r.Summary().c_str());
       r = a.Run();
     }
     EXPECT_TRUE(r.ok) << r.Summary();
     EXPECT_EQ(r.order.order, truth);
-    EXPECT_EQ(r.node_ids(), OneTo(6));
-    // And cyclic I/O through the same hub.
+    EXPECT_EQ(r.node_ids(), OneTo(n));
     if (r.ok) {
       CanGroup::Options go;
       go.node_ids = r.node_ids();
       CanGroup group(master, go);
       group.Start();
-      std::vector<JointCommand> cmd(6);
-      std::vector<JointFeedback> fb(6);
+      std::vector<JointCommand> cmd(static_cast<size_t>(n));
+      std::vector<JointFeedback> fb(static_cast<size_t>(n));
       int ok = 0;
       for (int k = 0; k < 20; ++k) {
         const int64_t now = MonotonicClock::Instance().NowNs();
@@ -142,7 +141,36 @@ TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderOverTheHub) {
   }
   emu.Stop();
   runner.join();
-  for (int i = 0; i < 6; ++i) EXPECT_EQ(emu.can_network()->node(i).node_id(), i + 1);
+  for (int i = 0; i < n; ++i) EXPECT_EQ(emu.can_network()->node(i).node_id(), i + 1);
+}
+
+TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderOverTheHub) {
+  auto s = CanScenario(6, 23);
+  s.set_realtime(true);
+  const std::string path = ::testing::TempDir() + "snake-can-autonumber-" + std::to_string(::getpid()) + ".sock";
+  s.mutable_transports()->mutable_can()->set_mode("hub");
+  s.mutable_transports()->mutable_can()->set_hub_path(path);
+  vcan_sim::Emulator emu(s);
+  NumberInRealTime(emu, [&] { return std::make_unique<vcan_sim::UnixCanClient>(path); });
+}
+
+// The same over a real SocketCAN vcan interface: the emulator's modules on one raw socket, the
+// master on another. Runs where the kernel has AF_CAN and vcan0 exists (scripts/vcan_vm.sh
+// gives both); skipped with the reason elsewhere.
+TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderOnSocketCan) {
+  const char* iface = "vcan0";
+  std::string why;
+  if (!SocketCanBus::InterfaceExists(iface, &why)) GTEST_SKIP() << "skipped: " << why;
+  auto s = CanScenario(6, 29);
+  s.set_realtime(true);
+  s.mutable_transports()->mutable_can()->set_mode("socketcan");
+  s.mutable_transports()->mutable_can()->set_interface(iface);
+  vcan_sim::Emulator emu(s);
+  NumberInRealTime(emu, [&] {
+    SocketCanBus::Options so;
+    so.interface = iface;
+    return std::make_unique<SocketCanBus>(so);
+  });
 }
 
 TEST(CanAutonumberTest, BrokenChainIsReportedAsSegments) {
