@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The README's main job, until snaked exists (issue 8): starts the module emulator with a
-# 16-module chain on UDP, TCP, a serial pty and the CAN hub, runs the protocol demo and then a
-# client built from the protocol codecs alone against the emulator, and stops the emulator.
+# 16-module chain on UDP, TCP, a serial pty and the CAN hub, runs the protocol demo, a client
+# built from the protocol codecs alone, and the drivers (snake-chain: discovery, physical-order
+# numbering, the manifest gate and the cyclic group I/O) against it, and stops the emulator.
 #   scripts/demo.sh BUILD_DIR
 set -euo pipefail
 build="${1:?usage: scripts/demo.sh BUILD_DIR}"
@@ -34,12 +35,22 @@ echo
 echo "== 3. snake-probe: a client built from the protocol codecs alone, on every transport"
 status=0
 "$build/vcan_sim/snake-probe" --modules 16 --serial "$run/snake.tty" --can-hub "$run/can.sock" || status=$?
+
+echo
+echo "== 4. snake-chain: the drivers - discover, number in physical order, check the manifest, run"
+echo "==    the group cycle at 500 Hz for 2 s moving joint 5 to -0.4 rad"
+manifest="$run/chain-manifest.txt"
+rm -f "$manifest"
+chain=("$build/drivers/snake-chain" --udp 127.0.0.10-25 --modules 16 --manifest "$manifest")
+"${chain[@]}" --accept >/dev/null || status=$?
+"${chain[@]}" --cycle-hz 500 --cycle-s 2 --move 5:-0.4 || status=$?
 cleanup
 trap - EXIT
 echo
 echo "snake-sim log (status lines): $run/snake-sim.log"
 tail -n 2 "$run/snake-sim.log"
 echo
-echo "Not built yet: the drivers (issue 4), estimators (5), gaits (6), the mission language (7) and"
-echo "the daemon snaked (8). When snaked exists, this command starts it on the emulated chain."
+if [ "$status" = 0 ]; then echo "demo: OK"; else echo "demo: FAILED (status $status)"; fi
+echo "Not built yet: the estimators (issue 5), gaits (6), the mission language (7) and the daemon"
+echo "snaked (8). When snaked exists, this command starts it on the emulated chain."
 exit "$status"
