@@ -98,5 +98,9 @@ case "$job" in
       "$build_dir/bench/$b" --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
     done
     "$build_dir/bench/snake-can-bench" --runs 5
+    # The UDP group cycle at 1 kHz for 60 s, busy-polling and then sleeping (drivers/README.md
+    # says why they differ on a VM). A missed target is reported, and the other benchmarks run.
+    BUSY_POLL=1 bench/udp_e2e.sh "$build_dir" 60 1000 || echo "setup.sh: UDP benchmark (busy-polling): targets not met"
+    BUSY_POLL=0 bench/udp_e2e.sh "$build_dir" 60 1000 || echo "setup.sh: UDP benchmark (sleeping): targets not met"
     exec bench/sim_e2e.sh "$build_dir" 10 ;;
 esac
