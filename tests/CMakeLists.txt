@@ -10,3 +10,8 @@ add_test(NAME layering_check
   COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/layering_check.cmake)
 set_tests_properties(layering_check PROPERTIES LABELS "unit;lint")
+
+# The command-line tools end to end against snake-sim.
+add_test(NAME tool_snake_chain_cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snake_chain_cli_test.sh ${PROJECT_BINARY_DIR})
+set_tests_properties(tool_snake_chain_cli PROPERTIES LABELS "unit" TIMEOUT 60)
