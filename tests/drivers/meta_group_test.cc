@@ -77,33 +77,45 @@ TEST(MetaGroupTest, UdpCyclesReachEveryModuleAndCloseThePositionLoop) {
   MetaGroup group(&link, MetaGroup::MembersFrom(reg));
   ASSERT_EQ(group.size(), 16);
   Loop loop(16);
-  // Module 4 to 0.3 rad, the rest held at 0, for 1.5 s at 100 Hz with 100 ms command lifetimes.
-  const auto results = RunCycles(group, loop, 150, 10 * kMs, 20 * kMs, [](Loop& l, int64_t now) {
+  // 100 Hz with 100 ms command lifetimes: every joint held at 0 for 0.3 s (the straight chain at
+  // rest: its accelerometers read gravity alone, averaged over cycles 5-29), then module 4 to
+  // 0.3 rad for 1.5 s. (The SEA's position loop is compliant: 1.5 s after the step the joint
+  // still moves at ~0.3 rad/s, so the readings then include its motion.)
+  constexpr int kRest = 30, kCycles = kRest + 150;
+  int cycle = 0, averaged = 0;
+  double accel_sum[3] = {0, 0, 0};
+  const auto results = RunCycles(group, loop, kCycles, 10 * kMs, 20 * kMs, [&](Loop& l, int64_t now) {
+    if (cycle >= 5 && cycle < kRest && l.feedback[4].fresh) {  // the feedback of the cycle before
+      for (int k = 0; k < 3; ++k) accel_sum[k] += static_cast<double>(l.feedback[4].accel_m_s2[static_cast<size_t>(k)]);
+      ++averaged;
+    }
     for (size_t i = 0; i < l.commands.size(); ++i) {
-      l.commands[i].position_rad = i == 4 ? 0.3f : 0.0f;
+      l.commands[i].position_rad = i == 4 && cycle >= kRest ? 0.3f : 0.0f;
       l.commands[i].expires_ns = now + 100 * kMs;
     }
+    ++cycle;
   });
   int ok = 0;
   for (const CycleResult& r : results) ok += r.status == CycleStatus::kOk;
-  EXPECT_GE(ok, 145) << "cycles with every module answering";
+  EXPECT_GE(ok, kCycles - 5) << "cycles with every module answering";
   EXPECT_TRUE(loop.feedback[4].fresh);
   EXPECT_NEAR(loop.feedback[4].position_rad, 0.3, 0.03);
   EXPECT_NEAR(loop.feedback[3].position_rad, 0.0, 0.03);
   // The feedback came from the module the registry put at index 4: the emulator agrees.
   EXPECT_NEAR(sim.emulator().chain().module(4).firmware_status().position_command_rad, 0.3, 1e-6);
   const ModuleLinkStats& s = group.link_stats(4);
-  EXPECT_EQ(s.requests, 150u);
-  EXPECT_EQ(s.commands_sent, 150u);
-  EXPECT_EQ(s.fresh + s.missed, 150u);
+  EXPECT_EQ(s.requests, static_cast<uint64_t>(kCycles));
+  EXPECT_EQ(s.commands_sent, static_cast<uint64_t>(kCycles));
+  EXPECT_EQ(s.fresh + s.missed, static_cast<uint64_t>(kCycles));
   EXPECT_EQ(s.round_trip.count(), s.fresh);
   EXPECT_GT(s.round_trip.QuantileNs(0.5), 0);
   EXPECT_LT(loop.feedback[4].bus_voltage_V, 60.f);
   EXPECT_GT(loop.feedback[4].bus_voltage_V, 40.f);
-  // The chain has settled 1.5 s after the step: the accelerometer reads gravity alone (the
-  // emulator's sensor noise is about 0.1 m/s^2 per axis).
-  const double g = std::hypot(loop.feedback[4].accel_m_s2[0], loop.feedback[4].accel_m_s2[1], loop.feedback[4].accel_m_s2[2]);
-  EXPECT_NEAR(g, 9.81, 0.5);
+  // At rest the accelerometer reads gravity. The emulator's noise is 0.3 m/s^2 per axis, so the
+  // mean of ~24 readings has sigma 0.06 m/s^2: 0.25 is 4 sigma.
+  ASSERT_GE(averaged, 20);
+  const double g = std::hypot(accel_sum[0], accel_sum[1], accel_sum[2]) / static_cast<double>(averaged);
+  EXPECT_NEAR(g, 9.81, 0.25);
 }
 
 TEST(MetaGroupTest, ExpiredCommandsAreNeverSent) {

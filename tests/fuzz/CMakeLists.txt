@@ -7,8 +7,9 @@ foreach(target meta_decode serial_framer delimited_framer cobs can_decoders)
   target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
 endforeach()
 
-# Drivers: text parsers (address ranges, manifests) and the chain-order solver.
-foreach(target drivers_text chain_order)
+# Drivers: text parsers (address ranges, manifests), the chain-order solver, and the CANopen
+# master with the CAN group fed arbitrary frames.
+foreach(target drivers_text chain_order can_master)
   add_executable(fuzz_${target} fuzz_${target}.cc)
   target_link_libraries(fuzz_${target} PRIVATE snake::drivers snake_sanitizers)
   target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
