@@ -1,3 +1,6 @@
 # snake_estimators: virtual chassis, pose-and-shape filters, gait-parameter EKF, thermal model.
-# Not built yet (issue 5). Depends on common only.
-snake_add_library(NAME estimators DEPS snake::common)
+# Depends on common (and Eigen) only; estimators/README.md says what is built.
+snake_add_library(NAME estimators
+  SOURCES
+    src/body_frames.cc src/kinematics.cc src/virtual_chassis.cc
+  DEPS snake::common Eigen3::Eigen)
