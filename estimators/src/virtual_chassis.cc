@@ -14,6 +14,8 @@ namespace {
 
 // Below this S1 (m) all positions coincide and no frame exists.
 constexpr double kCoincidentS1M = 1e-12;
+// Cosines below this count as perpendicular in the initial sign rules.
+constexpr double kTieCos = 1e-9;
 
 // The zero-mean positions and their principal axes (A.1-A.3).
 struct Shape {
@@ -101,8 +103,11 @@ void PrincipalFrame(const VirtualChassisOptions& o, const Eigen::Vector3d& up_in
   if (reference != nullptr) {
     if (y_p.dot(reference->col(1)) < 0) y_p = -y_p;  // A.2.1
   } else {
-    const double z_up = x.cross(y_p).dot(up);  // A11: z . up >= 0 (ties: y . up >= 0)
-    if (z_up < 0 || (z_up == 0 && y_p.dot(up) < 0)) y_p = -y_p;
+    // A11: z . up >= 0. Where z is perpendicular to up (a shape bent only about a horizontal
+    // axis: its plane is vertical) that test is decided by rounding, so within kTieCos it is
+    // y . up >= 0 instead.
+    const double z_up = x.cross(y_p).dot(up);
+    if (std::abs(z_up) < kTieCos ? y_p.dot(up) < 0 : z_up < 0) y_p = -y_p;
   }
   Eigen::Vector3d y = y_p;
   if (w < 1) {

@@ -121,7 +121,10 @@ TEST(VirtualChassisTest, Vc3RollingArcIsAnInternalTwist) {
     ASSERT_EQ(ExpressInBody(e.body_in_base, bodies, in_vc), ChainStatus::kOk);
     if (k == 0) {
       first = Positions(in_vc);
-      EXPECT_NEAR(first[0].x(), 6.186, 1e-3);  // the head in the VC, spec: ~(6.186, 2.58, 0)
+      // The head in the VC, spec: ~(6.186, 2.58, 0). At wt = 0 the arc bends about y only, so
+      // its normal z is perpendicular to the head's up and A11 leaves y's sign to a tie-break
+      // (ours: y . up >= 0, giving y = -2.58); the spec fixes none, so only |y| is checked.
+      EXPECT_NEAR(first[0].x(), 6.186, 1e-3);
       EXPECT_NEAR(std::abs(first[0].y()), 2.58, 5e-3);
       EXPECT_NEAR(first[0].z(), 0.0, 1e-12);
     }
