@@ -1,6 +1,6 @@
 # snake_estimators: virtual chassis, pose-and-shape filters, gait-parameter EKF, thermal model.
 # Depends on common (and Eigen) only; estimators/README.md says what is built.
 snake_add_library(NAME estimators
-  SOURCES
+  SOURCES src/thermal.cc src/spring_stiffness.cc
     src/body_frames.cc src/kinematics.cc src/virtual_chassis.cc
   DEPS snake::common Eigen3::Eigen)

@@ -4,3 +4,10 @@ foreach(unit kinematics virtual_chassis body_frames)
   snake_add_test(NAME estimators_${unit}_test SOURCES ${unit}_test.cc
     DEPS snake::estimators snake::vcan_sim snake::tests)
 endforeach()
+
+# Thermal and spring-stiffness estimators; vcan_sim is the ground truth of their closed-loop
+# tests (the emulator's three-node thermal plant and its spring-softening fault).
+foreach(unit thermal spring_stiffness)
+  snake_add_test(NAME estimators_${unit}_test SOURCES ${unit}_test.cc
+    DEPS snake::estimators snake::vcan_sim snake::tests)
+endforeach()
