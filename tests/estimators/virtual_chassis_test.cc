@@ -411,14 +411,14 @@ TEST(ShapeMatchingTest, Wa5DriftAndInternalConsistency) {
   ShapeMatchingChassis dut(ReferenceOptions());
   VirtualChassis svd(ReferenceOptions());
   double drift = 0;
-  for (int k = 0; k <= 2000; ++k) {  // ~16 cycles of sidewinding
+  for (int k = 0; k <= 1890; ++k) {  // 15 cycles of sidewinding (126 steps of 0.05 rad each)
     const auto bodies = ReferenceChain(testing::Sidewinding(), 0.05 * k);
     BodyFrameEstimate w, s;
     ASSERT_EQ(dut.Compute(bodies, &w), ChainStatus::kOk);
     ASSERT_EQ(svd.Compute(bodies, &s), ChainStatus::kOk);
     if (k % 126 == 0) drift = AngleBetween(w.body_in_base.linear(), s.body_in_base.linear());
   }
-  RecordProperty("drift_against_svd_vc_rad_after_16_cycles", std::to_string(drift));
+  RecordProperty("drift_against_svd_vc_rad_after_15_cycles", std::to_string(drift));
   EXPECT_TRUE(std::isfinite(drift));
 
   std::mt19937 rng(55);
