@@ -3,4 +3,5 @@
 snake_add_library(NAME estimators
   SOURCES src/thermal.cc src/spring_stiffness.cc
     src/body_frames.cc src/kinematics.cc src/virtual_chassis.cc
+    src/sensor_log.cc
   DEPS snake::common Eigen3::Eigen)

@@ -11,3 +11,6 @@ foreach(unit thermal spring_stiffness)
   snake_add_test(NAME estimators_${unit}_test SOURCES ${unit}_test.cc
     DEPS snake::estimators snake::vcan_sim snake::tests)
 endforeach()
+
+# The sensor log parser (pure).
+snake_add_test(NAME estimators_sensor_log_test SOURCES sensor_log_test.cc DEPS snake::estimators snake::tests)

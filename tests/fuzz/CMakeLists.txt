@@ -15,3 +15,11 @@ foreach(target drivers_text chain_order can_master)
   target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
   target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
 endforeach()
+
+# Estimators: the sensor log parser.
+foreach(target sensor_log)
+  add_executable(fuzz_${target} fuzz_${target}.cc)
+  target_link_libraries(fuzz_${target} PRIVATE snake::estimators snake::protocol snake_sanitizers)  # protocol: fuzz_check.h
+  target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+endforeach()
