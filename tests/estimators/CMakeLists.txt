@@ -12,5 +12,6 @@ foreach(unit thermal spring_stiffness)
     DEPS snake::estimators snake::vcan_sim snake::tests)
 endforeach()
 
-# The sensor log parser (pure).
-snake_add_test(NAME estimators_sensor_log_test SOURCES sensor_log_test.cc DEPS snake::estimators snake::tests)
+# The sensor log parser (pure); vcan_sim for the check that snake-sim's logs parse.
+snake_add_test(NAME estimators_sensor_log_test SOURCES sensor_log_test.cc
+  DEPS snake::estimators snake::vcan_sim snake::tests)

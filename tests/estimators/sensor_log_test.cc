@@ -2,12 +2,19 @@
 // diagnostic with its line and column.
 #include "snake/estimators/sensor_log.h"
 
+#include <unistd.h>
+
 #include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
+
+#include "snake/vcan_sim/emulator.h"
 
 namespace snake::estimators {
 namespace {
@@ -187,6 +194,63 @@ TEST(SensorLogTest, ModuleLimitAndBadOptions) {
   o.max_line_bytes = 10;
   EXPECT_THROW(SensorLogParser(o, sink), std::invalid_argument);
   EXPECT_THROW(SensorLogParser(SensorLogParser::Options{}, nullptr), std::invalid_argument);
+}
+
+// snake-sim writes this format on its own (vcan_sim may not include the estimators): its log
+// parses cleanly, has every module at the truth period, the truth's joint angles within the
+// encoder's noise, gravity in the accelerometers, and NA for a dead module.
+TEST(SensorLogTest, TheEmulatorsLogParsesAndMatchesItsTruth) {
+  sim::v1::Scenario s;
+  s.set_modules(4);
+  s.set_realtime(false);
+  s.set_truth_period_s(0.01);
+  const std::string log = ::testing::TempDir() + "snake-sensor-log-" + std::to_string(::getpid()) + ".csv";
+  const std::string truth = ::testing::TempDir() + "snake-sensor-truth-" + std::to_string(::getpid()) + ".csv";
+  s.set_sensor_log_file(log);
+  s.set_truth_file(truth);
+  sim::v1::Fault death = vcan_sim::ParseScenario("faults { death { modules: 2 } }", "fault").faults(0);
+  death.set_at_s(0.2);
+  *s.add_faults() = death;
+  {
+    vcan_sim::Emulator emu(s);
+    emu.Run(0.3);
+  }
+  std::stringstream text;
+  text << std::ifstream(log).rdbuf();
+  const Parsed p = Parse(text.str());
+  ASSERT_TRUE(p.diagnostics.empty()) << p.diagnostics.front().Format(log);
+  ASSERT_NEAR(static_cast<double>(p.steps.size()), 30, 2);
+  // The truth file's joint angles, row for row (t_s,module,serial,joint_rad,...).
+  std::ifstream tin(truth);
+  std::string line;
+  std::getline(tin, line);
+  size_t checked = 0;
+  for (const SensorStep& st : p.steps) {
+    EXPECT_EQ(st.module_count, 4);
+    EXPECT_EQ(st.has_row, 0b1111u);
+    for (int i = 0; i < 4; ++i) {
+      ASSERT_TRUE(std::getline(tin, line));
+      double t = 0, joint = 0;
+      int module = -1;
+      unsigned serial = 0;
+      ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%d,%u,%lf", &t, &module, &serial, &joint), 4) << line;
+      EXPECT_NEAR(t, st.t_s, 1e-9);
+      EXPECT_EQ(module, i);
+      const uint64_t bit = uint64_t{1} << i;
+      const bool dead = i == 2 && st.t_s > 0.2 + 1e-9;
+      EXPECT_EQ((st.has_joint & bit) != 0, !dead) << "t " << st.t_s << " module " << i;
+      EXPECT_EQ((st.has_accel & bit) != 0, !dead);
+      if (dead || st.t_s < 0.05) continue;  // the IMU needs a few ticks of history
+      const size_t u = static_cast<size_t>(i);
+      EXPECT_NEAR(st.joint_rad[u], joint, 2e-3);  // encoder resolution and noise
+      const double g = std::hypot(st.accel_m_s2[u][0], st.accel_m_s2[u][1], st.accel_m_s2[u][2]);
+      EXPECT_NEAR(g, 9.81, 1.5);  // one reading: 0.3 m/s^2 noise per axis (5 sigma)
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 80u);
+  std::remove(log.c_str());
+  std::remove(truth.c_str());
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
@@ -413,6 +414,15 @@ Emulator::Emulator(const sim::v1::Scenario& scenario) : scenario_(scenario) {
   for (const auto& f : s.faults()) faults_.push_back({f.at_s(), f});
   std::stable_sort(faults_.begin(), faults_.end(),
                    [](const ScheduledFault& a, const ScheduledFault& b) { return a.at_s < b.at_s; });
+  if (!s.sensor_log_file().empty()) {
+    sensor_log_.open(s.sensor_log_file());
+    if (!sensor_log_) throw std::runtime_error("sensor log: cannot write '" + s.sensor_log_file() + "'");
+    // The header of the estimators' sensor log (estimators/README.md); vcan_sim may not include
+    // the estimators, so the format is written here on its own.
+    sensor_log_ << "# snake-sim sensor log: " << chain_->size() << " modules, seed " << c.seed << "\n"
+                << "t_s,module,joint_rad,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,gyro_x_rad_s,gyro_y_rad_s,"
+                   "gyro_z_rad_s,joint_command_rad\n";
+  }
   if (!s.truth_file().empty()) {
     truth_.open(s.truth_file());
     if (!truth_) throw std::runtime_error("truth: cannot write '" + s.truth_file() + "'");
@@ -536,10 +546,38 @@ void Emulator::ApplyDueFaults() {
 }
 
 void Emulator::WriteTruth() {
-  if (!truth_.is_open() || chain_->time_s() < next_truth_s_ - 1e-12) return;
+  if ((!truth_.is_open() && !sensor_log_.is_open()) || chain_->time_s() < next_truth_s_ - 1e-12) return;
   next_truth_s_ += scenario_.has_truth_period_s() ? scenario_.truth_period_s() : 0.01;
   const ChainTruth& t = chain_->truth();
   char line[512];
+  if (sensor_log_.is_open()) {
+    // NA for what a module does not report: everything of a dead module, a joint command that is
+    // not a position command.
+    const auto num = [](char* out, size_t size, double v, int digits) {
+      if (std::isfinite(v)) {
+        std::snprintf(out, size, "%.*f", digits, v);
+      } else {
+        std::snprintf(out, size, "NA");
+      }
+    };
+    for (int i = 0; i < chain_->size(); ++i) {
+      const Module& m = chain_->module(i);
+      const bool dead = m.faults().dead;
+      const ImuReading& imu = m.imu_reading();
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      char f[8][32];
+      num(f[0], 32, dead ? nan : m.reported_position_rad(), 6);
+      for (int k = 0; k < 3; ++k) {
+        num(f[1 + k], 32, dead ? nan : imu.accel_m_s2[static_cast<size_t>(k)], 5);
+        num(f[4 + k], 32, dead ? nan : imu.gyro_rad_s[static_cast<size_t>(k)], 6);
+      }
+      num(f[7], 32, dead ? nan : m.firmware_status().position_command_rad, 6);
+      std::snprintf(line, sizeof line, "%.4f,%d,%s,%s,%s,%s,%s,%s,%s,%s\n", t.time_s, i, f[0], f[1], f[2], f[3], f[4],
+                    f[5], f[6], f[7]);
+      sensor_log_ << line;
+    }
+  }
+  if (!truth_.is_open()) return;
   for (size_t i = 0; i < t.modules.size(); ++i) {
     const ModuleTruth& m = t.modules[i];
     const Eigen::Quaterniond q(m.world_pose.linear());

@@ -33,6 +33,9 @@ Scenario
   --truth FILE           write the ground truth (every module's world pose, rates, joint
                          angle) as CSV every --truth-period seconds (default 0.01)
   --truth-period S
+  --sensor-log FILE      write what the sensors read (joint encoder, accelerometer, gyro)
+                         and the joint commands at the same period, in the estimators'
+                         sensor log format (estimators/README.md), for snake-estimate
   --status-period S      seconds between status lines (default 1)
   --motor MODEL          voltage (default, DC motor with back-EMF) or thesis_a (Ch. 8 model)
   --spring K             spring constant in N*m/rad (default 8; App. B says 12)
@@ -113,6 +116,8 @@ Scenario ParseArgs(int argc, char** argv) {
       s.set_duration_s(Number(flag, value(), 0, 1e9));
     } else if (flag == "--truth") {
       s.set_truth_file(value());
+    } else if (flag == "--sensor-log") {
+      s.set_sensor_log_file(value());
     } else if (flag == "--truth-period") {
       s.set_truth_period_s(Number(flag, value(), 1e-3, 1e6));
     } else if (flag == "--status-period") {

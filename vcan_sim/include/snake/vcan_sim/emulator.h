@@ -98,6 +98,7 @@ class Emulator {
   std::vector<ScheduledFault> faults_;
   size_t next_fault_ = 0;
   std::ofstream truth_;
+  std::ofstream sensor_log_;
   double next_truth_s_ = 0;
   std::atomic<bool> stop_{false};
   std::atomic<double> sim_now_{0};
