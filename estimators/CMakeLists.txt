@@ -3,5 +3,6 @@
 snake_add_library(NAME estimators
   SOURCES src/thermal.cc src/spring_stiffness.cc
     src/body_frames.cc src/kinematics.cc src/virtual_chassis.cc
+    src/gait_function.cc src/gait_parameter_ekf.cc
     src/sensor_log.cc
   DEPS snake::common Eigen3::Eigen)
