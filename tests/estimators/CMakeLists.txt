@@ -22,3 +22,10 @@ snake_add_test(NAME estimators_gait_function_test SOURCES gait_function_test.cc
   DEPS snake::estimators snake::tests)
 snake_add_test(NAME estimators_gait_parameter_ekf_test SOURCES gait_parameter_ekf_test.cc
   DEPS snake::estimators snake::vcan_sim snake::tests)
+
+# The pose-and-shape estimator: its models, outlier detection and the three filters (on data
+# generated from the models).
+foreach(unit pose_model outlier_detector pose_filter)
+  snake_add_test(NAME estimators_${unit}_test SOURCES ${unit}_test.cc
+    DEPS snake::estimators snake::tests)
+endforeach()

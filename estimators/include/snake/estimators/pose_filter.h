@@ -1,0 +1,235 @@
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <span>
+#include <string_view>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+
+#include "snake/estimators/outlier_detector.h"
+#include "snake/estimators/pose_model.h"
+
+// The pose-and-shape estimator of thesis Ch. 4 (spec 4.1-4.10): EKF, UKF or spherical-simplex
+// UKF over the model of pose_model.h, with state-based noise adjustment (4.2.6), missing data
+// (4.2.7) and outlier detection (Algorithm 1).
+//
+// How the numerics are kept sane (spec 4.7 "quaternion handling"): q stays 4 additive components
+// (n = 13 + 3m) and is renormalised after the prediction and after every update; the covariance
+// is then projected onto q's tangent space and given a tiny radial variance
+// (quaternion_radial_variance), because a unit q has no radial freedom and P would otherwise
+// become singular there. P is symmetrised after every step; a failed Cholesky factorisation of
+// P + Q is repaired by adding a growing diagonal jitter (counted), and reset if that fails too.
+//
+// The update is computed in square-root form: with P- = X X^T (X the weighted sigma-point
+// deviations, or F chol(P + Q) for the EKF) and the measurement deviations Z (or H X), R
+// diagonal, Y = R^-1/2 Z and G = I + Y^T Y, the Kalman update is exactly
+//   x = x- + X G^-1 Y^T R^-1/2 (z - z^),   P = X G^-1 X^T,
+// which needs only a p x p factorisation (p = n+1 or n+2 for the SSUKF) instead of the 7m x 7m
+// innovation covariance S, and gives a symmetric PSD P by construction. This needs non-negative
+// covariance weights (the options are checked).
+namespace snake::estimators {
+
+enum class PoseFilterKind : uint8_t { kEkf, kUkf, kSsukf };
+std::string_view PoseFilterKindName(PoseFilterKind kind);
+
+/// Missing data (spec 4.9).
+enum class MissingDataMode : uint8_t {
+  /// Missing rows are removed from the update (option A, the exact limit of R -> infinity).
+  kRemove,
+  /// The thesis's option B with the spec's cleaner reading: z := z^ (zero innovation), R = 1e6.
+  kInflateZeroInnovation,
+  /// The thesis's option B literally: z := 0, R = 1e6.
+  kInflateZeroValue,
+};
+
+/// Per-module "missing" bits of a reading.
+enum ReadingMissing : uint8_t {
+  kMissingEncoder = 1,
+  kMissingAccel = 2,
+  kMissingGyro = 4,
+  kMissingImu = kMissingAccel | kMissingGyro,
+  kMissingAll = 7,
+};
+
+struct ModuleReading {
+  double joint_rad = 0;                                  // encoder
+  Eigen::Vector3d accel_m_s2 = Eigen::Vector3d::Zero();  // accelerometer, module frame
+  Eigen::Vector3d gyro_rad_s = Eigen::Vector3d::Zero();  // gyro, module frame
+  uint8_t missing = 0;                                   // ReadingMissing bits
+};
+
+/// Process and measurement noise (spec 4.8's parametric reading A7; the thesis gives only the
+/// encoder value). Q is per second and scaled by dt (the spec's reading, rate-independent); it
+/// sits only on the highest derivatives a, w_dot, theta_ddot (spec 4.1). The gains are for the
+/// default exponent 2 ("squared value"); exponent 1 reads "magnitude" linearly.
+struct PoseNoiseOptions {
+  double world_accel_m2_s5 = 5;          // q_a0: (m/s^2)^2 per s; steady sigma_a ~ 0.5 m/s^2 at tau = 20
+  double angular_accel_rad2_s5 = 1;      // q_wdot0: (rad/s^2)^2 per s
+  double joint_accel_rad2_s5 = 20;       // q_thetaddot0: (rad/s^2)^2 per s (~1 rad/s^2 per 50 ms step)
+  double encoder_rad2 = 1e-4;            // r_phi0: the thesis's (Ch. 3) encoder noise
+  double accel_m2_s4 = 0.09;             // r_alpha0: (0.3 m/s^2)^2 (spec 4.8: 0.2-0.5 m/s^2)
+  double gyro_rad2_s2 = 9e-4;            // r_gamma0: (0.03 rad/s)^2 (spec 4.8: 0.02-0.05 rad/s)
+  /// State-based adjustment (4.2.6), switchable; off reproduces Table 4.2's "without".
+  bool state_based_adjustment = true;
+  double exponent = 2;                   // 2: squared values (default); 1: magnitudes
+  double angular_accel_gain_per_s = 0.1;     // c1 on |w_dot|^2
+  double angular_rate_gain_per_s3 = 0.5;     // c2 on |w|^2
+  double joint_accel_gain_per_s = 0.1;       // c3 on theta_ddot_j^2
+  double joint_rate_gain_per_s3 = 2;         // c4 on theta_dot_j^2
+  double accel_per_gyro_m2_s2 = 0.5;         // c5: R_alpha,i += c5 |gamma_i|^2 (measured; predicted if missing)
+};
+
+struct PoseFilterOptions {
+  PoseFilterKind kind = PoseFilterKind::kSsukf;
+  PoseModelOptions model;
+  PoseNoiseOptions noise;
+  MissingDataMode missing_data = MissingDataMode::kRemove;
+  double inflated_variance = 1e6;  // spec 4.9/4.10: R of a missing or outlier element (inflate modes)
+  bool outlier_detection = true;
+  OutlierOptions outlier;
+  // UKF: the scaled unscented transform (spec 4.7, A16: alpha = 1, beta = 0, kappa = 0: spread sqrt(n)).
+  double ukf_alpha = 1;
+  double ukf_beta = 0;
+  double ukf_kappa = 0;
+  double ssukf_w0 = 0;  // SSUKF centre weight in [0, 1) (spec 4.7)
+  double ekf_jacobian_step = 1e-6;  // central-difference step of H (spec 4.6)
+  double quaternion_radial_variance = 1e-10;
+  // Initial standard deviations (Initialize()).
+  double initial_accel_sigma_m_s2 = 1;
+  double initial_attitude_sigma = 0.1;  // per quaternion component
+  double initial_rate_sigma_rad_s = 0.5;
+  double initial_angular_accel_sigma_rad_s2 = 1;
+  double initial_joint_sigma_rad = 0.05;
+  double initial_joint_rate_sigma_rad_s = 0.5;
+  double initial_joint_accel_sigma_rad_s2 = 2;
+  /// A step longer than this is rejected (kRejectedDt): the models are meaningless over it; call
+  /// Initialize() again.
+  double max_dt_s = 1.0;
+};
+
+/// Result of one Predict()/Update() (the cycle never throws).
+enum class PoseFilterStatus : uint8_t {
+  kOk,
+  kPredictOnly,                  // Update with every module missing: prediction kept
+  kNotInitialized,               // Predict/Update before Initialize
+  kRejectedNonFinite,            // NaN or infinite input (time, readings, commands)
+  kRejectedDt,                   // dt < 0 or dt > max_dt_s
+  kRejectedDuplicateTimestamp,   // dt == 0
+  kRejectedSize,                 // a span of the wrong size
+  kResetNonFiniteState,          // divergence: state or covariance non-finite (or beyond 1e100); reset
+  kResetFactorisation,           // divergence: P + Q could not be factorised even with jitter; reset
+  kResetModelFailure,            // h failed (degenerate shape) on every try; reset
+};
+inline constexpr int kPoseFilterStatusCount = 10;
+std::string_view PoseFilterStatusName(PoseFilterStatus status);
+
+class PoseFilter {
+ public:
+  /// Allocates everything for the configured m. @throws std::invalid_argument naming the option.
+  explicit PoseFilter(const PoseFilterOptions& options = {});
+
+  const PoseFilterOptions& options() const { return options_; }
+  const PoseModel& model() const { return model_; }
+  int state_size() const { return n_; }
+  int module_count() const { return m_; }
+
+  /// Starts at `time_s` from the readings: theta from the encoders (0 where missing), rates 0,
+  /// roll and pitch from the mean accelerometer direction in the chassis (yaw 0), P diagonal
+  /// from the initial sigmas. @returns kOk or a rejection (state unchanged).
+  PoseFilterStatus Initialize(double time_s, std::span<const ModuleReading> readings);
+  /// Starts from a given mean and covariance (tests, replay).
+  PoseFilterStatus Initialize(double time_s, const Eigen::Ref<const Eigen::VectorXd>& x,
+                              const Eigen::Ref<const Eigen::MatrixXd>& p);
+
+  /// Prediction to `time_s` with the joint-rate commands (empty = none, (4.12) skipped).
+  /// Real-time safe: no allocation, no throw.
+  PoseFilterStatus Predict(double time_s, std::span<const double> joint_rate_cmd_rad_s = {});
+  /// Measurement update with one reading per module. Real-time safe.
+  PoseFilterStatus Update(std::span<const ModuleReading> readings);
+  /// Predict + Update; returns the first non-kOk status of the two (Update is skipped on a
+  /// rejected Predict).
+  PoseFilterStatus Step(double time_s, std::span<const ModuleReading> readings,
+                        std::span<const double> joint_rate_cmd_rad_s = {});
+
+  bool initialized() const { return initialized_; }
+  double time_s() const { return time_s_; }
+  const Eigen::VectorXd& state() const { return x_; }
+  /// The covariance (materialised from the square root after a prediction). Allocation-free.
+  const Eigen::MatrixXd& covariance();
+  /// The virtual chassis rotation (in the head frame) of the posterior: the reference of the
+  /// next step's measurement model.
+  const Eigen::Matrix3d& reference_chassis() const { return reference_; }
+  /// Head orientation in the world R_head = V W^head (spec 4.5), from the posterior.
+  Eigen::Matrix3d HeadOrientation() const;
+
+  /// Per-module outlier flags of the last update (bit 0 accelerometer, bit 1 gyro).
+  uint8_t outlier_flags(int module) const { return outlier_flags_[static_cast<size_t>(module)]; }
+  int last_outlier_count() const { return last_outliers_; }
+  /// Normalised innovation squared and its dimension of the last update (consistency checks).
+  double last_nis() const { return last_nis_; }
+  int last_measurement_dimension() const { return last_active_; }
+
+  /// Q of the last prediction (diagonal, per step: density x dt) and R of the last update
+  /// (diagonal, 7m rows in measurement order), after the state-based adjustment.
+  const Eigen::VectorXd& last_process_noise() const { return q_diag_; }
+  const Eigen::VectorXd& last_measurement_noise() const { return r_diag_; }
+
+  long count(PoseFilterStatus status) const { return counts_[static_cast<size_t>(status)]; }
+  long covariance_repairs() const { return repairs_; }
+  long outliers_flagged() const { return outliers_total_; }
+  /// Modules' d^-s of the last update (accelerometers 0..m-1, gyros m..2m-1), for diagnostics.
+  std::span<const double> last_leave_one_out() const {
+    return {d_loo_.data(), static_cast<size_t>(2 * m_)};
+  }
+
+ private:
+  PoseFilterStatus Count(PoseFilterStatus s);
+  void ResetToSafe();
+  void InitialCovariance();
+  PoseFilterStatus Start(double time_s);
+  bool FactorisePrior(bool add_q);
+  void ProcessNoise(const Eigen::VectorXd& x, double dt);
+  void ConditionPosterior();
+  bool EvaluateSigmaMeasurements();
+  void MaterialiseCovariance();
+
+  PoseFilterOptions options_;
+  PoseModel model_;
+  OutlierClassifier classifier_;
+  int m_, n_, nz_, p_;  // modules, states, measurements, square-root columns
+  bool initialized_ = false;
+  double time_s_ = 0;
+  double dt_s_ = 0;       // of the last prediction (delta of h)
+  bool pending_sqrt_ = false;  // P- is held as sqrt_ (X X^T), not yet in p_cov_
+  bool have_sigma_ = false;    // sigma_ holds the propagated points of the current prior
+
+  Eigen::VectorXd x_, last_good_x_, q_diag_, x_tmp_;
+  Eigen::MatrixXd p_cov_, p_work_, chol_, sqrt_, sigma_, sigma_prior_, f_tmp_;
+  Eigen::LLT<Eigen::MatrixXd> llt_p_;
+  Eigen::VectorXd wm_, wc_, wc_sqrt_;
+  Eigen::MatrixXd unit_sigma_;  // SSUKF/UKF unit sigma points (n x points)
+  Eigen::Matrix3d reference_ = Eigen::Matrix3d::Identity();
+  bool have_reference_ = false;
+  // Measurement side.
+  Eigen::VectorXd z_, z_hat_, r_diag_, resid_, u_, v_, ytr_;
+  Eigen::MatrixXd z_sigma_, h_, y_, g_, b_, t_;
+  Eigen::LLT<Eigen::MatrixXd> llt_g_;
+  std::array<int, kMaxPoseMeasurements> active_{};
+  int last_active_ = 0;
+  std::array<PoseShapes, 3> shapes_{};
+  PoseShapes mean_shapes_{};
+  Eigen::MatrixXd z_scratch_;
+  std::array<double, kMaxSensors> d_loo_{};
+  std::array<uint8_t, kMaxSensors> sensor_group_{}, sensor_valid_{}, sensor_flag_{};
+  std::array<uint8_t, kMaxModules> outlier_flags_{};
+  std::array<uint8_t, kMaxModules> missing_{};
+  int last_outliers_ = 0;
+  double last_nis_ = 0;
+  std::array<long, kPoseFilterStatusCount> counts_{};
+  long repairs_ = 0;
+  long outliers_total_ = 0;
+};
+
+}  // namespace snake::estimators

@@ -1,0 +1,649 @@
+#include "snake/estimators/pose_filter.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "snake/common/assert.h"
+
+namespace snake::estimators {
+namespace {
+
+// Squared norm raised to exponent/2 (exponent 2: the squared value itself, no pow()).
+double Power(double squared, double exponent) {
+  return exponent == 2.0 ? squared : std::pow(squared, 0.5 * exponent);
+}
+
+// Beyond this magnitude a state or square-root entry counts as diverged: its square (a
+// covariance entry) would overflow.
+constexpr double kDivergenceBound = 1e100;
+
+bool Bounded(const Eigen::Ref<const Eigen::MatrixXd>& a) {
+  return a.allFinite() && a.cwiseAbs().maxCoeff() < kDivergenceBound;
+}
+
+bool Finite(const Eigen::Vector3d& v) { return std::isfinite(v(0)) && std::isfinite(v(1)) && std::isfinite(v(2)); }
+
+}  // namespace
+
+std::string_view PoseFilterKindName(PoseFilterKind kind) {
+  switch (kind) {
+    case PoseFilterKind::kEkf: return "ekf";
+    case PoseFilterKind::kUkf: return "ukf";
+    case PoseFilterKind::kSsukf: return "ssukf";
+  }
+  return "?";
+}
+
+std::string_view PoseFilterStatusName(PoseFilterStatus status) {
+  switch (status) {
+    case PoseFilterStatus::kOk: return "ok";
+    case PoseFilterStatus::kPredictOnly: return "predict only (all modules missing)";
+    case PoseFilterStatus::kNotInitialized: return "not initialized";
+    case PoseFilterStatus::kRejectedNonFinite: return "rejected: non-finite input";
+    case PoseFilterStatus::kRejectedDt: return "rejected: dt < 0 or > max_dt_s";
+    case PoseFilterStatus::kRejectedDuplicateTimestamp: return "rejected: duplicated timestamp";
+    case PoseFilterStatus::kRejectedSize: return "rejected: wrong size";
+    case PoseFilterStatus::kResetNonFiniteState: return "reset: non-finite state";
+    case PoseFilterStatus::kResetFactorisation: return "reset: factorisation failed";
+    case PoseFilterStatus::kResetModelFailure: return "reset: measurement model failed";
+  }
+  return "?";
+}
+
+PoseFilter::PoseFilter(const PoseFilterOptions& options)
+    : options_(options),
+      model_(options.model),
+      classifier_(options.outlier),
+      m_(model_.module_count()),
+      n_(model_.state_size()),
+      nz_(model_.measurement_size()) {
+  const auto& o = options;
+  ThrowUnless(std::isfinite(o.inflated_variance) && o.inflated_variance > 0,
+              "PoseFilterOptions::inflated_variance must be > 0");
+  ThrowUnless(std::isfinite(o.ekf_jacobian_step) && o.ekf_jacobian_step > 0,
+              "PoseFilterOptions::ekf_jacobian_step must be > 0");
+  ThrowUnless(std::isfinite(o.quaternion_radial_variance) && o.quaternion_radial_variance > 0,
+              "PoseFilterOptions::quaternion_radial_variance must be > 0");
+  ThrowUnless(std::isfinite(o.max_dt_s) && o.max_dt_s > 0, "PoseFilterOptions::max_dt_s must be > 0");
+  const auto& nz = o.noise;
+  for (double v : {nz.world_accel_m2_s5, nz.angular_accel_rad2_s5, nz.joint_accel_rad2_s5, nz.angular_accel_gain_per_s,
+                   nz.angular_rate_gain_per_s3, nz.joint_accel_gain_per_s, nz.joint_rate_gain_per_s3,
+                   nz.accel_per_gyro_m2_s2}) {
+    ThrowUnless(std::isfinite(v) && v >= 0, "PoseNoiseOptions: process noise densities and gains must be >= 0");
+  }
+  for (double v : {nz.encoder_rad2, nz.accel_m2_s4, nz.gyro_rad2_s2}) {
+    ThrowUnless(std::isfinite(v) && v > 0, "PoseNoiseOptions: measurement variances must be > 0");
+  }
+  ThrowUnless(std::isfinite(nz.exponent) && nz.exponent > 0, "PoseNoiseOptions::exponent must be > 0");
+  for (double v : {o.initial_accel_sigma_m_s2, o.initial_attitude_sigma, o.initial_rate_sigma_rad_s,
+                   o.initial_angular_accel_sigma_rad_s2, o.initial_joint_sigma_rad, o.initial_joint_rate_sigma_rad_s,
+                   o.initial_joint_accel_sigma_rad_s2}) {
+    ThrowUnless(std::isfinite(v) && v > 0, "PoseFilterOptions: initial sigmas must be > 0");
+  }
+  const int n = n_;
+  int points = 0;
+  if (o.kind == PoseFilterKind::kEkf) {
+    p_ = n;
+  } else if (o.kind == PoseFilterKind::kUkf) {
+    const double lam = o.ukf_alpha * o.ukf_alpha * (n + o.ukf_kappa) - n;
+    ThrowUnless(std::isfinite(lam) && n + lam > 0, "PoseFilterOptions: ukf_alpha^2 (n + ukf_kappa) must be > 0");
+    points = 2 * n + 1;
+    wm_.resize(points);
+    wc_.resize(points);
+    wm_.setConstant(1 / (2 * (n + lam)));
+    wc_ = wm_;
+    wm_(0) = lam / (n + lam);
+    wc_(0) = wm_(0) + 1 - o.ukf_alpha * o.ukf_alpha + o.ukf_beta;
+    // The square-root update needs P- = X X^T: non-negative covariance weights (spec 4.7 warns
+    // against the small alpha that makes W0 large and negative).
+    ThrowUnless(wc_(0) >= 0, "PoseFilterOptions: the UKF centre covariance weight " + std::to_string(wc_(0)) +
+                                 " is negative; use ukf_alpha closer to 1 or a larger ukf_beta/ukf_kappa");
+    unit_sigma_ = Eigen::MatrixXd::Zero(n, points);
+    const double spread = std::sqrt(n + lam);
+    for (int j = 0; j < n; ++j) {
+      unit_sigma_(j, 1 + j) = spread;
+      unit_sigma_(j, 1 + n + j) = -spread;
+    }
+    p_ = points;
+  } else {
+    ThrowUnless(std::isfinite(o.ssukf_w0) && o.ssukf_w0 >= 0 && o.ssukf_w0 < 1,
+                "PoseFilterOptions::ssukf_w0 must be in [0, 1)");
+    points = n + 2;
+    const double w1 = (1 - o.ssukf_w0) / (n + 1);
+    wm_ = Eigen::VectorXd::Constant(points, w1);
+    wm_(0) = o.ssukf_w0;
+    wc_ = wm_;
+    // Julier's spherical simplex (spec 4.7), built dimension by dimension: row j-1 is added at
+    // step j; column i is nonzero from row i-2 on.
+    unit_sigma_ = Eigen::MatrixXd::Zero(n, points);
+    unit_sigma_(0, 1) = -1 / std::sqrt(2 * w1);
+    unit_sigma_(0, 2) = 1 / std::sqrt(2 * w1);
+    for (int j = 2; j <= n; ++j) {
+      const double s = std::sqrt(j * (j + 1) * w1);
+      for (int i = 1; i <= j; ++i) unit_sigma_(j - 1, i) = -1 / s;
+      unit_sigma_(j - 1, j + 1) = j / s;
+    }
+    p_ = points;
+  }
+  if (points > 0) {
+    wc_sqrt_ = wc_.cwiseSqrt();
+    sigma_.resize(n, points);
+    sigma_prior_.resize(n, points);
+    z_sigma_.resize(nz_, points);
+  } else {
+    z_sigma_.resize(nz_, n);  // H
+  }
+  x_ = Eigen::VectorXd::Zero(n);
+  x_(kQuaternionState) = 1;
+  last_good_x_ = x_;
+  q_diag_ = Eigen::VectorXd::Zero(n);
+  x_tmp_ = Eigen::VectorXd::Zero(n);
+  p_cov_ = Eigen::MatrixXd::Identity(n, n);
+  p_work_ = Eigen::MatrixXd::Zero(n, n);
+  chol_ = Eigen::MatrixXd::Zero(n, n);
+  f_tmp_ = Eigen::MatrixXd::Zero(n, n);
+  sqrt_ = Eigen::MatrixXd::Zero(n, p_);
+  t_ = Eigen::MatrixXd::Zero(n, p_);
+  llt_p_ = Eigen::LLT<Eigen::MatrixXd>(n);
+  z_ = Eigen::VectorXd::Zero(nz_);
+  z_hat_ = Eigen::VectorXd::Zero(nz_);
+  r_diag_ = Eigen::VectorXd::Zero(nz_);
+  resid_ = Eigen::VectorXd::Zero(nz_);
+  u_ = Eigen::VectorXd::Zero(nz_);
+  v_ = Eigen::VectorXd::Zero(p_);
+  ytr_ = Eigen::VectorXd::Zero(p_);
+  h_ = Eigen::MatrixXd::Zero(nz_, p_);
+  y_ = Eigen::MatrixXd::Zero(nz_, p_);
+  g_ = Eigen::MatrixXd::Zero(p_, p_);
+  b_ = Eigen::MatrixXd::Zero(p_, nz_);
+  llt_g_ = Eigen::LLT<Eigen::MatrixXd>(p_);
+  z_scratch_ = Eigen::MatrixXd::Zero(nz_, 2);
+  for (int i = 0; i < m_; ++i) {
+    sensor_group_[static_cast<size_t>(i)] = 0;       // accelerometers
+    sensor_group_[static_cast<size_t>(m_ + i)] = 1;  // gyros
+  }
+}
+
+PoseFilterStatus PoseFilter::Count(PoseFilterStatus s) {
+  ++counts_[static_cast<size_t>(s)];
+  return s;
+}
+
+void PoseFilter::InitialCovariance() {
+  const auto& o = options_;
+  const int m = m_;
+  p_cov_.setZero();
+  auto set = [&](int first, int count, double sigma) {
+    for (int k = 0; k < count; ++k) p_cov_(first + k, first + k) = sigma * sigma;
+  };
+  set(kAccelState, 3, o.initial_accel_sigma_m_s2);
+  set(kQuaternionState, 4, o.initial_attitude_sigma);
+  set(kRateState, 3, o.initial_rate_sigma_rad_s);
+  set(kAngularAccelState, 3, o.initial_angular_accel_sigma_rad_s2);
+  set(kJointState, m, o.initial_joint_sigma_rad);
+  set(JointRateState(m), m, o.initial_joint_rate_sigma_rad_s);
+  set(JointAccelState(m), m, o.initial_joint_accel_sigma_rad_s2);
+}
+
+PoseFilterStatus PoseFilter::Initialize(double time_s, std::span<const ModuleReading> readings) {
+  if (readings.size() != static_cast<size_t>(m_)) return Count(PoseFilterStatus::kRejectedSize);
+  if (!std::isfinite(time_s)) return Count(PoseFilterStatus::kRejectedNonFinite);
+  for (const auto& r : readings) {
+    if (((r.missing & kMissingEncoder) == 0 && !std::isfinite(r.joint_rad)) ||
+        ((r.missing & kMissingAccel) == 0 && !Finite(r.accel_m_s2))) {
+      return Count(PoseFilterStatus::kRejectedNonFinite);
+    }
+  }
+  x_.setZero();
+  for (int i = 0; i < m_; ++i) {
+    const auto& r = readings[static_cast<size_t>(i)];
+    x_(kJointState + i) = (r.missing & kMissingEncoder) == 0 ? r.joint_rad : 0.0;
+  }
+  x_(kQuaternionState) = 1;
+  if (model_.ComputeShapes(x_, nullptr, 0.05, kShapeCentre, &mean_shapes_) != ChainStatus::kOk) {
+    return Count(PoseFilterStatus::kRejectedNonFinite);
+  }
+  // Mean accelerometer direction in the chassis ~ V^T up: the smallest rotation taking it to
+  // world z gives roll and pitch (yaw is unobservable and left to that choice).
+  Eigen::Vector3d up_b = Eigen::Vector3d::Zero();
+  for (int i = 0; i < m_; ++i) {
+    const auto& r = readings[static_cast<size_t>(i)];
+    if ((r.missing & kMissingAccel) == 0) up_b += mean_shapes_.shape[0].rotation[static_cast<size_t>(i)] * r.accel_m_s2;
+  }
+  if (up_b.norm() > 1e-6) {
+    const Eigen::Quaterniond v = Eigen::Quaterniond::FromTwoVectors(up_b, options_.model.gravity_m_s2);
+    x_.segment<4>(kQuaternionState) << v.w(), v.x(), v.y(), v.z();
+  }
+  InitialCovariance();
+  reference_ = mean_shapes_.shape[0].chassis_in_base;
+  have_reference_ = true;
+  return Start(time_s);
+}
+
+PoseFilterStatus PoseFilter::Initialize(double time_s, const Eigen::Ref<const Eigen::VectorXd>& x,
+                                        const Eigen::Ref<const Eigen::MatrixXd>& p) {
+  if (x.size() != n_ || p.rows() != n_ || p.cols() != n_) return Count(PoseFilterStatus::kRejectedSize);
+  if (!std::isfinite(time_s) || !x.allFinite() || !p.allFinite() || x.segment<4>(kQuaternionState).norm() < 1e-9) {
+    return Count(PoseFilterStatus::kRejectedNonFinite);
+  }
+  x_ = x;
+  p_cov_ = p;
+  have_reference_ = false;
+  if (model_.ComputeShapes(x_, nullptr, 0.05, kShapeCentre, &mean_shapes_) != ChainStatus::kOk) {
+    return Count(PoseFilterStatus::kRejectedNonFinite);
+  }
+  reference_ = mean_shapes_.shape[0].chassis_in_base;
+  have_reference_ = true;
+  return Start(time_s);
+}
+
+PoseFilterStatus PoseFilter::Start(double time_s) {
+  ConditionPosterior();
+  time_s_ = time_s;
+  dt_s_ = 0;
+  initialized_ = true;
+  pending_sqrt_ = false;
+  have_sigma_ = false;
+  last_good_x_ = x_;
+  return PoseFilterStatus::kOk;
+}
+
+void PoseFilter::ResetToSafe() {
+  // Keep the last good attitude and shape, forget the derivatives and the covariance.
+  x_ = last_good_x_;
+  x_.segment<3>(kAccelState).setZero();
+  x_.segment<6>(kRateState).setZero();
+  x_.segment(JointRateState(m_), 2 * m_).setZero();
+  InitialCovariance();
+  ConditionPosterior();
+  pending_sqrt_ = false;
+  have_sigma_ = false;
+}
+
+void PoseFilter::ProcessNoise(const Eigen::VectorXd& x, double dt) {
+  const auto& o = options_.noise;
+  const int m = m_;
+  const bool adjust = o.state_based_adjustment;
+  q_diag_.setZero();
+  q_diag_.segment<3>(kAccelState).setConstant(o.world_accel_m2_s5 * dt);  // not adjusted
+  double qw = o.angular_accel_rad2_s5;
+  if (adjust) {
+    qw += o.angular_accel_gain_per_s * Power(x.segment<3>(kAngularAccelState).squaredNorm(), o.exponent) +
+          o.angular_rate_gain_per_s3 * Power(x.segment<3>(kRateState).squaredNorm(), o.exponent);
+  }
+  q_diag_.segment<3>(kAngularAccelState).setConstant(qw * dt);
+  for (int j = 0; j < m; ++j) {
+    double qj = o.joint_accel_rad2_s5;
+    if (adjust) {
+      const double dd = x(JointAccelState(m) + j), d = x(JointRateState(m) + j);
+      qj += o.joint_accel_gain_per_s * Power(dd * dd, o.exponent) + o.joint_rate_gain_per_s3 * Power(d * d, o.exponent);
+    }
+    q_diag_(JointAccelState(m) + j) = qj * dt;
+  }
+}
+
+bool PoseFilter::FactorisePrior(bool add_q) {
+  // P + Q in the order [theta theta_dot theta_ddot | rigid]: then the later sigma points of a
+  // lower-triangular factor perturb only the rigid states and share the shapes of the centre
+  // (see EvaluateSigmaMeasurements).
+  const int k = 3 * m_, r = kPoseRigidStates;
+  p_work_.topLeftCorner(k, k) = p_cov_.bottomRightCorner(k, k);
+  p_work_.topRightCorner(k, r) = p_cov_.bottomLeftCorner(k, r);
+  p_work_.bottomLeftCorner(r, k) = p_cov_.topRightCorner(r, k);
+  p_work_.bottomRightCorner(r, r) = p_cov_.topLeftCorner(r, r);
+  if (add_q) {
+    p_work_.diagonal().head(k) += q_diag_.tail(k);
+    p_work_.diagonal().tail(r) += q_diag_.head(r);
+  }
+  llt_p_.compute(p_work_);
+  if (llt_p_.info() != Eigen::Success) {
+    // Repair: a growing jitter on the diagonal (counted once per repaired step).
+    if (!p_work_.allFinite()) return false;
+    ++repairs_;
+    const double scale = std::max(p_work_.diagonal().cwiseAbs().mean(), 1e-12);
+    bool ok = false;
+    for (int attempt = 0; attempt < 6 && !ok; ++attempt) {
+      p_work_.diagonal().array() += scale * 1e-9 * std::pow(100.0, attempt);
+      llt_p_.compute(p_work_);
+      ok = llt_p_.info() == Eigen::Success;
+    }
+    if (!ok) return false;
+  }
+  // f_tmp_ = L (permuted order); chol_ = the same factor with rows in the natural order.
+  f_tmp_ = llt_p_.matrixL();
+  chol_.bottomRows(k) = f_tmp_.topRows(k);
+  chol_.topRows(r) = f_tmp_.bottomRows(r);
+  return chol_.allFinite();
+}
+
+void PoseFilter::ConditionPosterior() {
+  // q renormalised; P projected with the normalisation's Jacobian (I - q q^T)/|q| and given a
+  // tiny radial variance; then symmetrised.
+  const double norm = x_.segment<4>(kQuaternionState).norm();
+  if (!(norm > 1e-12) || !std::isfinite(norm)) return;  // caught by the finiteness check
+  const Eigen::Vector4d q = x_.segment<4>(kQuaternionState) / norm;
+  x_.segment<4>(kQuaternionState) = q;
+  const Eigen::Matrix4d proj = (Eigen::Matrix4d::Identity() - q * q.transpose()) / norm;
+  Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, kMaxPoseStates> rows = proj * p_cov_.middleRows<4>(kQuaternionState);
+  p_cov_.middleRows<4>(kQuaternionState) = rows;
+  Eigen::Matrix<double, Eigen::Dynamic, 4, 0, kMaxPoseStates, 4> cols = p_cov_.middleCols<4>(kQuaternionState) * proj;
+  p_cov_.middleCols<4>(kQuaternionState) = cols;
+  p_cov_.block<4, 4>(kQuaternionState, kQuaternionState).noalias() +=
+      options_.quaternion_radial_variance * q * q.transpose();
+  for (int c = 0; c < n_; ++c) {
+    for (int r = c + 1; r < n_; ++r) {
+      const double v = 0.5 * (p_cov_(r, c) + p_cov_(c, r));
+      p_cov_(r, c) = v;
+      p_cov_(c, r) = v;
+    }
+  }
+}
+
+void PoseFilter::MaterialiseCovariance() {
+  if (!pending_sqrt_) return;
+  p_cov_.setZero();
+  p_cov_.selfadjointView<Eigen::Lower>().rankUpdate(sqrt_);
+  p_cov_.triangularView<Eigen::StrictlyUpper>() = p_cov_.transpose();
+  pending_sqrt_ = false;
+  ConditionPosterior();
+}
+
+const Eigen::MatrixXd& PoseFilter::covariance() {
+  MaterialiseCovariance();
+  return p_cov_;
+}
+
+Eigen::Matrix3d PoseFilter::HeadOrientation() const {
+  PoseShapes s;
+  const Eigen::Matrix3d v = QuaternionToRotation(x_.segment<4>(kQuaternionState));
+  if (model_.ComputeShapes(x_, have_reference_ ? &reference_ : nullptr, 0.05, kShapeCentre, &s) != ChainStatus::kOk) {
+    return v;
+  }
+  return v * s.shape[0].rotation[static_cast<size_t>(options_.model.chassis.head_index)];
+}
+
+PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd) {
+  if (!initialized_) return Count(PoseFilterStatus::kNotInitialized);
+  if (!cmd.empty() && cmd.size() != static_cast<size_t>(m_)) return Count(PoseFilterStatus::kRejectedSize);
+  if (!std::isfinite(time_s)) return Count(PoseFilterStatus::kRejectedNonFinite);
+  for (double c : cmd) {
+    if (!std::isfinite(c)) return Count(PoseFilterStatus::kRejectedNonFinite);
+  }
+  const double dt = time_s - time_s_;
+  if (dt == 0) return Count(PoseFilterStatus::kRejectedDuplicateTimestamp);
+  if (dt < 0 || dt > options_.max_dt_s) return Count(PoseFilterStatus::kRejectedDt);
+  MaterialiseCovariance();  // two predictions in a row
+  ProcessNoise(x_, dt);
+  // Q is added before the propagation (spec 4.1): P- = F (P + Q) F^T, sigma points of P + Q.
+  if (!FactorisePrior(true)) {
+    ResetToSafe();
+    time_s_ = time_s;
+    return Count(PoseFilterStatus::kResetFactorisation);
+  }
+  if (options_.kind == PoseFilterKind::kEkf) {
+    model_.ApplyProcessJacobian(x_, dt, !cmd.empty(), chol_, sqrt_);  // X = F chol(P + Q)
+    model_.Process(x_, dt, cmd, x_tmp_);
+    x_ = x_tmp_;
+  } else {
+    const int points = static_cast<int>(wm_.size());
+    sigma_prior_.noalias() = f_tmp_.triangularView<Eigen::Lower>() * unit_sigma_;  // permuted deviations
+    const int k = 3 * m_, r = kPoseRigidStates;
+    for (int i = 0; i < points; ++i) {
+      x_tmp_.head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);
+      x_tmp_.tail(k) = x_.tail(k) + sigma_prior_.col(i).head(k);
+      model_.Process(x_tmp_, dt, cmd, sigma_.col(i));
+      const double qn = sigma_.col(i).segment<4>(kQuaternionState).norm();
+      if (qn > 1e-12) sigma_.col(i).segment<4>(kQuaternionState) /= qn;  // spec 4.7: each point
+    }
+    x_.noalias() = sigma_ * wm_;
+    const double qn = x_.segment<4>(kQuaternionState).norm();
+    if (qn > 1e-12) x_.segment<4>(kQuaternionState) /= qn;
+    for (int i = 0; i < points; ++i) sqrt_.col(i) = wc_sqrt_(i) * (sigma_.col(i) - x_);
+  }
+  const double qn = x_.segment<4>(kQuaternionState).norm();
+  if (!Bounded(x_) || !Bounded(sqrt_) || !(qn > 1e-9)) {
+    ResetToSafe();
+    time_s_ = time_s;
+    return Count(PoseFilterStatus::kResetNonFiniteState);
+  }
+  x_.segment<4>(kQuaternionState) /= qn;
+  time_s_ = time_s;
+  dt_s_ = dt;
+  pending_sqrt_ = true;
+  have_sigma_ = true;
+  return Count(PoseFilterStatus::kOk);
+}
+
+bool PoseFilter::EvaluateSigmaMeasurements() {
+  const Eigen::Matrix3d* ref = have_reference_ ? &reference_ : nullptr;
+  const double delta = options_.model.shape_step_s > 0 ? options_.model.shape_step_s : dt_s_;
+  const int points = static_cast<int>(wm_.size());
+  const int k = 3 * m_;
+  // Point 0 is the propagated mean of the prior; points whose joint blocks equal its own (those
+  // that perturb only rigid states) reuse its three shapes: only a, q and w enter differently.
+  if (model_.ComputeShapes(sigma_.col(0), ref, delta, kShapeAll, &mean_shapes_) != ChainStatus::kOk) return false;
+  model_.AssembleMeasurement(sigma_.col(0), mean_shapes_, delta, z_sigma_.col(0));
+  for (int i = 1; i < points; ++i) {
+    if (sigma_.col(i).tail(k) == sigma_.col(0).tail(k)) {
+      model_.AssembleMeasurement(sigma_.col(i), mean_shapes_, delta, z_sigma_.col(i));
+    } else if (model_.Measure(sigma_.col(i), ref, delta, &shapes_[0], z_sigma_.col(i)) != ChainStatus::kOk) {
+      return false;
+    }
+  }
+  z_hat_.noalias() = z_sigma_ * wm_;
+  for (int i = 0; i < points; ++i) h_.col(i) = wc_sqrt_(i) * (z_sigma_.col(i) - z_hat_);
+  return true;
+}
+
+PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
+  if (!initialized_) return Count(PoseFilterStatus::kNotInitialized);
+  if (readings.size() != static_cast<size_t>(m_)) return Count(PoseFilterStatus::kRejectedSize);
+  int present = 0;
+  for (const auto& r : readings) {
+    if (((r.missing & kMissingEncoder) == 0 && !std::isfinite(r.joint_rad)) ||
+        ((r.missing & kMissingAccel) == 0 && !Finite(r.accel_m_s2)) ||
+        ((r.missing & kMissingGyro) == 0 && !Finite(r.gyro_rad_s))) {
+      return Count(PoseFilterStatus::kRejectedNonFinite);
+    }
+    if ((r.missing & kMissingAll) != kMissingAll) ++present;
+  }
+  std::fill(outlier_flags_.begin(), outlier_flags_.end(), uint8_t{0});
+  last_outliers_ = 0;
+  if (present == 0) {
+    // Every module missing: keep the prediction (spec 4.2: the state still iterates).
+    MaterialiseCovariance();
+    have_sigma_ = false;
+    last_active_ = 0;
+    last_nis_ = 0;
+    return Count(PoseFilterStatus::kPredictOnly);
+  }
+  const int m = m_;
+  const Eigen::Matrix3d* ref = have_reference_ ? &reference_ : nullptr;
+  if (dt_s_ <= 0) dt_s_ = 0.05;  // an Update straight after Initialize: delta of h
+  const double delta = options_.model.shape_step_s > 0 ? options_.model.shape_step_s : dt_s_;
+  // The prior's square root: from the prediction, or chol(P) (an Update without a Predict).
+  if (!have_sigma_) {
+    MaterialiseCovariance();
+    if (!FactorisePrior(false)) {
+      ResetToSafe();
+      return Count(PoseFilterStatus::kResetFactorisation);
+    }
+    if (options_.kind == PoseFilterKind::kEkf) {
+      sqrt_ = chol_;
+    } else {
+      const int points = static_cast<int>(wm_.size()), k = 3 * m_, r = kPoseRigidStates;
+      sigma_prior_.noalias() = f_tmp_.triangularView<Eigen::Lower>() * unit_sigma_;
+      for (int i = 0; i < points; ++i) {
+        sigma_.col(i).head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);
+        sigma_.col(i).tail(k) = x_.tail(k) + sigma_prior_.col(i).head(k);
+        sqrt_.col(i) = wc_sqrt_(i) * (sigma_.col(i) - x_);
+      }
+    }
+  }
+  // Predicted measurements and their square-root deviations h_ (7m x p).
+  if (options_.kind == PoseFilterKind::kEkf) {
+    if (model_.MeasurementJacobian(x_, ref, delta, options_.ekf_jacobian_step, shapes_, z_scratch_, z_sigma_) !=
+        ChainStatus::kOk) {
+      ResetToSafe();
+      return Count(PoseFilterStatus::kResetModelFailure);
+    }
+    model_.AssembleMeasurement(x_, shapes_[0], delta, z_hat_);  // shapes_[0]: the shapes of x
+    h_.noalias() = z_sigma_ * sqrt_;
+  } else if (!EvaluateSigmaMeasurements()) {
+    ResetToSafe();
+    return Count(PoseFilterStatus::kResetModelFailure);
+  }
+  // Measurement vector, noise and the active rows (spec 4.8, 4.9).
+  const auto& no = options_.noise;
+  const bool remove = options_.missing_data == MissingDataMode::kRemove;
+  int na = 0;
+  for (int i = 0; i < m; ++i) {
+    const auto& rd = readings[static_cast<size_t>(i)];
+    missing_[static_cast<size_t>(i)] = rd.missing;
+    z_(EncoderRow(m, i)) = rd.joint_rad;
+    z_.segment<3>(AccelRow(m, i)) = rd.accel_m_s2;
+    z_.segment<3>(GyroRow(m, i)) = rd.gyro_rad_s;
+    const Eigen::Vector3d gyro = (rd.missing & kMissingGyro) == 0 ? rd.gyro_rad_s : z_hat_.segment<3>(GyroRow(m, i));
+    double ra = no.accel_m2_s4;
+    if (no.state_based_adjustment) ra += no.accel_per_gyro_m2_s2 * Power(gyro.squaredNorm(), no.exponent);
+    r_diag_(EncoderRow(m, i)) = no.encoder_rad2;
+    r_diag_.segment<3>(AccelRow(m, i)).setConstant(ra);
+    r_diag_.segment<3>(GyroRow(m, i)).setConstant(no.gyro_rad2_s2);
+  }
+  auto row_missing = [&](int row) {
+    const int module = row < m ? row : (row < 4 * m ? (row - m) / 3 : (row - 4 * m) / 3);
+    const uint8_t bit = row < m ? kMissingEncoder : (row < 4 * m ? kMissingAccel : kMissingGyro);
+    return (missing_[static_cast<size_t>(module)] & bit) != 0;
+  };
+  for (int row = 0; row < nz_; ++row) {
+    const bool miss = row_missing(row);
+    if (miss) {
+      if (remove) continue;
+      r_diag_(row) = options_.inflated_variance;
+      z_(row) = options_.missing_data == MissingDataMode::kInflateZeroInnovation ? z_hat_(row) : 0.0;
+    }
+    active_[static_cast<size_t>(na++)] = row;
+  }
+  // Whitened rows: Y = R^-1/2 Z, r~ = R^-1/2 (z - z^).
+  for (int k = 0; k < na; ++k) {
+    const int row = active_[static_cast<size_t>(k)];
+    const double w = 1 / std::sqrt(r_diag_(row));
+    y_.row(k) = w * h_.row(row);
+    resid_(k) = w * (z_(row) - z_hat_(row));
+  }
+  auto factor_g = [&]() {
+    g_.setIdentity();
+    g_.selfadjointView<Eigen::Lower>().rankUpdate(y_.topRows(na).transpose());
+    llt_g_.compute(g_);
+    return llt_g_.info() == Eigen::Success;
+  };
+  if (!factor_g()) {
+    ResetToSafe();
+    return Count(PoseFilterStatus::kResetNonFiniteState);
+  }
+  if (options_.outlier_detection) {
+    // d^-s = d - u~_s^T (I - B_s^T B_s)^-1 u~_s with B = L_G^-1 Y^T and u~ = S~^-1 r~: the
+    // spec's shortcut of (4.21) in whitened coordinates (the R scalings cancel), computed from
+    // the p x p factor instead of inverting the 7m x 7m S.
+    b_.leftCols(na) = y_.topRows(na).transpose();
+    llt_g_.matrixL().solveInPlace(b_.leftCols(na));
+    v_.noalias() = y_.topRows(na).transpose() * resid_.head(na);
+    llt_g_.solveInPlace(v_);
+    u_.head(na) = resid_.head(na);
+    u_.head(na).noalias() -= y_.topRows(na) * v_;
+    const double d = resid_.head(na).dot(u_.head(na));
+    // Active position of each sensor's first row (rows of a sensor are consecutive in active_).
+    std::array<int, kMaxPoseMeasurements> pos{};
+    std::fill(pos.begin(), pos.begin() + nz_, -1);
+    for (int k = 0; k < na; ++k) pos[static_cast<size_t>(active_[static_cast<size_t>(k)])] = k;
+    for (int s = 0; s < 2 * m; ++s) {
+      const int module = s % m;
+      const int row = s < m ? AccelRow(m, module) : GyroRow(m, module);
+      const uint8_t bit = s < m ? kMissingAccel : kMissingGyro;
+      const int k = pos[static_cast<size_t>(row)];
+      const bool valid = (missing_[static_cast<size_t>(module)] & bit) == 0 && k >= 0;
+      sensor_valid_[static_cast<size_t>(s)] = valid ? 1 : 0;
+      d_loo_[static_cast<size_t>(s)] = 0;
+      if (!valid) continue;
+      const Eigen::Matrix3d c = Eigen::Matrix3d::Identity() - b_.middleCols<3>(k).transpose() * b_.middleCols<3>(k);
+      const Eigen::Vector3d us = u_.segment<3>(k);
+      d_loo_[static_cast<size_t>(s)] = d - us.dot(c.llt().solve(us));
+    }
+    const size_t ns = static_cast<size_t>(2 * m);
+    last_outliers_ = classifier_.Classify({d_loo_.data(), ns}, {sensor_group_.data(), ns},
+                                          {sensor_valid_.data(), ns}, {sensor_flag_.data(), ns});
+    if (last_outliers_ > 0) {
+      outliers_total_ += last_outliers_;
+      for (int s = 0; s < 2 * m; ++s) {
+        if (sensor_flag_[static_cast<size_t>(s)] == 0) continue;
+        outlier_flags_[static_cast<size_t>(s % m)] |= static_cast<uint8_t>(s < m ? 1 : 2);
+        const int k = pos[static_cast<size_t>(s < m ? AccelRow(m, s % m) : GyroRow(m, s % m))];
+        if (remove) {
+          for (int a = 0; a < 3; ++a) active_[static_cast<size_t>(k + a)] = -1;
+        } else {
+          // R -> inflated_variance for the flagged rows (spec 4.10), rescaling their whitened rows.
+          for (int a = 0; a < 3; ++a) {
+            const int row = active_[static_cast<size_t>(k + a)];
+            const double scale = std::sqrt(r_diag_(row) / options_.inflated_variance);
+            y_.row(k + a) *= scale;
+            resid_(k + a) *= scale;
+          }
+        }
+      }
+      if (remove) {
+        int w = 0;
+        for (int k = 0; k < na; ++k) {
+          if (active_[static_cast<size_t>(k)] < 0) continue;
+          if (w != k) {
+            active_[static_cast<size_t>(w)] = active_[static_cast<size_t>(k)];
+            y_.row(w) = y_.row(k);
+            resid_(w) = resid_(k);
+          }
+          ++w;
+        }
+        na = w;
+      }
+      if (!factor_g()) {
+        ResetToSafe();
+        return Count(PoseFilterStatus::kResetNonFiniteState);
+      }
+    }
+  }
+  // x = x- + X G^-1 Y^T r~;  P = X G^-1 X^T.
+  // NIS r^T S^-1 r = r~.r~ - (Y^T r~)^T G^-1 (Y^T r~) (Woodbury).
+  ytr_.noalias() = y_.topRows(na).transpose() * resid_.head(na);
+  v_ = ytr_;
+  llt_g_.solveInPlace(v_);
+  last_nis_ = resid_.head(na).squaredNorm() - ytr_.dot(v_);
+  x_.noalias() += sqrt_ * v_;
+  t_ = sqrt_;
+  llt_g_.matrixU().solveInPlace<Eigen::OnTheRight>(t_);
+  p_cov_.setZero();
+  p_cov_.selfadjointView<Eigen::Lower>().rankUpdate(t_);
+  p_cov_.triangularView<Eigen::StrictlyUpper>() = p_cov_.transpose();
+  pending_sqrt_ = false;
+  have_sigma_ = false;
+  last_active_ = na;
+  ConditionPosterior();
+  if (!Bounded(x_) || !Bounded(p_cov_) || x_.segment<4>(kQuaternionState).norm() < 0.5) {
+    ResetToSafe();
+    return Count(PoseFilterStatus::kResetNonFiniteState);
+  }
+  // The reference chassis of the next step: the VC of the posterior mean.
+  if (model_.ComputeShapes(x_, ref, delta, kShapeCentre, &mean_shapes_) == ChainStatus::kOk) {
+    reference_ = mean_shapes_.shape[0].chassis_in_base;
+    have_reference_ = true;
+  }
+  last_good_x_ = x_;
+  return Count(PoseFilterStatus::kOk);
+}
+
+PoseFilterStatus PoseFilter::Step(double time_s, std::span<const ModuleReading> readings,
+                                  std::span<const double> cmd) {
+  const PoseFilterStatus p = Predict(time_s, cmd);
+  if (p != PoseFilterStatus::kOk) return p;
+  return Update(readings);
+}
+
+}  // namespace snake::estimators
