@@ -101,6 +101,7 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
                                  " is negative; use ukf_alpha closer to 1 or a larger ukf_beta/ukf_kappa");
     unit_sigma_ = Eigen::MatrixXd::Zero(n, points);
     const double spread = std::sqrt(n + lam);
+    ukf_spread_ = spread;
     for (int j = 0; j < n; ++j) {
       unit_sigma_(j, 1 + j) = spread;
       unit_sigma_(j, 1 + n + j) = -spread;
@@ -119,6 +120,8 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
     unit_sigma_ = Eigen::MatrixXd::Zero(n, points);
     unit_sigma_(0, 1) = -1 / std::sqrt(2 * w1);
     unit_sigma_(0, 2) = 1 / std::sqrt(2 * w1);
+    simplex_inv_s_.resize(n);
+    for (int r = 0; r < n; ++r) simplex_inv_s_(r) = 1 / std::sqrt((r + 1.0) * (r + 2.0) * w1);
     for (int j = 2; j <= n; ++j) {
       const double s = std::sqrt(j * (j + 1) * w1);
       for (int i = 1; i <= j; ++i) unit_sigma_(j - 1, i) = -1 / s;
@@ -139,6 +142,7 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   last_good_x_ = x_;
   q_diag_ = Eigen::VectorXd::Zero(n);
   x_tmp_ = Eigen::VectorXd::Zero(n);
+  acc_ = Eigen::VectorXd::Zero(n);
   p_cov_ = Eigen::MatrixXd::Identity(n, n);
   p_work_ = Eigen::MatrixXd::Zero(n, n);
   chol_ = Eigen::MatrixXd::Zero(n, n);
@@ -387,7 +391,7 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
     x_ = x_tmp_;
   } else {
     const int points = static_cast<int>(wm_.size());
-    sigma_prior_.noalias() = f_tmp_.triangularView<Eigen::Lower>() * unit_sigma_;  // permuted deviations
+    SigmaDeviations();  // permuted deviations L U
     const int k = 3 * m_, r = kPoseRigidStates;
     for (int i = 0; i < points; ++i) {
       x_tmp_.head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);
@@ -413,6 +417,29 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
   pending_sqrt_ = true;
   have_sigma_ = true;
   return Count(PoseFilterStatus::kOk);
+}
+
+void PoseFilter::SigmaDeviations() {
+  // sigma_prior_ = L U for the factor L in f_tmp_, in O(n^2) instead of a dense product.
+  const int n = n_;
+  sigma_prior_.col(0).setZero();
+  if (options_.kind == PoseFilterKind::kUkf) {
+    // U = [0, spread I, -spread I].
+    for (int j = 0; j < n; ++j) {
+      sigma_prior_.col(1 + j) = ukf_spread_ * f_tmp_.col(j);
+      sigma_prior_.col(1 + n + j) = -ukf_spread_ * f_tmp_.col(j);
+    }
+    return;
+  }
+  // Simplex: row r of U is -1/s_r in columns 1 ... r+1 and (r+1)/s_r in column r+2, so column
+  // i of L U is the suffix sum sum_{r >= i-1} -L_r / s_r plus (i-1)/s_{i-2} L_{i-2}.
+  acc_.setZero();
+  sigma_prior_.col(n + 1) = (n * simplex_inv_s_(n - 1)) * f_tmp_.col(n - 1);
+  for (int i = n; i >= 1; --i) {
+    acc_ -= simplex_inv_s_(i - 1) * f_tmp_.col(i - 1);
+    sigma_prior_.col(i) = acc_;
+    if (i >= 2) sigma_prior_.col(i) += ((i - 1) * simplex_inv_s_(i - 2)) * f_tmp_.col(i - 2);
+  }
 }
 
 bool PoseFilter::EvaluateSigmaMeasurements() {
@@ -473,7 +500,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       sqrt_ = chol_;
     } else {
       const int points = static_cast<int>(wm_.size()), k = 3 * m_, r = kPoseRigidStates;
-      sigma_prior_.noalias() = f_tmp_.triangularView<Eigen::Lower>() * unit_sigma_;
+      SigmaDeviations();
       for (int i = 0; i < points; ++i) {
         sigma_.col(i).head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);
         sigma_.col(i).tail(k) = x_.tail(k) + sigma_prior_.col(i).head(k);

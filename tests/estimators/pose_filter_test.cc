@@ -464,28 +464,35 @@ TEST(PoseFilterTest, StateBasedNoiseAdjustmentFollowsItsFormulas) {
   EXPECT_NEAR(off.last_measurement_noise()(AccelRow(m, 2)), no.accel_m2_s4, 1e-15);
 }
 
-TEST(PoseFilterTest, SsukfSigmaPointsHaveUnitMoments) {
+TEST(PoseFilterTest, SigmaPointsHaveUnitMoments) {
   // Spec 4.7: sum W_i X_i = 0 and sum W_i X_i X_i^T = I, seen through the filter: a prediction
-  // with dt -> tiny reproduces the mean and P + Q.
+  // with dt -> tiny reproduces the mean and P + Q (UKF and SSUKF, whose sigma deviations L U are
+  // formed without a dense product).
   const int m = 16;
-  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
-  o.model.accel_damping_per_s = 0;
-  PoseFilter dut(o);
-  const int n = PoseStateSize(m);
-  std::mt19937 rng(9);
-  Eigen::VectorXd x = Eigen::VectorXd::Zero(n);
-  x(kQuaternionState) = 1;
-  Eigen::MatrixXd a = Eigen::MatrixXd::Random(n, n);
-  Eigen::MatrixXd p = 0.01 * a * a.transpose() / n + 1e-3 * Eigen::MatrixXd::Identity(n, n);
-  p.middleRows<4>(kQuaternionState).setZero();
-  p.middleCols<4>(kQuaternionState).setZero();
-  p.block<4, 4>(kQuaternionState, kQuaternionState) = 1e-6 * Eigen::Matrix4d::Identity();
-  ASSERT_EQ(dut.Initialize(0, x, p), PoseFilterStatus::kOk);
-  const Eigen::MatrixXd p_start = dut.covariance();
-  ASSERT_EQ(dut.Predict(1e-9), PoseFilterStatus::kOk);
-  const Eigen::MatrixXd& pp = dut.covariance();
-  EXPECT_LT((dut.state() - x).cwiseAbs().maxCoeff(), 1e-8);
-  EXPECT_LT((pp - p_start).cwiseAbs().maxCoeff(), 1e-7);
+  for (PoseFilterKind kind : {PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+    PoseFilterOptions o = Options(kind, m);
+    o.model.accel_damping_per_s = 0;
+    PoseFilter dut(o);
+    const int n = PoseStateSize(m);
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(n);
+    x(kQuaternionState) = 1;
+    std::mt19937 rng(9);
+    std::normal_distribution<double> g(0, 1);
+    Eigen::MatrixXd a(n, n);
+    for (int i = 0; i < n; ++i) {
+      for (int j = 0; j < n; ++j) a(i, j) = g(rng);
+    }
+    Eigen::MatrixXd p = 0.01 * a * a.transpose() / n + 1e-3 * Eigen::MatrixXd::Identity(n, n);
+    p.middleRows<4>(kQuaternionState).setZero();
+    p.middleCols<4>(kQuaternionState).setZero();
+    p.block<4, 4>(kQuaternionState, kQuaternionState) = 1e-6 * Eigen::Matrix4d::Identity();
+    ASSERT_EQ(dut.Initialize(0, x, p), PoseFilterStatus::kOk);
+    const Eigen::MatrixXd p_start = dut.covariance();
+    ASSERT_EQ(dut.Predict(1e-9), PoseFilterStatus::kOk);
+    const Eigen::MatrixXd& pp = dut.covariance();
+    EXPECT_LT((dut.state() - x).cwiseAbs().maxCoeff(), 1e-8) << PoseFilterKindName(kind);
+    EXPECT_LT((pp - p_start).cwiseAbs().maxCoeff(), 1e-7) << PoseFilterKindName(kind);
+  }
 }
 
 TEST(PoseFilterTest, InitializeFromReadingsFindsGravity) {

@@ -194,6 +194,7 @@ class PoseFilter {
   void ConditionPosterior();
   bool EvaluateSigmaMeasurements();
   void MaterialiseCovariance();
+  void SigmaDeviations();
 
   PoseFilterOptions options_;
   PoseModel model_;
@@ -210,6 +211,8 @@ class PoseFilter {
   Eigen::LLT<Eigen::MatrixXd> llt_p_;
   Eigen::VectorXd wm_, wc_, wc_sqrt_;
   Eigen::MatrixXd unit_sigma_;  // SSUKF/UKF unit sigma points (n x points)
+  Eigen::VectorXd simplex_inv_s_, acc_;  // SSUKF: 1/sqrt(j (j+1) W1) per row; a column buffer
+  double ukf_spread_ = 0;
   Eigen::Matrix3d reference_ = Eigen::Matrix3d::Identity();
   bool have_reference_ = false;
   // Measurement side.
