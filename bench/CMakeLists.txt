@@ -17,6 +17,9 @@ target_link_libraries(snake_estimators_gait_ekf_bench PRIVATE snake::estimators 
 add_executable(snake_estimators_filter_bench estimators_filter_bench.cc)
 target_link_libraries(snake_estimators_filter_bench PRIVATE snake::estimators benchmark::benchmark_main snake_warnings)
 
+add_executable(snake_estimators_attitude_bench estimators_attitude_bench.cc)
+target_link_libraries(snake_estimators_attitude_bench PRIVATE snake::estimators benchmark::benchmark_main snake_warnings)
+
 # End-to-end: the drivers' UDP discovery and group cycle against snake-sim in another process
 # (bench/udp_e2e.sh runs both).
 add_executable(snake-udp-bench udp_group_e2e.cc)

@@ -16,3 +16,6 @@ set_tests_properties(layering_check PROPERTIES LABELS "unit;lint")
 add_test(NAME tool_snake_chain_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snake_chain_cli_test.sh ${PROJECT_BINARY_DIR})
 set_tests_properties(tool_snake_chain_cli PROPERTIES LABELS "unit" TIMEOUT 60)
+add_test(NAME tool_snake_estimate_cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snake_estimate_cli_test.sh ${PROJECT_BINARY_DIR})
+set_tests_properties(tool_snake_estimate_cli PROPERTIES LABELS "unit" TIMEOUT 120)

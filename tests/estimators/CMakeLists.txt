@@ -29,3 +29,7 @@ foreach(unit pose_model outlier_detector pose_filter)
   snake_add_test(NAME estimators_${unit}_test SOURCES ${unit}_test.cc
     DEPS snake::estimators snake::tests)
 endforeach()
+
+# The hierarchical attitude estimator, against vcan_sim's chains.
+snake_add_test(NAME estimators_hierarchical_attitude_test SOURCES hierarchical_attitude_test.cc
+  DEPS snake::estimators snake::vcan_sim snake::tests)

@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# snake-estimate end to end: snake-sim writes a sensor log and the truth of a tilted, resting
+# 8-module chain; snake-estimate (each filter, and the hierarchical mode) must recover the head module's roll and pitch
+# within 3 degrees by the end, and a bad log must stop it with file:line:col (exit 2).
+#   tests/tools/snake_estimate_cli_test.sh BUILD_DIR
+set -uo pipefail
+build="${1:?usage: snake_estimate_cli_test.sh BUILD_DIR}"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+fail() { echo "FAIL: $*"; exit 1; }
+
+cat > "$work/tilt.pb.txt" <<'SCENARIO'
+modules: 8
+seed: 4
+realtime: false
+duration_s: 3
+truth_period_s: 0.01
+world { fixed { roll_rad: 0.3 pitch_rad: -0.2 } }
+SCENARIO
+"$build/vcan_sim/snake-sim" --scenario "$work/tilt.pb.txt" --truth "$work/truth.csv" --sensor-log "$work/log.csv" \
+  --status-period 100 >"$work/sim.txt" 2>&1 || fail "snake-sim: $(cat "$work/sim.txt")"
+
+# The truth's head (module 0) roll and pitch at its last row (ZYX Euler of the quaternion).
+read -r t_roll t_pitch < <(awk -F, '$2 == "0" { w=$9; x=$10; y=$11; z=$12 }
+  END { s = 2 * (w * y - z * x); if (s > 1) s = 1; if (s < -1) s = -1;
+        printf "%.6f %.6f\n", atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), atan2(s, sqrt(1 - s * s)) }' "$work/truth.csv")
+
+for filter in ssukf ukf ekf hierarchical; do
+  "$build/estimators/snake-estimate" "$work/log.csv" --filter "$filter" --out "$work/est-$filter.csv" \
+    2>"$work/err-$filter.txt" || fail "$filter: exit $?: $(cat "$work/err-$filter.txt")"
+  rows=$(($(wc -l < "$work/est-$filter.csv") - 1))
+  [ "$rows" -ge 290 ] || fail "$filter: $rows estimate rows, expected about 300"
+  head -n 1 "$work/est-$filter.csv" | grep -q "^t_s,status,qw,qx,qy,qz,head_roll_rad,head_pitch_rad,head_yaw_rad,joint0_rad,joint0_sigma_rad,outlier0" \
+    || fail "$filter: header: $(head -n 1 "$work/est-$filter.csv")"
+  read -r e_roll e_pitch < <(tail -n 1 "$work/est-$filter.csv" | awk -F, '{ print $7, $8 }')
+  awk -v a="$e_roll" -v b="$t_roll" -v c="$e_pitch" -v d="$t_pitch" 'BEGIN {
+        r = a - b; p = c - d; if (r < 0) r = -r; if (p < 0) p = -p;
+        exit !(r < 0.0524 && p < 0.0524) }' \
+    || fail "$filter: head roll/pitch $e_roll/$e_pitch rad, truth $t_roll/$t_pitch rad (tolerance 3 deg)"
+  grep -q "snake-estimate: $filter over 8 modules" "$work/err-$filter.txt" || fail "$filter: summary: $(cat "$work/err-$filter.txt")"
+done
+
+# A bad line stops it, naming the place; --lenient skips it and says so.
+{ head -n 20 "$work/log.csv"; echo "0.5,0,zz,0,0,0,0,0,0,0"; } > "$work/bad.csv"
+"$build/estimators/snake-estimate" "$work/bad.csv" --out "$work/bad-est.csv" 2>"$work/bad.txt"; rc=$?
+[ "$rc" = 2 ] || fail "bad log: exit $rc, expected 2"
+grep -q "bad.csv:21:7: joint_rad: 'zz' is not a finite number or NA" "$work/bad.txt" || fail "bad log: $(cat "$work/bad.txt")"
+"$build/estimators/snake-estimate" "$work/bad.csv" --lenient --out "$work/bad-est.csv" 2>"$work/bad.txt" \
+  || fail "--lenient: $(cat "$work/bad.txt")"
+grep -q "1 bad log lines skipped" "$work/bad.txt" || fail "--lenient summary: $(cat "$work/bad.txt")"
+err=$("$build/estimators/snake-estimate" "$work/log.csv" --filter pf 2>&1); rc=$?
+[ "$rc" = 2 ] && grep -q "\-\-filter: 'pf' is not one of ssukf, ukf, ekf, hierarchical" <<<"$err" || fail "bad --filter: exit $rc: $err"
+echo "snake-estimate CLI: OK (truth roll/pitch $t_roll/$t_pitch rad)"
