@@ -46,11 +46,34 @@ chain=("$build/drivers/snake-chain" --udp 127.0.0.10-25 --modules 16 --manifest 
 "${chain[@]}" --cycle-hz 500 --cycle-s 2 --move 5:-0.4 || status=$?
 cleanup
 trap - EXIT
+
+echo
+echo "== 5. the estimators: snake-sim (simulated time) logs a 16-module chain tilted by roll 0.3, pitch"
+echo "==    -0.2 rad for 5 s; snake-estimate replays the log through the SSUKF and the hierarchical filter"
+cat > "$run/tilt.pb.txt" <<'SCENARIO'
+modules: 16
+realtime: false
+duration_s: 5
+truth_period_s: 0.005
+world { fixed { roll_rad: 0.3 pitch_rad: -0.2 } }
+SCENARIO
+"$build/vcan_sim/snake-sim" --scenario "$run/tilt.pb.txt" --truth "$run/truth.csv" --sensor-log "$run/sensors.csv" \
+  --status-period 100 >/dev/null 2>&1 || status=$?
+truth_rp=$(awk -F, '$2 == "0" { w=$9; x=$10; y=$11; z=$12 } END { s = 2 * (w * y - z * x);
+  printf "roll %.4f, pitch %.4f", atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), atan2(s, sqrt(1 - s * s)) }' "$run/truth.csv")
+for filter in ssukf hierarchical; do
+  "$build/estimators/snake-estimate" "$run/sensors.csv" --filter "$filter" --out "$run/estimates-$filter.csv" || status=$?
+  tail -n 1 "$run/estimates-$filter.csv" | awk -F, -v f="$filter" -v truth="$truth_rp" \
+    '{ printf "  %-12s head module at t=%.2f s: roll %.4f, pitch %.4f rad (truth: %s)\n", f, $1, $7, $8, truth }'
+done
+echo "   (ZYX Euler angles of the head module's own frame, whose z runs along the backbone: they are not"
+echo "    the chain's tilt itself; the truth is the emulator's head frame at the same time)"
 echo
 echo "snake-sim log (status lines): $run/snake-sim.log"
 tail -n 2 "$run/snake-sim.log"
 echo
 if [ "$status" = 0 ]; then echo "demo: OK"; else echo "demo: FAILED (status $status)"; fi
-echo "Not built yet: the estimators (issue 5), gaits (6), the mission language (7) and the daemon"
-echo "snaked (8). When snaked exists, this command starts it on the emulated chain."
+echo "Not built yet: the estimators' accuracy tables and a consistent pose filter (issue 5), gaits (6),"
+echo "the mission language (7) and the daemon snaked (8). When snaked exists, this command starts it"
+echo "on the emulated chain with a demo mission."
 exit "$status"
