@@ -33,3 +33,7 @@ endforeach()
 # The hierarchical attitude estimator, against vcan_sim's chains.
 snake_add_test(NAME estimators_hierarchical_attitude_test SOURCES hierarchical_attitude_test.cc
   DEPS snake::estimators snake::vcan_sim snake::tests)
+
+# The pose filters end to end against vcan_sim's chains.
+snake_add_test(NAME estimators_pose_filter_sim_test SOURCES pose_filter_sim_test.cc
+  DEPS snake::estimators snake::vcan_sim snake::tests)
