@@ -291,7 +291,7 @@ bool PoseFilter::FactorisePrior(bool add_q) {
   // P + Q in the order [theta theta_dot theta_ddot | rigid]: then the later sigma points of a
   // lower-triangular factor perturb only the rigid states and share the shapes of the centre
   // (see EvaluateSigmaMeasurements).
-  const int k = 3 * m_, r = kPoseRigidStates;
+  const int k = options_.sigma_joints_first ? 3 * m_ : 0, r = n_ - k;
   p_work_.topLeftCorner(k, k) = p_cov_.bottomRightCorner(k, k);
   p_work_.topRightCorner(k, r) = p_cov_.bottomLeftCorner(k, r);
   p_work_.bottomLeftCorner(r, k) = p_cov_.topRightCorner(r, k);
@@ -392,7 +392,7 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
   } else {
     const int points = static_cast<int>(wm_.size());
     SigmaDeviations();  // permuted deviations L U
-    const int k = 3 * m_, r = kPoseRigidStates;
+    const int k = options_.sigma_joints_first ? 3 * m_ : 0, r = n_ - k;
     for (int i = 0; i < points; ++i) {
       x_tmp_.head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);
       x_tmp_.tail(k) = x_.tail(k) + sigma_prior_.col(i).head(k);
@@ -499,7 +499,8 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     if (options_.kind == PoseFilterKind::kEkf) {
       sqrt_ = chol_;
     } else {
-      const int points = static_cast<int>(wm_.size()), k = 3 * m_, r = kPoseRigidStates;
+      const int points = static_cast<int>(wm_.size());
+      const int k = options_.sigma_joints_first ? 3 * m_ : 0, r = n_ - k;
       SigmaDeviations();
       for (int i = 0; i < points; ++i) {
         sigma_.col(i).head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);

@@ -94,6 +94,10 @@ struct PoseFilterOptions {
   double ukf_beta = 0;
   double ukf_kappa = 0;
   double ssukf_w0 = 0;  // SSUKF centre weight in [0, 1) (spec 4.7)
+  /// Factor P + Q in the order [joints | rigid] (true) or the state's order (false). With
+  /// joints first the last sigma points perturb only rigid states and share the centre's shapes
+  /// (faster), but the simplex's most asymmetric dimensions then fall on a, q, w, w_dot.
+  bool sigma_joints_first = true;
   double ekf_jacobian_step = 1e-6;  // central-difference step of H (spec 4.6)
   double quaternion_radial_variance = 1e-10;
   // Initial standard deviations (Initialize()).
