@@ -464,6 +464,22 @@ TEST(PoseFilterTest, StateBasedNoiseAdjustmentFollowsItsFormulas) {
   EXPECT_NEAR(off.last_measurement_noise()(AccelRow(m, 2)), no.accel_m2_s4, 1e-15);
 }
 
+// Spec 4.7: sum W_i X_i = 0 and sum W_i X_i X_i^T = I for the unit points (n = 61; the spec
+// checked 1e-15), and the SSUKF's points count n + 2, the UKF's 2n + 1.
+TEST(PoseFilterTest, UnitSigmaPointMoments) {
+  for (PoseFilterKind kind : {PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+    const PoseFilter dut(Options(kind, 16));
+    const Eigen::MatrixXd& u = dut.unit_sigma_points();
+    const Eigen::VectorXd& w = dut.sigma_weights();
+    const int n = PoseStateSize(16);
+    EXPECT_EQ(u.cols(), kind == PoseFilterKind::kUkf ? 2 * n + 1 : n + 2);
+    EXPECT_NEAR(w.sum(), 1, 1e-14);
+    EXPECT_LT((u * w).cwiseAbs().maxCoeff(), 1e-14) << PoseFilterKindName(kind);
+    EXPECT_LT((u * w.asDiagonal() * u.transpose() - Eigen::MatrixXd::Identity(n, n)).cwiseAbs().maxCoeff(), 1e-13)
+        << PoseFilterKindName(kind);
+  }
+}
+
 TEST(PoseFilterTest, SigmaPointsHaveUnitMoments) {
   // Spec 4.7: sum W_i X_i = 0 and sum W_i X_i X_i^T = I, seen through the filter: a prediction
   // with dt -> tiny reproduces the mean and P + Q (UKF and SSUKF, whose sigma deviations L U are

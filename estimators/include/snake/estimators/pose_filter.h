@@ -157,6 +157,11 @@ class PoseFilter {
   PoseFilterStatus Step(double time_s, std::span<const ModuleReading> readings,
                         std::span<const double> joint_rate_cmd_rad_s = {});
 
+  /// The unit sigma points U (n x points; x + L U are the sigma points) and their mean
+  /// weights (UKF, SSUKF; empty for the EKF), for checking the spec's moments.
+  const Eigen::MatrixXd& unit_sigma_points() const { return unit_sigma_; }
+  const Eigen::VectorXd& sigma_weights() const { return wm_; }
+
   bool initialized() const { return initialized_; }
   double time_s() const { return time_s_; }
   const Eigen::VectorXd& state() const { return x_; }
@@ -214,7 +219,7 @@ class PoseFilter {
   Eigen::MatrixXd p_cov_, p_work_, chol_, sqrt_, sigma_, sigma_prior_, f_tmp_;
   Eigen::LLT<Eigen::MatrixXd> llt_p_;
   Eigen::VectorXd wm_, wc_, wc_sqrt_;
-  Eigen::MatrixXd unit_sigma_;  // SSUKF/UKF unit sigma points (n x points)
+  Eigen::MatrixXd unit_sigma_;  // unit sigma points U (n x points); the cycle forms L U without it
   Eigen::VectorXd simplex_inv_s_, acc_;  // SSUKF: 1/sqrt(j (j+1) W1) per row; a column buffer
   double ukf_spread_ = 0;
   Eigen::Matrix3d reference_ = Eigen::Matrix3d::Identity();
