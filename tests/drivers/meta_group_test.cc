@@ -184,6 +184,10 @@ TEST(MetaGroupTest, LateAndDuplicatedRepliesAreToldApartFromFreshOnes) {
   vcan_sim::LinkImpairment delay;
   delay.delay_s = 0.008;  // replies arrive 8 ms late; the deadline is 3 ms
   sim.emulator().udp()->SetImpairment({}, delay);
+  // SetImpairment takes effect on the emulator's I/O thread, later: give it time (a loaded
+  // machine) before the first cycle, or its reply may still come undelayed.
+  usleep(100000);
+  link.FlushQueues();
   auto results = RunCycles(group, loop, 30, 5 * kMs, 3 * kMs);
   for (size_t c = 0; c < results.size(); ++c) EXPECT_EQ(results[c].status, CycleStatus::kNoFeedback) << c;
   EXPECT_GE(group.link_stats(0).late, 25u);
@@ -192,7 +196,7 @@ TEST(MetaGroupTest, LateAndDuplicatedRepliesAreToldApartFromFreshOnes) {
   vcan_sim::LinkImpairment dup;
   dup.duplicate = 1.0;  // every reply twice
   sim.emulator().udp()->SetImpairment({}, dup);
-  usleep(20000);
+  usleep(100000);
   link.FlushQueues();
   results = RunCycles(group, loop, 30, 5 * kMs, 10 * kMs);
   int ok = 0;
@@ -322,7 +326,7 @@ TEST(MetaGroupTest, BusyPollSpinsThroughTheCollectionWindow) {
       loop.commands[0].expires_ns = now + 50 * kMs;
       const CycleResult r = group.Cycle(loop.commands, now + 5 * kMs, loop.feedback);
       EXPECT_EQ(r.missing, 1);
-      EXPECT_GE(r.finished_ns - r.started_ns, 5 * kMs);  // waited for the deadline either way
+      EXPECT_GE(r.finished_ns, now + 5 * kMs);  // waited for the deadline either way
       wall += r.finished_ns - r.started_ns;
     }
     cpu_fraction[busy] = static_cast<double>(ThreadCpuNs() - cpu0) / static_cast<double>(wall);
