@@ -149,7 +149,9 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   f_tmp_ = Eigen::MatrixXd::Zero(n, n);
   sqrt_ = Eigen::MatrixXd::Zero(n, p_);
   t_ = Eigen::MatrixXd::Zero(n, p_);
-  llt_p_ = Eigen::LLT<Eigen::MatrixXd>(n);
+  // compute() on an identity sizes the factor and sets its info: moving a sized but
+  // uncomputed LLT in reads its uninitialised info (UBSan: invalid ComputationInfo).
+  llt_p_.compute(Eigen::MatrixXd::Identity(n, n));
   z_ = Eigen::VectorXd::Zero(nz_);
   z_hat_ = Eigen::VectorXd::Zero(nz_);
   r_diag_ = Eigen::VectorXd::Zero(nz_);
@@ -161,7 +163,7 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   y_ = Eigen::MatrixXd::Zero(nz_, p_);
   g_ = Eigen::MatrixXd::Zero(p_, p_);
   b_ = Eigen::MatrixXd::Zero(p_, nz_);
-  llt_g_ = Eigen::LLT<Eigen::MatrixXd>(p_);
+  llt_g_.compute(Eigen::MatrixXd::Identity(p_, p_));
   z_scratch_ = Eigen::MatrixXd::Zero(nz_, 2);
   for (int i = 0; i < m_; ++i) {
     sensor_group_[static_cast<size_t>(i)] = 0;       // accelerometers
