@@ -9,6 +9,8 @@
 
 #include <gtest/gtest.h>
 
+#include "emulated_chain.h"
+
 #include "snake/estimators/pose_filter.h"
 #include "snake/vcan_sim/chain.h"
 #include "snake/vcan_sim/world.h"
@@ -16,34 +18,8 @@
 namespace snake::estimators {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180;
+using namespace snake::estimators::testing;
 
-Eigen::Vector2d RollPitch(const Eigen::Matrix3d& r) {
-  return {std::atan2(r(2, 1), r(2, 2)), std::asin(std::clamp(-r(2, 0), -1.0, 1.0))};
-}
-
-double Wrap(double a) { return std::remainder(a, 2 * kPi); }
-
-void Sample(vcan_sim::Chain& chain, std::vector<ModuleReading>* out) {
-  for (int i = 0; i < chain.size(); ++i) {
-    const vcan_sim::ImuReading& imu = chain.module(i).imu_reading();
-    ModuleReading& r = (*out)[static_cast<size_t>(i)];
-    r.joint_rad = chain.module(i).reported_position_rad();
-    r.accel_m_s2 = {imu.accel_m_s2[0], imu.accel_m_s2[1], imu.accel_m_s2[2]};
-    r.gyro_rad_s = {imu.gyro_rad_s[0], imu.gyro_rad_s[1], imu.gyro_rad_s[2]};
-    r.missing = 0;
-  }
-}
-
-void Command(vcan_sim::Chain& chain, const std::vector<double>& targets) {
-  for (int i = 0; i < chain.size(); ++i) {
-    vcan_sim::CommandUpdate u;
-    u.has_position = true;
-    u.position_rad = targets[static_cast<size_t>(i)];
-    chain.module(i).SubmitCommand(u);
-  }
-}
 
 // Runs the chain at 1 kHz and the filter at rate_hz; the largest head roll/pitch error after
 // settle_s.
