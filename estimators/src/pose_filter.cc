@@ -222,7 +222,7 @@ PoseFilterStatus PoseFilter::Initialize(double time_s, std::span<const ModuleRea
     x_.segment<4>(kQuaternionState) << v.w(), v.x(), v.y(), v.z();
   }
   InitialCovariance();
-  reference_ = mean_shapes_.shape[0].chassis_in_base;
+  reference_ = mean_shapes_.shape[0];
   have_reference_ = true;
   return Start(time_s);
 }
@@ -239,7 +239,7 @@ PoseFilterStatus PoseFilter::Initialize(double time_s, const Eigen::Ref<const Ei
   if (model_.ComputeShapes(x_, nullptr, 0.05, kShapeCentre, &mean_shapes_) != ChainStatus::kOk) {
     return Count(PoseFilterStatus::kRejectedNonFinite);
   }
-  reference_ = mean_shapes_.shape[0].chassis_in_base;
+  reference_ = mean_shapes_.shape[0];
   have_reference_ = true;
   return Start(time_s);
 }
@@ -363,7 +363,8 @@ const Eigen::MatrixXd& PoseFilter::covariance() {
 Eigen::Matrix3d PoseFilter::HeadOrientation() const {
   PoseShapes s;
   const Eigen::Matrix3d v = QuaternionToRotation(x_.segment<4>(kQuaternionState));
-  if (model_.ComputeShapes(x_, have_reference_ ? &reference_ : nullptr, 0.05, kShapeCentre, &s) != ChainStatus::kOk) {
+  if (model_.ComputeShapes(x_, have_reference_ ? &reference_.chassis_in_base : nullptr, 0.05, kShapeCentre, &s,
+                           have_reference_ ? &reference_ : nullptr) != ChainStatus::kOk) {
     return v;
   }
   return v * s.shape[0].rotation[static_cast<size_t>(options_.model.chassis.head_index)];
@@ -445,18 +446,21 @@ void PoseFilter::SigmaDeviations() {
 }
 
 bool PoseFilter::EvaluateSigmaMeasurements() {
-  const Eigen::Matrix3d* ref = have_reference_ ? &reference_ : nullptr;
+  const Eigen::Matrix3d* ref = have_reference_ ? &reference_.chassis_in_base : nullptr;
+  const ChainShape* ref_shape = have_reference_ ? &reference_ : nullptr;
   const double delta = options_.model.shape_step_s > 0 ? options_.model.shape_step_s : dt_s_;
   const int points = static_cast<int>(wm_.size());
   const int k = 3 * m_;
   // Point 0 is the propagated mean of the prior; points whose joint blocks equal its own (those
   // that perturb only rigid states) reuse its three shapes: only a, q and w enter differently.
-  if (model_.ComputeShapes(sigma_.col(0), ref, delta, kShapeAll, &mean_shapes_) != ChainStatus::kOk) return false;
+  if (model_.ComputeShapes(sigma_.col(0), ref, delta, kShapeAll, &mean_shapes_, ref_shape) != ChainStatus::kOk) {
+    return false;
+  }
   model_.AssembleMeasurement(sigma_.col(0), mean_shapes_, delta, z_sigma_.col(0));
   for (int i = 1; i < points; ++i) {
     if (sigma_.col(i).tail(k) == sigma_.col(0).tail(k)) {
       model_.AssembleMeasurement(sigma_.col(i), mean_shapes_, delta, z_sigma_.col(i));
-    } else if (model_.Measure(sigma_.col(i), ref, delta, &shapes_[0], z_sigma_.col(i)) != ChainStatus::kOk) {
+    } else if (model_.Measure(sigma_.col(i), ref, delta, &shapes_[0], z_sigma_.col(i), ref_shape) != ChainStatus::kOk) {
       return false;
     }
   }
@@ -488,7 +492,8 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     return Count(PoseFilterStatus::kPredictOnly);
   }
   const int m = m_;
-  const Eigen::Matrix3d* ref = have_reference_ ? &reference_ : nullptr;
+  const Eigen::Matrix3d* ref = have_reference_ ? &reference_.chassis_in_base : nullptr;
+  const ChainShape* ref_shape = have_reference_ ? &reference_ : nullptr;
   if (dt_s_ <= 0) dt_s_ = 0.05;  // an Update straight after Initialize: delta of h
   const double delta = options_.model.shape_step_s > 0 ? options_.model.shape_step_s : dt_s_;
   // The prior's square root: from the prediction, or chol(P) (an Update without a Predict).
@@ -513,7 +518,8 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   }
   // Predicted measurements and their square-root deviations h_ (7m x p).
   if (options_.kind == PoseFilterKind::kEkf) {
-    if (model_.MeasurementJacobian(x_, ref, delta, options_.ekf_jacobian_step, shapes_, z_scratch_, z_sigma_) !=
+    if (model_.MeasurementJacobian(x_, ref, delta, options_.ekf_jacobian_step, shapes_, z_scratch_, z_sigma_,
+                                   ref_shape) !=
         ChainStatus::kOk) {
       ResetToSafe();
       return Count(PoseFilterStatus::kResetModelFailure);
@@ -660,9 +666,9 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     ResetToSafe();
     return Count(PoseFilterStatus::kResetNonFiniteState);
   }
-  // The reference chassis of the next step: the VC of the posterior mean.
-  if (model_.ComputeShapes(x_, ref, delta, kShapeCentre, &mean_shapes_) == ChainStatus::kOk) {
-    reference_ = mean_shapes_.shape[0].chassis_in_base;
+  // The reference of the next step: the body frame and shape of the posterior mean.
+  if (model_.ComputeShapes(x_, ref, delta, kShapeCentre, &mean_shapes_, ref_shape) == ChainStatus::kOk) {
+    reference_ = mean_shapes_.shape[0];
     have_reference_ = true;
   }
   last_good_x_ = x_;

@@ -70,6 +70,7 @@ PoseModel::PoseModel(const PoseModelOptions& options)
   ThrowUnless(std::isfinite(options.command_blend) && options.command_blend >= 0 && options.command_blend <= 1,
               "PoseModelOptions::command_blend must be in [0, 1]");
   ThrowUnless(options.gravity_m_s2.allFinite(), "PoseModelOptions::gravity_m_s2 must be finite");
+  ThrowUnless(BodyFrameKindName(options.body_frame) != "?", "PoseModelOptions::body_frame is not a BodyFrameKind");
   ThrowUnless(std::isfinite(options.shape_step_s) && options.shape_step_s >= 0,
               "PoseModelOptions::shape_step_s must be finite and >= 0 (0: the filter's dt)");
 }
@@ -173,18 +174,52 @@ void PoseModel::ApplyProcessJacobian(const Eigen::Ref<const Eigen::VectorXd>& x,
 }
 
 ChainStatus PoseModel::ComputeShape(std::span<const double> theta, const Eigen::Matrix3d* reference,
-                                    ChainShape* out) const {
+                                    const ChainShape* reference_shape, ChainShape* out) const {
   std::array<Eigen::Isometry3d, kMaxModules> poses;
   const auto m = static_cast<size_t>(m_);
   const std::span<Eigen::Isometry3d> p(poses.data(), m);
   ChainStatus status = kinematics_.ForwardKinematics(theta, p);
   if (status != ChainStatus::kOk) return status;
-  BodyFrameEstimate vc;
-  status = chassis_.ComputeRelativeTo(p, reference, &vc);
-  if (status != ChainStatus::kOk) return status;
-  const Eigen::Matrix3d rt = vc.body_in_base.linear().transpose();
-  const Eigen::Vector3d c = vc.body_in_base.translation();
-  out->chassis_in_base = vc.body_in_base.linear();
+  Eigen::Matrix3d r;
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < m; ++i) c += poses[i].translation();
+  c /= static_cast<double>(m);
+  const Eigen::Isometry3d& head = poses[static_cast<size_t>(options_.chassis.head_index)];
+  switch (options_.body_frame) {
+    case BodyFrameKind::kHeadFixed:
+      r = head.linear();
+      c = head.translation();
+      out->straight = false;
+      break;
+    case BodyFrameKind::kHeadOrientationCom:
+      r = head.linear();
+      out->straight = false;
+      break;
+    case BodyFrameKind::kVirtualChassis:
+    case BodyFrameKind::kShapeMatching: {
+      BodyFrameEstimate vc;
+      status = chassis_.ComputeRelativeTo(p, reference, &vc);
+      if (status != ChainStatus::kOk) return status;
+      r = vc.body_in_base.linear();
+      out->straight = (vc.flags & kStraight) != 0;
+      // Shape matching (A.5, reading A13): the rotation that carries the reference shape (in its
+      // frame, centred) onto this one (in the base frame, centred). A straight chain, now or in
+      // the reference, has no rotation about its line; it keeps the SVD chassis's frame, whose
+      // A.4 fallback handles that (a simplification of ShapeMatchingChassis's minimal rotation,
+      // which needs state that h, a pure function, does not have).
+      if (options_.body_frame == BodyFrameKind::kShapeMatching && reference_shape != nullptr && !out->straight &&
+          !reference_shape->straight) {
+        std::array<Eigen::Vector3d, kMaxModules> current;
+        for (size_t i = 0; i < m; ++i) current[i] = poses[i].translation();
+        status = WahbaRotation(std::span<const Eigen::Vector3d>(reference_shape->position_m.data(), m),
+                               std::span<const Eigen::Vector3d>(current.data(), m), &r);
+        if (status != ChainStatus::kOk) return status;
+      }
+      break;
+    }
+  }
+  const Eigen::Matrix3d rt = r.transpose();
+  out->chassis_in_base = r;
   for (size_t i = 0; i < m; ++i) {
     out->rotation[i].noalias() = rt * poses[i].linear();
     out->position_m[i].noalias() = rt * (poses[i].translation() - c);
@@ -193,17 +228,18 @@ ChainStatus PoseModel::ComputeShape(std::span<const double> theta, const Eigen::
 }
 
 ChainStatus PoseModel::ComputeShapes(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Matrix3d* reference,
-                                     double delta, uint8_t which, PoseShapes* shapes) const {
+                                     double delta, uint8_t which, PoseShapes* shapes,
+                                     const ChainShape* reference_shape) const {
   SNAKE_DEMAND(shapes != nullptr && x.size() == state_size());
   const int m = m_;
   std::array<double, kMaxModules> theta{};
   const std::span<const double> th(theta.data(), static_cast<size_t>(m));
   if ((which & kShapeCentre) != 0) {
     for (int j = 0; j < m; ++j) theta[static_cast<size_t>(j)] = x(kJointState + j);
-    const ChainStatus s = ComputeShape(th, reference, &shapes->shape[0]);
+    const ChainStatus s = ComputeShape(th, reference, reference_shape, &shapes->shape[0]);
     if (s != ChainStatus::kOk) return s;
   }
-  const Eigen::Matrix3d& centre = shapes->shape[0].chassis_in_base;
+  const ChainShape& centre = shapes->shape[0];
   for (int k = 1; k <= 2; ++k) {
     if ((which & (k == 1 ? kShapeMinus : kShapePlus)) == 0) continue;
     const ChainStatus s = NearbyShape(x, centre, k == 1 ? -1.0 : 1.0, delta, &shapes->shape[static_cast<size_t>(k)]);
@@ -212,7 +248,7 @@ ChainStatus PoseModel::ComputeShapes(const Eigen::Ref<const Eigen::VectorXd>& x,
   return ChainStatus::kOk;
 }
 
-ChainStatus PoseModel::NearbyShape(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Matrix3d& centre,
+ChainStatus PoseModel::NearbyShape(const Eigen::Ref<const Eigen::VectorXd>& x, const ChainShape& centre,
                                    double sign, double delta, ChainShape* out) const {
   const int m = m_;
   std::array<double, kMaxModules> theta{};
@@ -220,7 +256,9 @@ ChainStatus PoseModel::NearbyShape(const Eigen::Ref<const Eigen::VectorXd>& x, c
     theta[static_cast<size_t>(j)] = x(kJointState + j) + sign * delta * x(JointRateState(m) + j) +
                                     0.5 * delta * delta * x(JointAccelState(m) + j);
   }
-  return ComputeShape(std::span<const double>(theta.data(), static_cast<size_t>(m)), &centre, out);
+  // The nearby shapes continue from the centre shape (spec 4.5), in every body frame.
+  return ComputeShape(std::span<const double>(theta.data(), static_cast<size_t>(m)), &centre.chassis_in_base,
+                      &centre, out);
 }
 
 void PoseModel::AssembleMeasurement(const Eigen::Ref<const Eigen::VectorXd>& x, const PoseShapes& shapes,
@@ -261,8 +299,9 @@ void PoseModel::Assemble(const Eigen::Ref<const Eigen::VectorXd>& x, const Chain
 }
 
 ChainStatus PoseModel::Measure(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Matrix3d* reference,
-                               double delta, PoseShapes* shapes, Eigen::Ref<Eigen::VectorXd> z) const {
-  const ChainStatus s = ComputeShapes(x, reference, delta, kShapeAll, shapes);
+                               double delta, PoseShapes* shapes, Eigen::Ref<Eigen::VectorXd> z,
+                               const ChainShape* reference_shape) const {
+  const ChainStatus s = ComputeShapes(x, reference, delta, kShapeAll, shapes, reference_shape);
   if (s != ChainStatus::kOk) return s;
   AssembleMeasurement(x, *shapes, delta, z);
   return ChainStatus::kOk;
@@ -271,12 +310,12 @@ ChainStatus PoseModel::Measure(const Eigen::Ref<const Eigen::VectorXd>& x, const
 ChainStatus PoseModel::MeasurementJacobian(const Eigen::Ref<const Eigen::VectorXd>& x,
                                            const Eigen::Matrix3d* reference, double delta, double step,
                                            std::span<PoseShapes, 3> scratch, Eigen::Ref<Eigen::MatrixXd> z_scratch,
-                                           Eigen::Ref<Eigen::MatrixXd> h) const {
+                                           Eigen::Ref<Eigen::MatrixXd> h, const ChainShape* reference_shape) const {
   const int m = m_, n = state_size();
   SNAKE_DEMAND(h.rows() == measurement_size() && h.cols() == n);
   SNAKE_DEMAND(z_scratch.rows() == measurement_size() && z_scratch.cols() >= 2);
   PoseShapes& base = scratch[0];
-  ChainStatus s = ComputeShapes(x, reference, delta, kShapeAll, &base);
+  ChainStatus s = ComputeShapes(x, reference, delta, kShapeAll, &base, reference_shape);
   if (s != ChainStatus::kOk) return s;
   // The perturbed state lives in column 0 of the caller's x copy: perturb in place on a copy.
   Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxPoseStates, 1> xp = x;
@@ -292,12 +331,12 @@ ChainStatus PoseModel::MeasurementJacobian(const Eigen::Ref<const Eigen::VectorX
       const ChainShape* sm = &base.shape[1];
       const ChainShape* sp = &base.shape[2];
       if (centre) {
-        s = ComputeShapes(xp, reference, delta, kShapeAll, &ps);
+        s = ComputeShapes(xp, reference, delta, kShapeAll, &ps, reference_shape);
         if (s != ChainStatus::kOk) return s;
         s0 = &ps.shape[0];
       } else if (nearby) {
-        s = NearbyShape(xp, base.shape[0].chassis_in_base, -1.0, delta, &ps.shape[1]);
-        if (s == ChainStatus::kOk) s = NearbyShape(xp, base.shape[0].chassis_in_base, 1.0, delta, &ps.shape[2]);
+        s = NearbyShape(xp, base.shape[0], -1.0, delta, &ps.shape[1]);
+        if (s == ChainStatus::kOk) s = NearbyShape(xp, base.shape[0], 1.0, delta, &ps.shape[2]);
         if (s != ChainStatus::kOk) return s;
       }
       if (nearby) {

@@ -4,10 +4,11 @@
 //
 //   snake-estimate LOG.csv [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]
 //                  [--outliers on|off] [--noise-adjustment on|off] [--missing remove|inflate]
+//                  [--body-frame virtual_chassis|shape_matching|head_fixed|head_orientation_com]
 //                  [--lenient]
 //
 // Columns: t_s, status, the filter's body frame in the world as a quaternion (qw..qz: the
-// virtual chassis for ekf/ukf/ssukf, the head's base frame for hierarchical), the head module's
+// --body-frame for ekf/ukf/ssukf, the head's base frame for hierarchical), the head module's
 // ZYX roll/pitch/yaw, then per module the joint angle, its sigma (NA for hierarchical, which
 // takes the encoders as they are) and the outlier flags (bit 0 accelerometer, bit 1 gyro).
 //
@@ -36,6 +37,7 @@ using namespace snake::estimators;
 constexpr const char* kUsage =
     "usage: snake-estimate LOG.csv [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]\n"
     "                      [--outliers on|off] [--noise-adjustment on|off] [--missing remove|inflate]\n"
+    "                      [--body-frame virtual_chassis|shape_matching|head_fixed|head_orientation_com]\n"
     "                      [--lenient]\n"
     "  LOG.csv: the sensor log ('-' for standard input); estimates go to --out (default stdout)\n";
 
@@ -47,6 +49,7 @@ struct Options {
   bool outliers = true;
   bool noise_adjustment = true;
   MissingDataMode missing = MissingDataMode::kRemove;
+  BodyFrameKind body_frame = BodyFrameKind::kVirtualChassis;
   bool lenient = false;
 };
 
@@ -99,6 +102,13 @@ Options Parse(int argc, char** argv) {
       if (v == "remove") o.missing = MissingDataMode::kRemove;
       else if (v == "inflate") o.missing = MissingDataMode::kInflateZeroInnovation;
       else throw std::invalid_argument("--missing: '" + v + "' is not remove or inflate");
+    } else if (a == "--body-frame") {
+      const auto kind = BodyFrameKindFromName(v);
+      if (!kind) {
+        throw std::invalid_argument("--body-frame: '" + v +
+                                    "' is not one of virtual_chassis, shape_matching, head_fixed, head_orientation_com");
+      }
+      o.body_frame = *kind;
     } else {
       throw std::invalid_argument("unknown option " + a);
     }
@@ -159,6 +169,7 @@ int Run(const Options& o) {
   fo.outlier_detection = o.outliers;
   fo.noise.state_based_adjustment = o.noise_adjustment;
   fo.missing_data = o.missing;
+  fo.model.body_frame = o.body_frame;
   PoseFilter filter(fo);
   HierarchicalAttitudeOptions ho;
   ho.kinematics.module_count = m;

@@ -75,6 +75,29 @@ INSTANTIATE_TEST_SUITE_P(AllFilters, PoseFilterSimTest,
                          ::testing::Values(PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf),
                          [](const auto& param_info) { return std::string(PoseFilterKindName(param_info.param)); });
 
+// EST-7's first half: the SSUKF runs in each body frame of Table 4.6, and the head attitude does
+// not depend on the frame (it is V W^head in every one).
+class PoseFilterBodyFrameSimTest : public ::testing::TestWithParam<BodyFrameKind> {};
+
+TEST_P(PoseFilterBodyFrameSimTest, TiltedBentChainAtRest) {
+  vcan_sim::ChainConfig c;
+  c.num_modules = 8;
+  c.seed = 3;
+  vcan_sim::Chain chain(c, std::make_unique<vcan_sim::FixedWorld>(0.3, -0.2, 0.7));
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, 8);
+  o.model.body_frame = GetParam();
+  PoseFilter dut(o);
+  const double e = MaxRollPitchError(chain, dut, 6, 100, 2, Bend(8, 0.4));
+  EXPECT_LT(e, 3 * kDeg);
+  std::printf("SSUKF in %s at rest: head roll/pitch within %.2f deg\n",
+              std::string(BodyFrameKindName(GetParam())).c_str(), e / kDeg);
+}
+
+INSTANTIATE_TEST_SUITE_P(AllFrames, PoseFilterBodyFrameSimTest,
+                         ::testing::Values(BodyFrameKind::kHeadFixed, BodyFrameKind::kHeadOrientationCom,
+                                           BodyFrameKind::kVirtualChassis, BodyFrameKind::kShapeMatching),
+                         [](const auto& param_info) { return std::string(BodyFrameKindName(param_info.param)); });
+
 // EST-1's band (5 deg, on the largest error rather than the mean) on a bent chain rolling at
 // 0.5 rad/s and turning at 0.3 rad/s.
 void RollingAndTurning(PoseFilterKind kind) {

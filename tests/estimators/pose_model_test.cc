@@ -346,6 +346,159 @@ TEST(PoseModelTest, DoesNotAllocate) {
   EXPECT_EQ(guard.allocations(), 0);
 }
 
+// ---- The body frames of Table 4.6 inside h (spec 3.8) ----
+
+PoseModelOptions FrameOptions(int m, BodyFrameKind kind) {
+  PoseModelOptions o = Options(m);
+  o.body_frame = kind;
+  return o;
+}
+
+TEST(PoseModelBodyFrameTest, HeadFixedFrameIsTheHeadModule) {
+  const int m = 16;
+  const PoseModel dut(FrameOptions(m, BodyFrameKind::kHeadFixed));
+  std::mt19937 rng(41);
+  const Eigen::VectorXd x = RandomState(m, &rng);
+  PoseShapes shapes;
+  Eigen::VectorXd z(dut.measurement_size());
+  ASSERT_EQ(dut.Measure(x, nullptr, 0.05, &shapes, z), ChainStatus::kOk);
+  for (const ChainShape& s : shapes.shape) {
+    EXPECT_LT((s.rotation[0] - Eigen::Matrix3d::Identity()).norm(), 1e-12);
+    EXPECT_LT(s.position_m[0].norm(), 1e-12);
+  }
+  // The head neither moves nor turns in its own frame: its gyro sees the body rate alone and its
+  // accelerometer only V^T (g + a).
+  const Eigen::Matrix3d v = QuaternionToRotation(x.segment<4>(kQuaternionState));
+  EXPECT_LT((z.segment<3>(GyroRow(m, 0)) - x.segment<3>(kRateState)).norm(), 1e-9);
+  const Eigen::Vector3d specific = v.transpose() * (Eigen::Vector3d(0, 0, 9.81) + x.segment<3>(kAccelState));
+  EXPECT_LT((z.segment<3>(AccelRow(m, 0)) - specific).norm(), 1e-6);
+}
+
+TEST(PoseModelBodyFrameTest, HeadOrientationComFrameIsCentredWithTheHeadsAxes) {
+  const int m = 16;
+  const PoseModel com(FrameOptions(m, BodyFrameKind::kHeadOrientationCom));
+  const PoseModel head(FrameOptions(m, BodyFrameKind::kHeadFixed));
+  std::mt19937 rng(42);
+  const Eigen::VectorXd x = RandomState(m, &rng);
+  PoseShapes a, b;
+  ASSERT_EQ(com.ComputeShapes(x, nullptr, 0.05, kShapeAll, &a), ChainStatus::kOk);
+  ASSERT_EQ(head.ComputeShapes(x, nullptr, 0.05, kShapeAll, &b), ChainStatus::kOk);
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero(), head_sum = Eigen::Vector3d::Zero();
+  for (int i = 0; i < m; ++i) {
+    const auto u = static_cast<size_t>(i);
+    sum += a.shape[0].position_m[u];
+    head_sum += b.shape[0].position_m[u];
+    EXPECT_LT((a.shape[0].rotation[u] - b.shape[0].rotation[u]).norm(), 1e-12);
+  }
+  EXPECT_LT(sum.norm(), 1e-12);
+  for (int i = 0; i < m; ++i) {
+    const auto u = static_cast<size_t>(i);
+    EXPECT_LT((a.shape[0].position_m[u] - (b.shape[0].position_m[u] - head_sum / m)).norm(), 1e-12);
+  }
+}
+
+double ShapeResidual(const ChainShape& a, const ChainShape& b, int m) {
+  double r = 0;
+  for (int i = 0; i < m; ++i) {
+    r += (a.position_m[static_cast<size_t>(i)] - b.position_m[static_cast<size_t>(i)]).squaredNorm();
+  }
+  return r;
+}
+
+TEST(PoseModelBodyFrameTest, ShapeMatchingFrameAlignsWithTheReferenceShape) {
+  const int m = 16;
+  const PoseModel sm(FrameOptions(m, BodyFrameKind::kShapeMatching));
+  const PoseModel vc(Options(m));
+  const Eigen::VectorXd x = PlanarWaveState(m);
+  PoseShapes ref, a, b;
+  // Without a reference shape it is the SVD chassis (its first frame, spec 3.6).
+  ASSERT_EQ(sm.ComputeShapes(x, nullptr, 0.05, kShapeCentre, &ref), ChainStatus::kOk);
+  ASSERT_EQ(vc.ComputeShapes(x, nullptr, 0.05, kShapeCentre, &b), ChainStatus::kOk);
+  EXPECT_LT((ref.shape[0].chassis_in_base - b.shape[0].chassis_in_base).norm(), 1e-12);
+  // The same shape maps onto itself.
+  const Eigen::Matrix3d* rot = &ref.shape[0].chassis_in_base;
+  ASSERT_EQ(sm.ComputeShapes(x, rot, 0.05, kShapeCentre, &a, &ref.shape[0]), ChainStatus::kOk);
+  EXPECT_LT((a.shape[0].chassis_in_base - ref.shape[0].chassis_in_base).norm(), 1e-9);
+  // A changed shape: the frame minimises the distance to the reference shape (A.7), so no
+  // other rotation - the SVD chassis's or a small turn of its own - comes closer.
+  std::mt19937 rng(43);
+  std::normal_distribution<double> n(0, 0.1);
+  Eigen::VectorXd y = x;
+  for (int j = 0; j < m; ++j) y(kJointState + j) += n(rng);
+  ASSERT_EQ(sm.ComputeShapes(y, rot, 0.05, kShapeCentre, &a, &ref.shape[0]), ChainStatus::kOk);
+  ASSERT_EQ(vc.ComputeShapes(y, rot, 0.05, kShapeCentre, &b), ChainStatus::kOk);
+  const double best = ShapeResidual(a.shape[0], ref.shape[0], m);
+  EXPECT_LT(best, ShapeResidual(b.shape[0], ref.shape[0], m));
+  for (int trial = 0; trial < 20; ++trial) {
+    const Eigen::Matrix3d turn = (Hat(Eigen::Vector3d(n(rng), n(rng), n(rng)) * 0.1)).exp();
+    ChainShape c = a.shape[0];
+    for (int i = 0; i < m; ++i) c.position_m[static_cast<size_t>(i)] = turn * c.position_m[static_cast<size_t>(i)];
+    EXPECT_LE(best, ShapeResidual(c, ref.shape[0], m) + 1e-15) << trial;
+  }
+}
+
+TEST(PoseModelBodyFrameTest, ShapeMatchingNearbyShapesContinueFromTheCentre) {
+  const int m = 16;
+  const PoseModel sm(FrameOptions(m, BodyFrameKind::kShapeMatching));
+  const PoseModel vc(Options(m));
+  Eigen::VectorXd x = PlanarWaveState(m);
+  for (int j = 0; j < m; ++j) x(JointRateState(m) + j) = 0.5 * std::cos(0.7 * j);
+  PoseShapes ref, s, v;
+  ASSERT_EQ(sm.ComputeShapes(x, nullptr, 0.05, kShapeCentre, &ref), ChainStatus::kOk);
+  const auto turn = [](const PoseShapes& p, int k) {
+    return Eigen::AngleAxisd(p.shape[static_cast<size_t>(k)].chassis_in_base.transpose() * p.shape[0].chassis_in_base)
+        .angle();
+  };
+  std::array<double, 2> sm_turn{}, vc_turn{};
+  const std::array<double, 2> deltas{0.05, 0.005};
+  for (size_t d = 0; d < 2; ++d) {
+    ASSERT_EQ(sm.ComputeShapes(x, &ref.shape[0].chassis_in_base, deltas[d], kShapeAll, &s, &ref.shape[0]),
+              ChainStatus::kOk);
+    ASSERT_EQ(vc.ComputeShapes(x, &ref.shape[0].chassis_in_base, deltas[d], kShapeAll, &v), ChainStatus::kOk);
+    sm_turn[d] = turn(s, 1);
+    vc_turn[d] = turn(v, 1);
+  }
+  // Continuous: the frame of theta - theta_dot delta turns by O(delta) from the centre's (no
+  // jump), and by less than the principal axes turn, which is what A.5 is for.
+  EXPECT_GT(sm_turn[1], 0);
+  EXPECT_NEAR(sm_turn[0] / sm_turn[1], 10, 1);
+  EXPECT_LT(sm_turn[0], vc_turn[0]);
+}
+
+TEST(PoseModelBodyFrameTest, ShapeMatchingKeepsTheSvdFrameOfAStraightChain) {
+  const int m = 8;
+  const PoseModel sm(FrameOptions(m, BodyFrameKind::kShapeMatching));
+  const PoseModel vc(Options(m));
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(PoseStateSize(m));
+  x(kQuaternionState) = 1;
+  PoseShapes ref, a, b;
+  ASSERT_EQ(sm.ComputeShapes(x, nullptr, 0.05, kShapeCentre, &ref), ChainStatus::kOk);
+  EXPECT_TRUE(ref.shape[0].straight);
+  ASSERT_EQ(sm.ComputeShapes(x, &ref.shape[0].chassis_in_base, 0.05, kShapeCentre, &a, &ref.shape[0]),
+            ChainStatus::kOk);
+  ASSERT_EQ(vc.ComputeShapes(x, &ref.shape[0].chassis_in_base, 0.05, kShapeCentre, &b), ChainStatus::kOk);
+  EXPECT_LT((a.shape[0].chassis_in_base - b.shape[0].chassis_in_base).norm(), 1e-12);
+}
+
+TEST(PoseModelBodyFrameTest, EveryFrameIsAllocationFree) {
+  const int m = 16;
+  for (BodyFrameKind kind : {BodyFrameKind::kHeadFixed, BodyFrameKind::kHeadOrientationCom,
+                             BodyFrameKind::kVirtualChassis, BodyFrameKind::kShapeMatching}) {
+    const PoseModel dut(FrameOptions(m, kind));
+    std::mt19937 rng(44);
+    const Eigen::VectorXd x = RandomState(m, &rng);
+    Eigen::VectorXd z(dut.measurement_size());
+    Eigen::MatrixXd h(dut.measurement_size(), dut.state_size()), zs(dut.measurement_size(), 2);
+    std::array<PoseShapes, 3> scratch;
+    ASSERT_EQ(dut.Measure(x, nullptr, 0.05, &scratch[0], z), ChainStatus::kOk);
+    const ChainShape ref = scratch[0].shape[0];
+    snake::testing::LimitMalloc guard;
+    EXPECT_EQ(dut.Measure(x, &ref.chassis_in_base, 0.05, &scratch[0], z, &ref), ChainStatus::kOk);
+    EXPECT_EQ(dut.MeasurementJacobian(x, &ref.chassis_in_base, 0.05, 1e-6, scratch, zs, h, &ref), ChainStatus::kOk);
+    EXPECT_EQ(guard.allocations(), 0) << BodyFrameKindName(kind);
+  }
+}
+
 TEST(PoseModelTest, RejectsBadOptions) {
   PoseModelOptions o = Options(8);
   o.chassis.module_count = 9;
@@ -355,6 +508,9 @@ TEST(PoseModelTest, RejectsBadOptions) {
   EXPECT_THROW(PoseModel{o}, std::invalid_argument);
   o = Options(8);
   o.accel_damping_per_s = -1;
+  EXPECT_THROW(PoseModel{o}, std::invalid_argument);
+  o = Options(8);
+  o.body_frame = static_cast<BodyFrameKind>(9);
   EXPECT_THROW(PoseModel{o}, std::invalid_argument);
 }
 

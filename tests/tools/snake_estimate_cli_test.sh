@@ -25,20 +25,26 @@ read -r t_roll t_pitch < <(awk -F, '$2 == "0" { w=$9; x=$10; y=$11; z=$12 }
   END { s = 2 * (w * y - z * x); if (s > 1) s = 1; if (s < -1) s = -1;
         printf "%.6f %.6f\n", atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), atan2(s, sqrt(1 - s * s)) }' "$work/truth.csv")
 
-for filter in ssukf ukf ekf hierarchical; do
-  "$build/estimators/snake-estimate" "$work/log.csv" --filter "$filter" --out "$work/est-$filter.csv" \
-    2>"$work/err-$filter.txt" || fail "$filter: exit $?: $(cat "$work/err-$filter.txt")"
-  rows=$(($(wc -l < "$work/est-$filter.csv") - 1))
-  [ "$rows" -ge 290 ] || fail "$filter: $rows estimate rows, expected about 300"
-  head -n 1 "$work/est-$filter.csv" | grep -q "^t_s,status,qw,qx,qy,qz,head_roll_rad,head_pitch_rad,head_yaw_rad,joint0_rad,joint0_sigma_rad,outlier0" \
-    || fail "$filter: header: $(head -n 1 "$work/est-$filter.csv")"
-  read -r e_roll e_pitch < <(tail -n 1 "$work/est-$filter.csv" | awk -F, '{ print $7, $8 }')
+# run_and_check NAME FILTER [OPTIONS...]: the estimate of the last row is within 3 deg of the truth.
+run_and_check() {
+  local name=$1 filter=$2
+  shift 2
+  "$build/estimators/snake-estimate" "$work/log.csv" --filter "$filter" "$@" --out "$work/est-$name.csv" \
+    2>"$work/err-$name.txt" || fail "$name: exit $?: $(cat "$work/err-$name.txt")"
+  rows=$(($(wc -l < "$work/est-$name.csv") - 1))
+  [ "$rows" -ge 290 ] || fail "$name: $rows estimate rows, expected about 300"
+  head -n 1 "$work/est-$name.csv" | grep -q "^t_s,status,qw,qx,qy,qz,head_roll_rad,head_pitch_rad,head_yaw_rad,joint0_rad,joint0_sigma_rad,outlier0" \
+    || fail "$name: header: $(head -n 1 "$work/est-$name.csv")"
+  read -r e_roll e_pitch < <(tail -n 1 "$work/est-$name.csv" | awk -F, '{ print $7, $8 }')
   awk -v a="$e_roll" -v b="$t_roll" -v c="$e_pitch" -v d="$t_pitch" 'BEGIN {
         r = a - b; p = c - d; if (r < 0) r = -r; if (p < 0) p = -p;
         exit !(r < 0.0524 && p < 0.0524) }' \
-    || fail "$filter: head roll/pitch $e_roll/$e_pitch rad, truth $t_roll/$t_pitch rad (tolerance 3 deg)"
-  grep -q "snake-estimate: $filter over 8 modules" "$work/err-$filter.txt" || fail "$filter: summary: $(cat "$work/err-$filter.txt")"
-done
+    || fail "$name: head roll/pitch $e_roll/$e_pitch rad, truth $t_roll/$t_pitch rad (tolerance 3 deg)"
+  grep -q "snake-estimate: $filter over 8 modules" "$work/err-$name.txt" || fail "$name: summary: $(cat "$work/err-$name.txt")"
+}
+for filter in ssukf ukf ekf hierarchical; do run_and_check "$filter" "$filter"; done
+# The other body frames of Table 4.6.
+for frame in shape_matching head_fixed head_orientation_com; do run_and_check "ssukf-$frame" ssukf --body-frame "$frame"; done
 
 # A bad line stops it, naming the place; --lenient skips it and says so.
 { head -n 20 "$work/log.csv"; echo "0.5,0,zz,0,0,0,0,0,0,0"; } > "$work/bad.csv"
@@ -50,4 +56,6 @@ grep -q "bad.csv:21:7: joint_rad: 'zz' is not a finite number or NA" "$work/bad.
 grep -q "1 bad log lines skipped" "$work/bad.txt" || fail "--lenient summary: $(cat "$work/bad.txt")"
 err=$("$build/estimators/snake-estimate" "$work/log.csv" --filter pf 2>&1); rc=$?
 [ "$rc" = 2 ] && grep -q "\-\-filter: 'pf' is not one of ssukf, ukf, ekf, hierarchical" <<<"$err" || fail "bad --filter: exit $rc: $err"
+err=$("$build/estimators/snake-estimate" "$work/log.csv" --body-frame tail 2>&1); rc=$?
+[ "$rc" = 2 ] && grep -q "\-\-body-frame: 'tail' is not one of virtual_chassis" <<<"$err" || fail "bad --body-frame: exit $rc: $err"
 echo "snake-estimate CLI: OK (truth roll/pitch $t_roll/$t_pitch rad)"

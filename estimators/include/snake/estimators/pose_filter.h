@@ -169,7 +169,7 @@ class PoseFilter {
   const Eigen::MatrixXd& covariance();
   /// The virtual chassis rotation (in the head frame) of the posterior: the reference of the
   /// next step's measurement model.
-  const Eigen::Matrix3d& reference_chassis() const { return reference_; }
+  const Eigen::Matrix3d& reference_chassis() const { return reference_.chassis_in_base; }
   /// Head orientation in the world R_head = V W^head (spec 4.5), from the posterior.
   Eigen::Matrix3d HeadOrientation() const;
 
@@ -222,7 +222,7 @@ class PoseFilter {
   Eigen::MatrixXd unit_sigma_;  // unit sigma points U (n x points); the cycle forms L U without it
   Eigen::VectorXd simplex_inv_s_, acc_;  // SSUKF: 1/sqrt(j (j+1) W1) per row; a column buffer
   double ukf_spread_ = 0;
-  Eigen::Matrix3d reference_ = Eigen::Matrix3d::Identity();
+  ChainShape reference_;  // body frame and shape of the posterior mean: the next step's reference
   bool have_reference_ = false;
   // Measurement side.
   Eigen::VectorXd z_, z_hat_, r_diag_, resid_, u_, v_, ytr_;

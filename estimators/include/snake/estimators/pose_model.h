@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "snake/estimators/body_frames.h"
 #include "snake/estimators/kinematics.h"
 #include "snake/estimators/virtual_chassis.h"
 
@@ -20,7 +21,8 @@
 //   w, w_dot: body-frame angular rate (rad/s) and acceleration (rad/s^2);
 //   theta, theta_dot, theta_ddot: joint angles (rad) and two derivatives.
 // Measurement (eq. 4.13), 7m: z = [phi(m) alpha(3m) gamma(3m)], each IMU's 3 axes contiguous.
-// The body frame is the SVD virtual chassis (VirtualChassis), recomputed inside h.
+// The body frame B is recomputed inside h for every shape: the SVD virtual chassis by default,
+// or one of the other frames of Table 4.6 (PoseModelOptions::body_frame).
 namespace snake::estimators {
 
 inline constexpr int kPoseRigidStates = 13;
@@ -55,6 +57,10 @@ enum class GyroDifference : uint8_t {
 struct PoseModelOptions {
   KinematicsOptions kinematics;       // module_count is the chain's m
   VirtualChassisOptions chassis;      // its module_count must equal kinematics.module_count
+  /// The body frame of the model (Table 4.6, spec 3.8). The thesis's baseline frame is not stated
+  /// (A14); the SVD virtual chassis is the default. kShapeMatching continues from the shape
+  /// passed as `reference_shape` (the posterior's); without one it starts as the SVD chassis.
+  BodyFrameKind body_frame = BodyFrameKind::kVirtualChassis;
   double accel_damping_per_s = 20;    // tau of (4.4) (spec 4.11: ~20 1/s)
   double command_blend = 0.25;        // lambda of (4.12) (spec 4.11: ~0.25); 0 = no blending
   QuaternionRate quaternion_rate = QuaternionRate::kPrevious;
@@ -71,7 +77,8 @@ struct PoseModelOptions {
 struct ChainShape {
   std::array<Eigen::Matrix3d, kMaxModules> rotation{};
   std::array<Eigen::Vector3d, kMaxModules> position_m{};
-  Eigen::Matrix3d chassis_in_base = Eigen::Matrix3d::Identity();  // VC rotation in the base frame
+  Eigen::Matrix3d chassis_in_base = Eigen::Matrix3d::Identity();  // B's rotation in the base frame
+  bool straight = false;  // the chain was straight (VirtualChassis's class 2) when this was computed
 };
 
 /// The three shapes h needs: theta (index 0), theta^- (1) and theta^+ (2) (spec 4.5).
@@ -116,26 +123,30 @@ class PoseModel {
   /// The shapes selected by `which` (PoseShapeBit) of x: theta^s = theta + s theta_dot delta +
   /// theta_ddot delta^2 / 2. The centre shape's chassis signs follow `reference` (the VC of the
   /// previous posterior; null = the initial sign rules), the nearby shapes' follow the centre's
-  /// (spec 4.5). A nearby shape needs the centre shape already in `shapes`.
+  /// (spec 4.5). A nearby shape needs the centre shape already in `shapes`. `reference_shape`:
+  /// the shape the shape-matching chassis continues from (A.5; ignored by the other frames).
   ChainStatus ComputeShapes(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Matrix3d* reference,
-                            double delta_s, uint8_t which, PoseShapes* shapes) const;
+                            double delta_s, uint8_t which, PoseShapes* shapes,
+                            const ChainShape* reference_shape = nullptr) const;
   /// z = h(x) from its shapes (4.14-4.19).
   void AssembleMeasurement(const Eigen::Ref<const Eigen::VectorXd>& x, const PoseShapes& shapes, double delta_s,
                            Eigen::Ref<Eigen::VectorXd> z) const;
   /// z = h(x, reference): ComputeShapes + AssembleMeasurement.
   ChainStatus Measure(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Matrix3d* reference, double delta_s,
-                      PoseShapes* shapes, Eigen::Ref<Eigen::VectorXd> z) const;
+                      PoseShapes* shapes, Eigen::Ref<Eigen::VectorXd> z,
+                      const ChainShape* reference_shape = nullptr) const;
   /// H = dh/dx by central differences with a fixed reference (spec 4.6), 7m x n. Columns of the
   /// rigid states reuse the shapes of x; theta_dot/theta_ddot columns recompute only the nearby
   /// shapes. `scratch`: 3 PoseShapes; `z_scratch`: 7m x 2.
   ChainStatus MeasurementJacobian(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Matrix3d* reference,
                                   double delta_s, double step, std::span<PoseShapes, 3> scratch,
-                                  Eigen::Ref<Eigen::MatrixXd> z_scratch, Eigen::Ref<Eigen::MatrixXd> jacobian) const;
+                                  Eigen::Ref<Eigen::MatrixXd> z_scratch, Eigen::Ref<Eigen::MatrixXd> jacobian,
+                                  const ChainShape* reference_shape = nullptr) const;
 
  private:
   ChainStatus ComputeShape(std::span<const double> theta_rad, const Eigen::Matrix3d* reference,
-                           ChainShape* out) const;
-  ChainStatus NearbyShape(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Matrix3d& centre, double sign,
+                           const ChainShape* reference_shape, ChainShape* out) const;
+  ChainStatus NearbyShape(const Eigen::Ref<const Eigen::VectorXd>& x, const ChainShape& centre, double sign,
                           double delta_s, ChainShape* out) const;
   void Assemble(const Eigen::Ref<const Eigen::VectorXd>& x, const ChainShape& centre, const ChainShape& minus,
                 const ChainShape& plus, double delta_s, Eigen::Ref<Eigen::VectorXd> z) const;
