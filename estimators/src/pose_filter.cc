@@ -173,6 +173,12 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
 
 PoseFilterStatus PoseFilter::Count(PoseFilterStatus s) {
   ++counts_[static_cast<size_t>(s)];
+  if (s == PoseFilterStatus::kResetNonFiniteState || s == PoseFilterStatus::kResetFactorisation ||
+      s == PoseFilterStatus::kResetModelFailure) {
+    last_reset_ = {time_s_, s, resets_};
+    ++resets_;
+    if (reset_sink_ != nullptr) reset_sink_(reset_context_, last_reset_);
+  }
   return s;
 }
 

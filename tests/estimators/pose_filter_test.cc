@@ -581,6 +581,12 @@ TEST(PoseFilterTest, DivergenceResetsAndRepairsAreCounted) {
     const PoseFilterOptions o = Options(kind, m);
     Simulator sim(o, 6);
     PoseFilter dut(o);
+    std::vector<PoseFilterResetEvent> events;
+    events.reserve(4);
+    dut.set_reset_sink([](void* c, const PoseFilterResetEvent& e) {
+      static_cast<std::vector<PoseFilterResetEvent>*>(c)->push_back(e);
+    }, &events);
+    EXPECT_EQ(dut.last_reset(), nullptr);
     const int n = PoseStateSize(m);
     // A covariance with a negative direction: repaired with jitter, counted, no reset.
     Eigen::MatrixXd p = InitialP(o, m);
@@ -599,6 +605,14 @@ TEST(PoseFilterTest, DivergenceResetsAndRepairsAreCounted) {
     EXPECT_TRUE(s == PoseFilterStatus::kResetNonFiniteState || s == PoseFilterStatus::kResetFactorisation)
         << PoseFilterStatusName(s);
     EXPECT_EQ(dut.count(PoseFilterStatus::kResetNonFiniteState) + dut.count(PoseFilterStatus::kResetFactorisation), 1);
+    // The reset is emitted once, with its reason and time.
+    ASSERT_EQ(events.size(), 1u);
+    EXPECT_EQ(events[0].reason, s);
+    EXPECT_EQ(events[0].index, 0);
+    EXPECT_NEAR(events[0].time_s, sim.time_s(), 0.051);
+    ASSERT_NE(dut.last_reset(), nullptr);
+    EXPECT_EQ(dut.last_reset()->reason, s);
+    EXPECT_EQ(dut.resets(), 1);
     EXPECT_TRUE(dut.state().allFinite());
     EXPECT_TRUE(dut.covariance().allFinite());
     EXPECT_NEAR(dut.state().segment<4>(kQuaternionState).norm(), 1, 1e-12);
@@ -608,6 +622,7 @@ TEST(PoseFilterTest, DivergenceResetsAndRepairsAreCounted) {
       EXPECT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
     }
     EXPECT_TRUE(dut.state().allFinite());
+    EXPECT_EQ(events.size(), 1u);  // the steps after it emit nothing
     (void)n;
   }
 }

@@ -129,6 +129,18 @@ enum class PoseFilterStatus : uint8_t {
 inline constexpr int kPoseFilterStatusCount = 10;
 std::string_view PoseFilterStatusName(PoseFilterStatus status);
 
+/// A divergence reset (issue: "on divergence, reset and emit an event"): the filter's time when
+/// it happened, the reason (one of the kReset* statuses) and how many resets came before it.
+struct PoseFilterResetEvent {
+  double time_s = 0;
+  PoseFilterStatus reason = PoseFilterStatus::kOk;
+  long index = 0;  // 0 for the first reset of this filter
+};
+/// Called synchronously from Predict/Update, on the control thread, at each reset. It must not
+/// block, allocate or throw (e.g. push onto an SPSC queue for the log). A plain function pointer
+/// with a context, so installing and calling it never allocates.
+using PoseFilterResetSink = void (*)(void* context, const PoseFilterResetEvent& event);
+
 class PoseFilter {
  public:
   /// Allocates everything for the configured m. @throws std::invalid_argument naming the option.
@@ -187,6 +199,14 @@ class PoseFilter {
 
   long count(PoseFilterStatus status) const { return counts_[static_cast<size_t>(status)]; }
   long covariance_repairs() const { return repairs_; }
+  /// Every divergence reset so far, and the last one (null before the first).
+  long resets() const { return resets_; }
+  const PoseFilterResetEvent* last_reset() const { return resets_ > 0 ? &last_reset_ : nullptr; }
+  /// The reset sink (null: none). Set it before the cycle runs; it is not thread-safe.
+  void set_reset_sink(PoseFilterResetSink sink, void* context) {
+    reset_sink_ = sink;
+    reset_context_ = context;
+  }
   long outliers_flagged() const { return outliers_total_; }
   /// Modules' d^-s of the last update (accelerometers 0..m-1, gyros m..2m-1), for diagnostics.
   std::span<const double> last_leave_one_out() const {
@@ -222,6 +242,10 @@ class PoseFilter {
   Eigen::MatrixXd unit_sigma_;  // unit sigma points U (n x points); the cycle forms L U without it
   Eigen::VectorXd simplex_inv_s_, acc_;  // SSUKF: 1/sqrt(j (j+1) W1) per row; a column buffer
   double ukf_spread_ = 0;
+  long resets_ = 0;
+  PoseFilterResetEvent last_reset_;
+  PoseFilterResetSink reset_sink_ = nullptr;
+  void* reset_context_ = nullptr;
   ChainShape reference_;  // body frame and shape of the posterior mean: the next step's reference
   bool have_reference_ = false;
   // Measurement side.
