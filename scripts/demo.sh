@@ -6,6 +6,7 @@
 #   scripts/demo.sh BUILD_DIR
 set -euo pipefail
 build="${1:?usage: scripts/demo.sh BUILD_DIR}"
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 run="$build/demo-run"
 mkdir -p "$run"
 rm -f "$run/snake.tty" "$run/can.sock"
@@ -59,8 +60,7 @@ world { fixed { roll_rad: 0.3 pitch_rad: -0.2 } }
 SCENARIO
 "$build/vcan_sim/snake-sim" --scenario "$run/tilt.pb.txt" --truth "$run/truth.csv" --sensor-log "$run/sensors.csv" \
   --status-period 100 >/dev/null 2>&1 || status=$?
-truth_rp=$(awk -F, '$2 == "0" { w=$9; x=$10; y=$11; z=$12 } END { s = 2 * (w * y - z * x);
-  printf "roll %.4f, pitch %.4f", atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), atan2(s, sqrt(1 - s * s)) }' "$run/truth.csv")
+truth_rp=$(awk -F, -f "$here/head_roll_pitch.awk" "$run/truth.csv" | awk '{ printf "roll %.4f, pitch %.4f", $1, $2 }')
 for filter in ssukf hierarchical; do
   "$build/estimators/snake-estimate" "$run/sensors.csv" --filter "$filter" --out "$run/estimates-$filter.csv" || status=$?
   tail -n 1 "$run/estimates-$filter.csv" | awk -F, -v f="$filter" -v truth="$truth_rp" \

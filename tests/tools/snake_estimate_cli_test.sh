@@ -21,9 +21,7 @@ SCENARIO
   --status-period 100 >"$work/sim.txt" 2>&1 || fail "snake-sim: $(cat "$work/sim.txt")"
 
 # The truth's head (module 0) roll and pitch at its last row (ZYX Euler of the quaternion).
-read -r t_roll t_pitch < <(awk -F, '$2 == "0" { w=$9; x=$10; y=$11; z=$12 }
-  END { s = 2 * (w * y - z * x); if (s > 1) s = 1; if (s < -1) s = -1;
-        printf "%.6f %.6f\n", atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), atan2(s, sqrt(1 - s * s)) }' "$work/truth.csv")
+read -r t_roll t_pitch < <(awk -F, -f "$(dirname "$0")/../../scripts/head_roll_pitch.awk" "$work/truth.csv")
 
 # run_and_check NAME FILTER [OPTIONS...]: the estimate of the last row is within 3 deg of the truth.
 run_and_check() {
