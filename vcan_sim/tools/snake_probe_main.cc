@@ -213,29 +213,46 @@ void Can(const Options& o, const std::map<uint32_t, Found>& modules) {
   }
   std::vector<uint32_t> found;
   const double t0 = now();
+  // Real time over a socket hub: a reply can miss a 4 ms window when the machine is loaded, and a
+  // missed reply ends a round without a module. Such a round is repeated with a doubled window
+  // (at most twice), and the retries are reported.
+  int retries = 0;
   for (int round = 0; round <= o.modules; ++round) {
-    protocol::lss::FastscanMaster master(fo);
-    protocol::CanFrame out;
-    auto step = master.Start(now(), &out);
-    while (step.result == protocol::lss::FastscanMaster::Result::kRunning) {
-      if (step.send) (void)bus.TrySend(out);
-      std::this_thread::sleep_for(std::chrono::microseconds(500));
-      drain([&](const protocol::CanFrame& f) { master.OnFrame(f, now(), &out); });
-      step = master.Poll(now(), &out);
+    bool found_one = false;
+    for (int attempt = 0; attempt < 3 && !found_one; ++attempt) {
+      if (attempt > 0) ++retries;
+      protocol::lss::FastscanMaster::Options ao = fo;
+      ao.response_timeout_s = fo.response_timeout_s * (1 << attempt);
+      protocol::lss::FastscanMaster master(ao);
+      protocol::CanFrame out;
+      auto step = master.Start(now(), &out);
+      while (step.result == protocol::lss::FastscanMaster::Result::kRunning) {
+        if (step.send) (void)bus.TrySend(out);
+        std::this_thread::sleep_for(std::chrono::microseconds(500));
+        drain([&](const protocol::CanFrame& f) { master.OnFrame(f, now(), &out); });
+        step = master.Poll(now(), &out);
+      }
+      if (step.result != protocol::lss::FastscanMaster::Result::kFound) {
+        // No module left unconfigured (the expected end) needs no retry once all are found.
+        if (found.size() >= modules.size()) break;
+        continue;
+      }
+      found_one = true;
+      found.push_back(master.identity().serial);
+      (void)bus.TrySend(protocol::lss::ConfigureNodeId(static_cast<uint8_t>(found.size())));
+      (void)bus.TrySend(protocol::lss::SwitchGlobal(protocol::lss::Mode::kWaiting));
+      std::this_thread::sleep_for(std::chrono::milliseconds(3));
+      drain([](const protocol::CanFrame&) {});
     }
-    if (step.result != protocol::lss::FastscanMaster::Result::kFound) break;
-    found.push_back(master.identity().serial);
-    (void)bus.TrySend(protocol::lss::ConfigureNodeId(static_cast<uint8_t>(found.size())));
-    (void)bus.TrySend(protocol::lss::SwitchGlobal(protocol::lss::Mode::kWaiting));
-    std::this_thread::sleep_for(std::chrono::milliseconds(3));
-    drain([](const protocol::CanFrame&) {});
+    if (!found_one) break;
   }
   const double scan_s = now() - t0;
   std::set<uint32_t> udp_serials;
   for (const auto& [serial, f] : modules) udp_serials.insert(serial);
   Check(std::set<uint32_t>(found.begin(), found.end()) == udp_serials,
         "fastscan found " + std::to_string(found.size()) + " modules, the same serials as UDP (" +
-            std::to_string(static_cast<int>(scan_s * 1000)) + " ms wall time, real time over the hub)");
+            std::to_string(static_cast<int>(scan_s * 1000)) + " ms wall time, real time over the hub, " +
+            std::to_string(retries) + " rounds retried)");
   (void)bus.TrySend(protocol::canopen::EncodeNmt(protocol::canopen::NmtCommand::kResetCommunication, 0));
   std::this_thread::sleep_for(std::chrono::milliseconds(20));
   drain([](const protocol::CanFrame&) {});
