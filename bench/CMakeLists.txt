@@ -29,3 +29,9 @@ target_link_libraries(snake-udp-bench PRIVATE snake::drivers snake_warnings)
 # the SYNC/PDO group cycle back to back) against vcan_sim's modules on the in-process bus.
 add_executable(snake-can-bench can_e2e.cc)
 target_link_libraries(snake-can-bench PRIVATE snake::drivers snake::vcan_sim snake_warnings)
+
+# The pose filters' accuracy benchmark in emulation (thesis Tables 4.1-4.6, Fig. 4.9; EST-1..10):
+# a plain program, run by `scripts/setup.sh accuracy`; tests/tools/accuracy_smoke_test.sh runs
+# its --quick mode.
+add_executable(snake-estimators-accuracy estimators_accuracy.cc)
+target_link_libraries(snake-estimators-accuracy PRIVATE snake::estimators snake::vcan_sim snake_warnings)

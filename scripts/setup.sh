@@ -7,11 +7,16 @@
 #   scripts/setup.sh build           install, configure and build only
 #   scripts/setup.sh fuzz [SECONDS]  build the fuzz preset (clang + libFuzzer), run each target
 #   scripts/setup.sh bench           build the release preset and run the benchmarks
+#   scripts/setup.sh accuracy        build the release preset and run the pose filters' accuracy
+#                                    benchmark (thesis Tables 4.1-4.6, Fig. 4.9, bands EST-1..10;
+#                                    about a minute): accuracy_tables.md, accuracy.csv and
+#                                    fig_4_5_4_6.svg in the --out directory
 #
 # Options (after the job):
-#   --preset NAME   CMake preset (default: dev; fuzz uses "fuzz", bench uses "release")
+#   --preset NAME   CMake preset (default: dev; fuzz uses "fuzz", bench and accuracy "release")
 #   --werror        treat warnings as errors (also on when SNAKE_WERROR=ON or CI is set)
 #   --jobs N        parallel build jobs (default: number of cores)
+#   --out DIR       accuracy: output directory (default: build/<preset>/accuracy)
 #
 # The script is idempotent: re-running it only rebuilds what changed.
 set -euo pipefail
@@ -26,6 +31,7 @@ werror="${SNAKE_WERROR:-}"
 if [ -n "${CI:-}" ] && [ -z "$werror" ]; then werror=ON; fi
 jobs="$(nproc 2>/dev/null || echo 2)"
 fuzz_seconds=60
+accuracy_out=""
 
 die() { echo "setup.sh: $*" >&2; exit 2; }
 
@@ -34,6 +40,7 @@ while [ $# -gt 0 ]; do
     --preset) [ $# -ge 2 ] || die "--preset needs a name"; preset="$2"; shift 2 ;;
     --werror) werror=ON; shift ;;
     --jobs) [ $# -ge 2 ] || die "--jobs needs a number"; jobs="$2"; shift 2 ;;
+    --out) [ $# -ge 2 ] || die "--out needs a directory"; accuracy_out="$2"; shift 2 ;;
     [0-9]*) [ "$job" = fuzz ] || die "unexpected argument '$1'"; fuzz_seconds="$1"; shift ;;
     *) die "unknown option '$1' (see the header of scripts/setup.sh)" ;;
   esac
@@ -42,9 +49,13 @@ done
 case "$job" in
   demo|test|build) preset="${preset:-dev}" ;;
   fuzz) preset="${preset:-fuzz}" ;;
-  bench) preset="${preset:-release}" ;;
-  ""|-h|--help) sed -n '2,18p' "$0"; exit 0 ;;
-  *) die "unknown job '$job': expected demo, test, build, fuzz or bench" ;;
+  bench|accuracy) preset="${preset:-release}" ;;
+  ""|-h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+  *) die "unknown job '$job': expected demo, test, build, fuzz, bench or accuracy" ;;
+esac
+case "$job" in
+  accuracy) ;;
+  *) [ -z "$accuracy_out" ] || die "--out is an option of the accuracy job only" ;;
 esac
 
 # Debian packages. Everything comes from Debian 12; nothing is downloaded at build time.
@@ -103,4 +114,6 @@ case "$job" in
     BUSY_POLL=1 bench/udp_e2e.sh "$build_dir" 60 1000 || echo "setup.sh: UDP benchmark (busy-polling): targets not met"
     BUSY_POLL=0 bench/udp_e2e.sh "$build_dir" 60 1000 || echo "setup.sh: UDP benchmark (sleeping): targets not met"
     exec bench/sim_e2e.sh "$build_dir" 10 ;;
+  accuracy)
+    exec "$build_dir/bench/snake-estimators-accuracy" --out "${accuracy_out:-$build_dir/accuracy}" ;;
 esac

@@ -19,3 +19,9 @@ set_tests_properties(tool_snake_chain_cli PROPERTIES LABELS "unit" TIMEOUT 60)
 add_test(NAME tool_snake_estimate_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snake_estimate_cli_test.sh ${PROJECT_BINARY_DIR})
 set_tests_properties(tool_snake_estimate_cli PROPERTIES LABELS "unit" TIMEOUT 120)
+# snake-estimators-accuracy --quick (bench/; built only with the benchmarks): outputs and bad options.
+if(SNAKE_BUILD_BENCHMARKS)
+  add_test(NAME tool_accuracy_smoke
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/accuracy_smoke_test.sh ${PROJECT_BINARY_DIR})
+  set_tests_properties(tool_accuracy_smoke PROPERTIES LABELS "unit" TIMEOUT 120)
+endif()

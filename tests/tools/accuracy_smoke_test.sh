@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# snake-estimators-accuracy --quick (1 trial of 10 s): the markdown, CSV and SVG are written,
+# the SVG is an SVG with plotted lines, the CSV has every table's rows with finite numbers, and
+# bad options stop it with a non-zero exit and a message naming the option. The numbers
+# themselves are not judged here (the full run is the benchmark, scripts/setup.sh accuracy).
+#   tests/tools/accuracy_smoke_test.sh BUILD_DIR
+set -uo pipefail
+build="${1:?usage: accuracy_smoke_test.sh BUILD_DIR}"
+prog="$build/bench/snake-estimators-accuracy"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+fail() { echo "FAIL: $*"; exit 1; }
+
+[ -x "$prog" ] || fail "$prog is not built"
+"$prog" --quick --out "$work/out" >"$work/stdout.txt" 2>"$work/stderr.txt" \
+  || fail "--quick: exit $?: $(tail -n 20 "$work/stderr.txt")"
+
+md="$work/out/accuracy_tables.md"
+csv="$work/out/accuracy.csv"
+svg="$work/out/fig_4_5_4_6.svg"
+for f in "$md" "$csv" "$svg"; do [ -s "$f" ] || fail "missing or empty: $f"; done
+
+# Markdown: every table's heading, and the same text on stdout.
+for h in "Table 4.1" "Table 4.2" "Table 4.3" "Table 4.4" "Table 4.5" "Table 4.6" "Fig. 4.9" "EST-9" "EST-10" \
+         "Acceptance bands"; do
+  grep -q "^## $h" "$md" || fail "markdown has no '$h' section"
+done
+cmp -s "$md" "$work/stdout.txt" || fail "stdout differs from accuracy_tables.md"
+
+# SVG: well-formed enough to be one.
+head -c 4 "$svg" | grep -q "<svg" || fail "SVG does not start with <svg: $(head -c 80 "$svg")"
+grep -q "<polyline" "$svg" || fail "SVG has no polyline"
+tail -n 1 "$svg" | grep -q "</svg>" || fail "SVG does not end with </svg>"
+[ "$(grep -c "<svg" "$svg")" = 1 ] || fail "SVG has more than one <svg"
+
+# CSV: header, expected rows, finite values where status is ok.
+[ "$(head -n 1 "$csv")" = "table,condition,metric,value,unit,thesis,status" ] || fail "CSV header: $(head -n 1 "$csv")"
+for row in "4.1,EKF,roll_mae" "4.1,UKF,pitch_mae" "4.1,SSUKF,yaw_mae" "4.2,SSUKF,roll_mae" \
+           "4.3,baseline,roll_mae" "4.3,missing_25,roll_mae" "4.3,missing_50,pitch_mae" "4.3,missing_75,yaw_mae" \
+           "4.4,missing_4_modules,roll_mae" "4.4,missing_4_modules,module7_joint_mae" \
+           "4.4,missing_4_modules,module7_joint_inside_3sigma" "4.4,missing_4_modules,module7_joint_max_error" \
+           "4.5,od_off,roll_mae" "4.5,od_on,roll_mae" "4.5,clean,roll_mae" \
+           "4.6,head_fixed,roll_mae" "4.6,head_orientation_com,roll_mae" "4.6,virtual_chassis,roll_mae" \
+           "4.6,shape_matching,roll_mae" "4.9,imus_1,yaw_drift" "4.9,imus_16,roll_mae" \
+           "EST-9,no_encoders,joint_mae" "EST-10,SSUKF,step_wall_time" "EST-10,EKF,step_wall_time" \
+           "bands,EST-1,met" "bands,EST-8,met" "bands,EST-10,met"; do
+  grep -q "^$row," "$csv" || fail "CSV has no row $row"
+done
+for n in $(seq 1 16); do grep -q "^4.9,imus_$n,roll_mae," "$csv" || fail "CSV has no Fig. 4.9 row for $n IMUs"; done
+bad=$(awk -F, 'NR > 1 {
+    if (NF != 7) { print "line " NR ": " NF " fields"; next }
+    if ($7 == "ok" && $4 !~ /^-?[0-9]+(\.[0-9]+)?(e[-+]?[0-9]+)?$/) print "line " NR ": value " $4
+    if ($7 != "ok" && $7 != "not_run") print "line " NR ": status " $7
+  }' "$csv")
+[ -z "$bad" ] || fail "CSV: $bad"
+grep -q "^bands,EST-1,met,[01],bool,,ok$" "$csv" || fail "EST-1 band row: $(grep "^bands,EST-1," "$csv")"
+
+# Bad options: non-zero exit and a message that names the option.
+check_bad() {
+  local name="$1"; shift
+  local err rc
+  err=$("$prog" "$@" 2>&1 >/dev/null); rc=$?
+  [ "$rc" -ne 0 ] || fail "'$*': exit 0"
+  grep -q -- "$name" <<<"$err" || fail "'$*': message does not name $name: $err"
+}
+check_bad "--rate" --rate abc --out "$work/bad"
+check_bad "--rate" --rate 30 --out "$work/bad"
+check_bad "--seeds" --seeds 0 --out "$work/bad"
+check_bad "--duration" --duration -3 --out "$work/bad"
+check_bad "--bogus" --bogus --out "$work/bad"
+check_bad "--out" --quick --out
+[ ! -e "$work/bad" ] || fail "a rejected command line still wrote $work/bad"
+
+echo "snake-estimators-accuracy smoke: OK ($(grep -c . "$csv") CSV lines)"
