@@ -438,29 +438,6 @@ Trial GenerateTrial(const BenchOptions& o, uint64_t seed) {
 // ------------------------------------------------------------------------------------------
 // Filter configurations.
 
-// ---- Table 4.6 hook (marked spot) ---------------------------------------------------------
-// PoseModelOptions::body_frame (est::BodyFrameKind) is being added to the estimators by
-// another change. While the field does not exist, SetBodyFrame() returns false and Table 4.6's
-// rows say "not run: body frame option not available". As soon as the field compiles, the
-// concept switches the rows on, without an edit here.
-template <typename Options>
-concept HasBodyFrameOption = requires(Options o) {
-  o.body_frame = est::BodyFrameKind::kHeadFixed;
-};
-
-template <typename Options>
-bool SetBodyFrame(Options* options, est::BodyFrameKind kind) {
-  if constexpr (HasBodyFrameOption<Options>) {
-    options->body_frame = kind;
-    return true;
-  } else {
-    (void)options;
-    (void)kind;
-    return false;
-  }
-}
-bool BodyFrameOptionAvailable() { return HasBodyFrameOption<est::PoseModelOptions>; }
-// ---- end of the Table 4.6 hook ------------------------------------------------------------
 
 struct Variant {
   std::string id;
@@ -483,9 +460,7 @@ est::PoseFilterOptions FilterOptions(const Variant& v) {
   o.model.chassis.module_count = kModules;
   o.noise.state_based_adjustment = v.noise_adjustment;
   o.outlier_detection = v.outlier_detection;
-  if (v.body_frame && !SetBodyFrame(&o.model, *v.body_frame)) {
-    throw std::logic_error(v.id + ": body frame option not available");
-  }
+  if (v.body_frame) o.model.body_frame = *v.body_frame;
   return o;
 }
 
@@ -754,11 +729,9 @@ struct Band {
   Band(std::string band_id, std::string check) : id(std::move(band_id)), criterion(std::move(check)) {}
   std::string id;
   std::string criterion;
-  bool run = true;
   bool met = false;
   std::string reason;
   std::string Verdict() const {
-    if (!run) return "NOT RUN: " + reason;
     return std::string(met ? "MET" : "NOT MET") + " (" + reason + ")";
   }
 };
@@ -822,13 +795,6 @@ class Csv {
       Add(table, condition, kAxis[u], a.Mae(ax), "deg", thesis ? std::optional<double>((*thesis)[u]) : std::nullopt);
     }
     Add(table, condition, "yaw_mae_aligned_after_convergence", LateYaw(a), "deg");
-  }
-  void AddNotRun(const std::string& table, const std::string& condition, std::optional<std::array<double, 3>> thesis) {
-    static constexpr std::array<const char*, 3> kAxis{"roll_mae", "pitch_mae", "yaw_mae"};
-    for (size_t u = 0; u < 3; ++u) {
-      Add(table, condition, kAxis[u], 0, "deg", thesis ? std::optional<double>((*thesis)[u]) : std::nullopt, "not_run");
-    }
-    Add(table, condition, "yaw_mae_aligned_after_convergence", 0, "deg", std::nullopt, "not_run");
   }
   const std::string& text() const { return text_; }
 
@@ -999,14 +965,12 @@ std::vector<Variant> Variants() {
     a.outlier_detection = od;
     v.push_back(a);
   }
-  if (BodyFrameOptionAvailable()) {
-    for (auto kind : {est::BodyFrameKind::kHeadFixed, est::BodyFrameKind::kHeadOrientationCom,
-                      est::BodyFrameKind::kVirtualChassis, est::BodyFrameKind::kShapeMatching}) {
-      Variant a;
-      a.id = "frame_" + std::string(est::BodyFrameKindName(kind));
-      a.body_frame = kind;
-      v.push_back(a);
-    }
+  for (auto kind : {est::BodyFrameKind::kHeadFixed, est::BodyFrameKind::kHeadOrientationCom,
+                    est::BodyFrameKind::kVirtualChassis, est::BodyFrameKind::kShapeMatching}) {
+    Variant a;
+    a.id = "frame_" + std::string(est::BodyFrameKindName(kind));
+    a.body_frame = kind;
+    v.push_back(a);
   }
   for (int n = 1; n < kModules; ++n) {  // n = 16 is the baseline
     Variant a;
@@ -1264,7 +1228,7 @@ int RunBenchmark(const BenchOptions& o) {
     bands.push_back(b6);
   }
 
-  // ---- Table 4.6 and EST-7 (see the hook above).
+  // ---- Table 4.6 and EST-7.
   {
     const std::array<std::tuple<const char*, est::BodyFrameKind, Thesis3>, 4> rows{
         {{"Head-Fixed Frame", est::BodyFrameKind::kHeadFixed, {5.4, 4.2, 17.4}},
@@ -1275,14 +1239,7 @@ int RunBenchmark(const BenchOptions& o) {
             "all four frames run; both virtual chassis have roll/pitch/yaw <= head-fixed + noise "
             "(noise = max(0.5 deg, 2 standard errors of the per-trial difference))"};
     std::vector<Row> table;
-    if (!BodyFrameOptionAvailable()) {
-      b7.run = false;
-      b7.reason = "body frame option not available (PoseModelOptions::body_frame does not exist yet)";
-      for (const auto& [name, kind, thesis] : rows) {
-        table.push_back({name, "-", "-", "-", "-", ThesisCell(thesis), "not run: body frame option not available"});
-        csv.AddNotRun("4.6", std::string(est::BodyFrameKindName(kind)), thesis);
-      }
-    } else {
+    {
       const Aggregate& head = res["frame_" + std::string(est::BodyFrameKindName(est::BodyFrameKind::kHeadFixed))];
       b7.met = true;
       std::vector<std::string> reasons;
@@ -1426,8 +1383,8 @@ int RunBenchmark(const BenchOptions& o) {
   {
     std::vector<Row> table;
     for (const Band& b : bands) {
-      table.push_back({b.id, b.criterion, !b.run ? "NOT RUN" : (b.met ? "MET" : "NOT MET"), b.reason});
-      csv.Add("bands", b.id, "met", b.met ? 1 : 0, "bool", std::nullopt, b.run ? "ok" : "not_run");
+      table.push_back({b.id, b.criterion, b.met ? "MET" : "NOT MET", b.reason});
+      csv.Add("bands", b.id, "met", b.met ? 1 : 0, "bool", std::nullopt, "ok");
     }
     md += "## Acceptance bands (thesis_estimation.md 7.6)\n\n" +
           MarkdownTable({"Band", "Check", "Result", "Measured"}, table) + "\n";
