@@ -24,6 +24,40 @@ bool Bounded(const Eigen::Ref<const Eigen::MatrixXd>& a) {
 
 bool Finite(const Eigen::Vector3d& v) { return std::isfinite(v(0)) && std::isfinite(v(1)) && std::isfinite(v(2)); }
 
+// The geodesic chart of the unit quaternions (QuaternionChart::kGeodesic) at a unit q.
+// Exp_q(t) = cos|t| q + sin|t| t/|t|, t first projected onto q's tangent space.
+Eigen::Vector4d ExpAt(const Eigen::Vector4d& q, const Eigen::Vector4d& dq) {
+  const Eigen::Vector4d t = dq - q.dot(dq) * q;
+  const double a = t.norm();
+  if (a < 1e-12) return (q + t).normalized();
+  return std::cos(a) * q + (std::sin(a) / a) * t;
+}
+
+// Log_q(p): the tangent vector at q of length acos(q.p) toward p (p's sign chosen nearer q: p
+// and -p are the same rotation).
+Eigen::Vector4d LogAt(const Eigen::Vector4d& q, Eigen::Vector4d p) {
+  p.normalize();
+  double c = q.dot(p);
+  if (c < 0) {
+    p = -p;
+    c = -c;
+  }
+  const Eigen::Vector4d t = p - c * q;
+  const double s = t.norm();
+  if (s < 1e-15) return t;
+  return (std::atan2(s, c) / s) * t;
+}
+
+// Parallel transport of tangent vectors along the geodesic from q along the tangent t (to
+// Exp_q(t)): v -> v + (u.v) ((cos|t| - 1) u - sin|t| q), u = t/|t|.
+Eigen::Matrix4d TransportAlong(const Eigen::Vector4d& q, const Eigen::Vector4d& dq) {
+  const Eigen::Vector4d t = dq - q.dot(dq) * q;
+  const double a = t.norm();
+  if (a < 1e-15) return Eigen::Matrix4d::Identity();
+  const Eigen::Vector4d u = t / a;
+  return Eigen::Matrix4d::Identity() + ((std::cos(a) - 1) * u - std::sin(a) * q) * u.transpose();
+}
+
 }  // namespace
 
 std::string_view PoseFilterKindName(PoseFilterKind kind) {
@@ -110,23 +144,33 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   } else {
     ThrowUnless(std::isfinite(o.ssukf_w0) && o.ssukf_w0 >= 0 && o.ssukf_w0 < 1,
                 "PoseFilterOptions::ssukf_w0 must be in [0, 1)");
+    ThrowUnless(std::isfinite(o.ssukf_alpha) && o.ssukf_alpha > 0 && o.ssukf_alpha <= 1,
+                "PoseFilterOptions::ssukf_alpha must be in (0, 1]");
     points = n + 2;
     const double w1 = (1 - o.ssukf_w0) / (n + 1);
-    wm_ = Eigen::VectorXd::Constant(points, w1);
-    wm_(0) = o.ssukf_w0;
+    // The scaled transformation (Julier 2002) of the simplex set: points chi_0 + alpha (chi_i -
+    // chi_0), weights W_i / alpha^2 and W_0 / alpha^2 + 1 - 1/alpha^2; the centre's covariance
+    // weight adds 1 - alpha^2 + beta and is clipped at 0 (the square-root update needs
+    // non-negative covariance weights; the centre deviation is zero for the prior, so the unit
+    // moments stay exact). alpha = 1, beta = 0 is the plain simplex.
+    const double a2 = o.ssukf_alpha * o.ssukf_alpha;
+    wm_ = Eigen::VectorXd::Constant(points, w1 / a2);
+    wm_(0) = o.ssukf_w0 / a2 + 1 - 1 / a2;
     wc_ = wm_;
+    wc_(0) = std::max(wm_(0) + 1 - a2 + o.ssukf_beta, 0.0);
     // Julier's spherical simplex (spec 4.7), built dimension by dimension: row j-1 is added at
     // step j; column i is nonzero from row i-2 on.
     unit_sigma_ = Eigen::MatrixXd::Zero(n, points);
     unit_sigma_(0, 1) = -1 / std::sqrt(2 * w1);
     unit_sigma_(0, 2) = 1 / std::sqrt(2 * w1);
     simplex_inv_s_.resize(n);
-    for (int r = 0; r < n; ++r) simplex_inv_s_(r) = 1 / std::sqrt((r + 1.0) * (r + 2.0) * w1);
+    for (int r = 0; r < n; ++r) simplex_inv_s_(r) = o.ssukf_alpha / std::sqrt((r + 1.0) * (r + 2.0) * w1);
     for (int j = 2; j <= n; ++j) {
       const double s = std::sqrt(j * (j + 1) * w1);
       for (int i = 1; i <= j; ++i) unit_sigma_(j - 1, i) = -1 / s;
       unit_sigma_(j - 1, j + 1) = j / s;
     }
+    unit_sigma_ *= o.ssukf_alpha;
     p_ = points;
   }
   if (points > 0) {
@@ -394,10 +438,8 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
   } else {
     const int points = static_cast<int>(wm_.size());
     SigmaDeviations();  // permuted deviations L U
-    const int k = options_.sigma_joints_first ? 3 * m_ : 0, r = n_ - k;
     for (int i = 0; i < points; ++i) {
-      x_tmp_.head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);
-      x_tmp_.tail(k) = x_.tail(k) + sigma_prior_.col(i).head(k);
+      SigmaPoint(i, x_tmp_);
       model_.Process(x_tmp_, dt, cmd, sigma_.col(i));
       const double qn = sigma_.col(i).segment<4>(kQuaternionState).norm();
       if (qn > 1e-12) sigma_.col(i).segment<4>(kQuaternionState) /= qn;  // spec 4.7: each point
@@ -405,7 +447,21 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
     x_.noalias() = sigma_ * wm_;
     const double qn = x_.segment<4>(kQuaternionState).norm();
     if (qn > 1e-12) x_.segment<4>(kQuaternionState) /= qn;
-    for (int i = 0; i < points; ++i) sqrt_.col(i) = wc_sqrt_(i) * (sigma_.col(i) - x_);
+    const bool geodesic = options_.quaternion_chart != QuaternionChart::kAdditive;
+    if (geodesic && qn > 1e-12) {
+      // One Karcher step: the weighted mean of the points' Log deviations moves the mean.
+      Eigen::Vector4d mean_log = Eigen::Vector4d::Zero();
+      const Eigen::Vector4d q0 = x_.segment<4>(kQuaternionState);
+      for (int i = 0; i < points; ++i) mean_log += wm_(i) * LogAt(q0, sigma_.col(i).segment<4>(kQuaternionState));
+      x_.segment<4>(kQuaternionState) = ExpAt(q0, mean_log);
+    }
+    for (int i = 0; i < points; ++i) {
+      sqrt_.col(i) = wc_sqrt_(i) * (sigma_.col(i) - x_);
+      if (geodesic) {
+        sqrt_.col(i).segment<4>(kQuaternionState) =
+            wc_sqrt_(i) * LogAt(x_.segment<4>(kQuaternionState), sigma_.col(i).segment<4>(kQuaternionState));
+      }
+    }
   }
   const double qn = x_.segment<4>(kQuaternionState).norm();
   if (!Bounded(x_) || !Bounded(sqrt_) || !(qn > 1e-9)) {
@@ -419,6 +475,16 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
   pending_sqrt_ = true;
   have_sigma_ = true;
   return Count(PoseFilterStatus::kOk);
+}
+
+void PoseFilter::SigmaPoint(int column, Eigen::Ref<Eigen::VectorXd> out) const {
+  const int k = options_.sigma_joints_first ? 3 * m_ : 0, r = n_ - k;
+  out.head(r) = x_.head(r) + sigma_prior_.col(column).tail(r);
+  out.tail(k) = x_.tail(k) + sigma_prior_.col(column).head(k);
+  if (options_.quaternion_chart != QuaternionChart::kAdditive) {
+    const Eigen::Vector4d q = x_.segment<4>(kQuaternionState);
+    out.segment<4>(kQuaternionState) = ExpAt(q, out.segment<4>(kQuaternionState) - q);
+  }
 }
 
 void PoseFilter::SigmaDeviations() {
@@ -502,12 +568,16 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       sqrt_ = chol_;
     } else {
       const int points = static_cast<int>(wm_.size());
-      const int k = options_.sigma_joints_first ? 3 * m_ : 0, r = n_ - k;
+      const int k = options_.sigma_joints_first ? 3 * m_ : 0;
       SigmaDeviations();
       for (int i = 0; i < points; ++i) {
-        sigma_.col(i).head(r) = x_.head(r) + sigma_prior_.col(i).tail(r);
-        sigma_.col(i).tail(k) = x_.tail(k) + sigma_prior_.col(i).head(k);
+        SigmaPoint(i, sigma_.col(i));
         sqrt_.col(i) = wc_sqrt_(i) * (sigma_.col(i) - x_);
+        if (options_.quaternion_chart != QuaternionChart::kAdditive) {
+          // Log_x(Exp_x(d)) = d: the deviation is L U's own.
+          sqrt_.col(i).segment<4>(kQuaternionState) =
+              wc_sqrt_(i) * sigma_prior_.col(i).segment<4>(kQuaternionState + k);
+        }
       }
     }
   }
@@ -646,9 +716,19 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   v_ = ytr_;
   llt_g_.solveInPlace(v_);
   last_nis_ = resid_.head(na).squaredNorm() - ytr_.dot(v_);
+  const Eigen::Vector4d q_prior = x_.segment<4>(kQuaternionState);
   x_.noalias() += sqrt_ * v_;
   t_ = sqrt_;
   llt_g_.matrixU().solveInPlace<Eigen::OnTheRight>(t_);
+  if (options_.quaternion_chart != QuaternionChart::kAdditive) {
+    // q moves along the geodesic; the deviations (and so P) are carried along with it.
+    const Eigen::Vector4d dq = x_.segment<4>(kQuaternionState) - q_prior;
+    x_.segment<4>(kQuaternionState) = ExpAt(q_prior, dq);
+    const Eigen::Matrix4d transport = TransportAlong(q_prior, dq);
+    Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, 2 * kMaxPoseStates + 1> rows =
+        transport * t_.middleRows<4>(kQuaternionState);
+    t_.middleRows<4>(kQuaternionState) = rows;
+  }
   p_cov_.setZero();
   p_cov_.selfadjointView<Eigen::Lower>().rankUpdate(t_);
   p_cov_.triangularView<Eigen::StrictlyUpper>() = p_cov_.transpose();

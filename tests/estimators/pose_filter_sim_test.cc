@@ -97,8 +97,10 @@ void RollingAndTurning(PoseFilterKind kind) {
 
 TEST(PoseFilterSimRunTest, RollingAndTurningBentChainEkf) { RollingAndTurning(PoseFilterKind::kEkf); }
 TEST(PoseFilterSimRunTest, RollingAndTurningBentChainUkf) { RollingAndTurning(PoseFilterKind::kUkf); }
-// DISABLED: NOT MET. The SSUKF's largest head roll/pitch error is 10.0 deg here (EKF 2.2, UKF
-// 4.7); see estimators/README.md, "Known weaknesses".
+// DISABLED: NOT MET. The SSUKF's largest head roll/pitch error is 6.0 deg here (10.0 with the
+// additive quaternion chart; EKF 2.2, UKF 4.5). This bend is near A.4's class 1 (S3/S2 = 0.96:
+// 0.01 rad of joint noise turns the SVD chassis by 0.6 rad); see estimators/README.md, "Known
+// weaknesses".
 TEST(PoseFilterSimRunTest, DISABLED_RollingAndTurningBentChainSsukf) { RollingAndTurning(PoseFilterKind::kSsukf); }
 
 }  // namespace

@@ -181,12 +181,14 @@ double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
 // The NEES of each filter, averaged over runs at every step, lies inside the two-sided 95 %
 // chi-square band of the run average at >= 85 % of the steps (95 % expected for a consistent
 // filter), and its overall mean is within 15 % of the dimension.
-// DISABLED: NOT MET. Measured mean NEES 74 (EKF), 68 (UKF), 85 (SSUKF) for 60 dimensions, 27 /
-// 14 / 4 of 40 steps inside the band; the excess is in the attitude block (quaternion errors
-// 2-7 sigma), the rest is consistent (estimators/README.md, "Known weaknesses").
+// Measured (geodesic quaternion chart, the default): UKF mean 61.9, 37 of 40 steps inside
+// [54.0, 66.4]. With the additive chart it was 68.4 and 14 of 40: the renormalised sigma points
+// shrank the unobserved yaw's sigma from 0.100 to 0.039 rad while its error stayed 0.15 rad.
+// The EKF (74.0, 27 of 40) and the SSUKF (78.5, 16 of 40) still fail; they are instantiated
+// as DISABLED_ below (estimators/README.md, "Known weaknesses").
 class ConsistencyTest : public ::testing::TestWithParam<PoseFilterKind> {};
 
-TEST_P(ConsistencyTest, DISABLED_NeesWithinChiSquareBounds) {
+TEST_P(ConsistencyTest, NeesWithinChiSquareBounds) {
   const int m = 16, runs = 12, steps = 40;
   PoseFilterOptions o = Options(GetParam(), m);
   // The filter core: outlier rejection drops the sensors with the largest residuals, which
@@ -220,14 +222,28 @@ TEST_P(ConsistencyTest, DISABLED_NeesWithinChiSquareBounds) {
               std::string(PoseFilterKindName(GetParam())).c_str(), overall, dof, inside, steps, lo, hi);
 }
 
-INSTANTIATE_TEST_SUITE_P(AllFilters, ConsistencyTest,
-                         ::testing::Values(PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf),
+INSTANTIATE_TEST_SUITE_P(Consistent, ConsistencyTest, ::testing::Values(PoseFilterKind::kUkf),
+                         [](const auto& param_info) { return std::string(PoseFilterKindName(param_info.param)); });
+// DISABLED: NOT MET. EKF: the first updates (NEES 200, 86, 79) are linearised at a prior whose
+// joint rates are 0.2 rad/s off; the gyro rows' theta x theta_dot cross term (the chassis's
+// internal rate) leaves a whitened linearisation residual of 260-480 in 4 of 12 runs, and a
+// theta combination ends 18 sigma off. One run passes a near-ambiguous chassis at step 22
+// (S3/S2 = 0.93, where 0.01 rad of joint noise turns the chassis 0.3 rad): NEES 302. SSUKF: the
+// simplex's third moments turn h's curvature into spurious cross-covariances (the yaw sigma
+// drops 0.100 -> 0.089 on the first update although h is yaw-invariant); 238 on the first step.
+INSTANTIATE_TEST_SUITE_P(DISABLED_Pending, ConsistencyTest,
+                         ::testing::Values(PoseFilterKind::kEkf, PoseFilterKind::kSsukf),
                          [](const auto& param_info) { return std::string(PoseFilterKindName(param_info.param)); });
 
 // EST-2 on model data: the three filters' head orientations within 1 deg of each other, joint
 // angles within 0.01 rad, once converged (after 1 s).
-// DISABLED: NOT MET. Measured: joint angles agree to 0.007 rad and the SSUKF head is within
-// 2.2 deg of the truth, but the head orientations of the filters differ by up to 9 deg.
+// DISABLED: NOT MET. Measured (geodesic chart): joint angles agree to 0.0071 rad and the roll/
+// pitch (tilt) of the heads to 0.34 deg, but the whole orientations differ by up to 10.2 deg:
+// the difference is yaw, which no sensor observes. EKF and UKF keep their yaw; the SSUKF moves
+// it through spurious simplex cross-covariances (see the NEES test); its head is 4.17 deg from
+// the truth. With the scaled simplex (ssukf_alpha 0.2 or less) all three agree to 0.5 deg, but
+// then the SSUKF head is 7.0-7.6 deg from the truth (the initial yaw error is 4.7 deg and the
+// first second's rate errors add to it), beyond the 5 deg asked here of the whole attitude.
 TEST(PoseFilterTest, DISABLED_ThreeFiltersAgree) {
   const int m = 16;
   std::vector<PoseFilter> filters;
@@ -265,7 +281,9 @@ TEST(PoseFilterTest, DISABLED_ThreeFiltersAgree) {
 // negated for 10 s.
 // DISABLED: NOT MET. The flipped accelerometers are flagged on the first updates (the test
 // below), but within ~0.5 s the filters lose the attitude (the NIS of the remaining rows grows)
-// and detection stops: 159/800 accelerometer flags (SSUKF), head error > 100 deg.
+// and detection stops: 155/800 accelerometer flags (SSUKF), head error 115 deg; the clean EKF
+// run itself is 75 deg off (seed 21 spins the body up to 20 rad/s). Unchanged by the geodesic
+// quaternion chart.
 TEST(PoseFilterTest, DISABLED_Od3SignFlippedImusAreFlagged) {
   const int m = 16;
   const std::vector<int> bad = {2, 5, 6, 11};
@@ -406,8 +424,9 @@ TEST(PoseFilterTest, MissingDataModesAgreeAndAMissingJointIsTracked) {
     }
   }
   EXPECT_LT(worst_modes, 1e-3);  // R = 1e6 against removal: equal up to O(P / 1e6)
-  // EST-1's 5 deg on the head attitude: NOT MET under 25 % dropout (10.5 deg measured); left
-  // out here and reported in estimators/README.md.
+  // EST-1's 5 deg on the head attitude: NOT MET under 25 % dropout (12.8 deg measured on the
+  // whole attitude, yaw included; 10.5 deg with the additive quaternion chart); left out here
+  // and reported in estimators/README.md.
   EXPECT_LT(worst_joint7, 15 * kPi / 180);  // EST-5's band for the missing module's joint
   EXPECT_TRUE(literal_f.state().allFinite());
   std::printf("missing data: modes differ by %.2e; head within %.2f deg; joint 7 within %.2f deg while missing\n",
@@ -467,16 +486,20 @@ TEST(PoseFilterTest, StateBasedNoiseAdjustmentFollowsItsFormulas) {
 // Spec 4.7: sum W_i X_i = 0 and sum W_i X_i X_i^T = I for the unit points (n = 61; the spec
 // checked 1e-15), and the SSUKF's points count n + 2, the UKF's 2n + 1.
 TEST(PoseFilterTest, UnitSigmaPointMoments) {
-  for (PoseFilterKind kind : {PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
-    const PoseFilter dut(Options(kind, 16));
-    const Eigen::MatrixXd& u = dut.unit_sigma_points();
-    const Eigen::VectorXd& w = dut.sigma_weights();
-    const int n = PoseStateSize(16);
-    EXPECT_EQ(u.cols(), kind == PoseFilterKind::kUkf ? 2 * n + 1 : n + 2);
-    EXPECT_NEAR(w.sum(), 1, 1e-14);
-    EXPECT_LT((u * w).cwiseAbs().maxCoeff(), 1e-14) << PoseFilterKindName(kind);
-    EXPECT_LT((u * w.asDiagonal() * u.transpose() - Eigen::MatrixXd::Identity(n, n)).cwiseAbs().maxCoeff(), 1e-13)
-        << PoseFilterKindName(kind);
+  for (double alpha : {1.0, 0.3}) {
+    for (PoseFilterKind kind : {PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+      PoseFilterOptions o = Options(kind, 16);
+      o.ssukf_alpha = alpha;  // the scaled simplex (SSUKF only)
+      const PoseFilter dut(o);
+      const Eigen::MatrixXd& u = dut.unit_sigma_points();
+      const Eigen::VectorXd& w = dut.sigma_weights();
+      const int n = PoseStateSize(16);
+      EXPECT_EQ(u.cols(), kind == PoseFilterKind::kUkf ? 2 * n + 1 : n + 2);
+      EXPECT_NEAR(w.sum(), 1, 1e-14);
+      EXPECT_LT((u * w).cwiseAbs().maxCoeff(), 1e-14) << PoseFilterKindName(kind);
+      EXPECT_LT((u * w.asDiagonal() * u.transpose() - Eigen::MatrixXd::Identity(n, n)).cwiseAbs().maxCoeff(), 1e-13)
+          << PoseFilterKindName(kind);
+    }
   }
 }
 
@@ -485,9 +508,21 @@ TEST(PoseFilterTest, SigmaPointsHaveUnitMoments) {
   // with dt -> tiny reproduces the mean and P + Q (UKF and SSUKF, whose sigma deviations L U are
   // formed without a dense product).
   const int m = 16;
-  for (PoseFilterKind kind : {PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+  struct Case {
+    PoseFilterKind kind;
+    QuaternionChart chart;
+    double ssukf_alpha;
+  };
+  for (const Case c : {Case{PoseFilterKind::kUkf, QuaternionChart::kGeodesic, 1},
+                       Case{PoseFilterKind::kSsukf, QuaternionChart::kGeodesic, 1},
+                       Case{PoseFilterKind::kSsukf, QuaternionChart::kGeodesic, 0.3},
+                       Case{PoseFilterKind::kUkf, QuaternionChart::kAdditive, 1},
+                       Case{PoseFilterKind::kSsukf, QuaternionChart::kAdditive, 1}}) {
+    const PoseFilterKind kind = c.kind;
     PoseFilterOptions o = Options(kind, m);
     o.model.accel_damping_per_s = 0;
+    o.quaternion_chart = c.chart;
+    o.ssukf_alpha = c.ssukf_alpha;
     PoseFilter dut(o);
     const int n = PoseStateSize(m);
     Eigen::VectorXd x = Eigen::VectorXd::Zero(n);
@@ -509,6 +544,48 @@ TEST(PoseFilterTest, SigmaPointsHaveUnitMoments) {
     EXPECT_LT((dut.state() - x).cwiseAbs().maxCoeff(), 1e-8) << PoseFilterKindName(kind);
     EXPECT_LT((pp - p_start).cwiseAbs().maxCoeff(), 1e-7) << PoseFilterKindName(kind);
   }
+}
+
+// World yaw is unobservable in these models (h sees V^T g only, f turns q by body rates), so no
+// update may shrink its variance. The geodesic chart keeps it; the additive chart's
+// renormalised sigma points shrank it by ~13 % per step at the UKF's sqrt(n) spread.
+TEST(PoseFilterTest, UkfKeepsTheUnobservedYawVariance) {
+  const int m = 16;
+  // World rotation vector of an additive quaternion deviation: phi = 2 vec(dq q*).
+  auto world_yaw_sigma = [](const Eigen::Vector4d& q, const Eigen::Matrix4d& pq) {
+    Eigen::Matrix<double, 1, 4> row;
+    const Eigen::Quaterniond qc(q(0), -q(1), -q(2), -q(3));
+    for (int k = 0; k < 4; ++k) {
+      Eigen::Vector4d e = Eigen::Vector4d::Zero();
+      e(k) = 1;
+      row(k) = 2 * (Eigen::Quaterniond(e(0), e(1), e(2), e(3)) * qc).z();
+    }
+    return std::sqrt((row * pq * row.transpose())(0, 0));
+  };
+  double final_sigma[2] = {0, 0};
+  for (QuaternionChart chart : {QuaternionChart::kGeodesic, QuaternionChart::kAdditive}) {
+    PoseFilterOptions o = Options(PoseFilterKind::kUkf, m);
+    o.outlier_detection = false;
+    o.quaternion_chart = chart;
+    Simulator sim(o, 1000);
+    PoseFilter dut(o);
+    const Eigen::MatrixXd p0 = InitialP(o, m);
+    std::mt19937 init_rng(42);
+    ASSERT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
+    const double start = world_yaw_sigma(dut.state().segment<4>(kQuaternionState),
+                                         dut.covariance().block<4, 4>(kQuaternionState, kQuaternionState));
+    EXPECT_NEAR(start, 0.1, 1e-3);  // 2 x 0.05 per quaternion component
+    for (int k = 0; k < 40; ++k) {
+      sim.Advance();
+      ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+    }
+    final_sigma[chart == QuaternionChart::kGeodesic ? 0 : 1] =
+        world_yaw_sigma(dut.state().segment<4>(kQuaternionState),
+                        dut.covariance().block<4, 4>(kQuaternionState, kQuaternionState)) / start;
+  }
+  EXPECT_GT(final_sigma[0], 0.9);  // measured 0.966 (additive: 0.434)
+  std::printf("UKF world-yaw sigma after 2 s: %.3f (geodesic), %.3f (additive) of its start\n", final_sigma[0],
+              final_sigma[1]);
 }
 
 TEST(PoseFilterTest, InitializeFromReadingsFindsGravity) {

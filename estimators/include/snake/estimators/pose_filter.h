@@ -44,6 +44,23 @@ enum class MissingDataMode : uint8_t {
   kInflateZeroValue,
 };
 
+/// How the filters move the 4-component quaternion q by a deviation (spec 4.7: "q kept as 4
+/// additive components, averaged linearly, renormalised" is an interpretation, after van der
+/// Merwe). P's q block is a 4 x 4 covariance of deviations in q's tangent space either way.
+enum class QuaternionChart : uint8_t {
+  /// q + dq, renormalised: the spec's literal reading. A sigma point at a tangent distance
+  /// |dq| then turns by 2 atan|dq| instead of 2 |dq|, so every prediction shrinks the
+  /// quaternion variance by about 1 / (1 + spread^2 sigma^2): 13 % per step for the UKF's
+  /// sqrt(61) spread at the test's 0.05 per component. The unobservable yaw loses half its
+  /// sigma in 40 steps (estimators/README.md, "Known weaknesses").
+  kAdditive,
+  /// The geodesic chart of the unit sphere at the mean: a sigma point is Exp_q(dq) =
+  /// cos|dq| q + sin|dq| dq/|dq| (dq projected onto the tangent space), deviations are
+  /// Log_qbar(q_i) (the mean refined by one Karcher step), an update moves q by Exp_q(dq) and
+  /// transports P's q block along that geodesic. First order equal to kAdditive; no shrinkage.
+  kGeodesic,
+};
+
 /// Per-module "missing" bits of a reading.
 enum ReadingMissing : uint8_t {
   kMissingEncoder = 1,
@@ -94,12 +111,23 @@ struct PoseFilterOptions {
   double ukf_beta = 0;
   double ukf_kappa = 0;
   double ssukf_w0 = 0;  // SSUKF centre weight in [0, 1) (spec 4.7)
+  /// The scaled simplex (Julier's scaled UT applied to the simplex, A16's tuning constants):
+  /// points at alpha times the simplex's spread; centre covariance weight max(0, W0/alpha^2 +
+  /// 2 - 1/alpha^2 - alpha^2 + beta). alpha = 1, beta = 0 is the plain simplex (default; see
+  /// estimators/README.md, "Known weaknesses", for what smaller alphas measured).
+  double ssukf_alpha = 1;
+  double ssukf_beta = 0;
   /// Factor P + Q in the order [joints | rigid] (true) or the state's order (false). With
   /// joints first the last sigma points perturb only rigid states and share the centre's shapes
   /// (faster), but the simplex's most asymmetric dimensions then fall on a, q, w, w_dot.
   bool sigma_joints_first = true;
   double ekf_jacobian_step = 1e-6;  // central-difference step of H (spec 4.6)
   double quaternion_radial_variance = 1e-10;
+  /// Default kGeodesic (the spec marks the additive handling as an interpretation; kAdditive
+  /// keeps it). Measured on the model-data NEES test (12 runs x 40 steps, 60 dof): the UKF's
+  /// world-yaw sigma, which no sensor observes, fell from 0.100 to 0.039 rad with kAdditive
+  /// (true error 0.15 rad throughout).
+  QuaternionChart quaternion_chart = QuaternionChart::kGeodesic;
   // Initial standard deviations (Initialize()).
   double initial_accel_sigma_m_s2 = 1;
   double initial_attitude_sigma = 0.1;  // per quaternion component
@@ -204,6 +232,8 @@ class PoseFilter {
   bool EvaluateSigmaMeasurements();
   void MaterialiseCovariance();
   void SigmaDeviations();
+  // The sigma point x + deviation (deviation in the permuted order of sigma_prior_'s columns).
+  void SigmaPoint(int column, Eigen::Ref<Eigen::VectorXd> out) const;
 
   PoseFilterOptions options_;
   PoseModel model_;
