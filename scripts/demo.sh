@@ -73,7 +73,7 @@ echo "snake-sim log (status lines): $run/snake-sim.log"
 tail -n 2 "$run/snake-sim.log"
 echo
 if [ "$status" = 0 ]; then echo "demo: OK"; else echo "demo: FAILED (status $status)"; fi
-echo "Not built yet: the estimators' accuracy tables and a consistent pose filter (issue 5), gaits (6),"
+echo "Not built yet: a pose filter that meets all its accuracy bands (issue 5; ./scripts/setup.sh accuracy), gaits (6),"
 echo "the mission language (7) and the daemon snaked (8). When snaked exists, this command starts it"
 echo "on the emulated chain with a demo mission."
 exit "$status"
