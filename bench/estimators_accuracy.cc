@@ -450,6 +450,7 @@ struct Variant {
   bool flip_fault_imus = false;       // Table 4.5
   int imu_count = kModules;           // Fig. 4.9: IMUs of modules >= imu_count missing
   bool no_encoders = false;           // EST-9
+  std::optional<double> command_blend;  // lambda of (4.12); unset: the model's default (0.25)
   bool track_joint_sigma = false;     // read P every step (Table 4.4's 3 sigma)
 };
 
@@ -461,6 +462,7 @@ est::PoseFilterOptions FilterOptions(const Variant& v) {
   o.noise.state_based_adjustment = v.noise_adjustment;
   o.outlier_detection = v.outlier_detection;
   if (v.body_frame) o.model.body_frame = *v.body_frame;
+  if (v.command_blend) o.model.command_blend = *v.command_blend;
   return o;
 }
 
@@ -978,6 +980,12 @@ std::vector<Variant> Variants() {
     a.imu_count = n;
     v.push_back(a);
   }
+  for (double lambda : {0.1, 0.0}) {
+    Variant a;
+    a.id = "blend_" + G(lambda);
+    a.command_blend = lambda;
+    v.push_back(a);
+  }
   Variant blind;
   blind.id = "no_encoders";
   blind.no_encoders = true;
@@ -1353,6 +1361,21 @@ int RunBenchmark(const BenchOptions& o) {
     csv.Add("EST-9", "no_encoders", "blind_joint_error", blind, "deg");
     csv.AddMae("EST-9", "no_encoders", a, std::nullopt);
     bands.push_back(b9);
+  }
+
+  // ---- Beyond the thesis: how much the command blend (4.12) costs. lambda = 0.25 is the
+  // thesis's value and the baseline's; the blend pulls theta_dot towards the commanded rate as if
+  // the command were exact, while the emulator's series-elastic joints lag their commands.
+  {
+    std::vector<Row> table{MaeRow("lambda = 0.25 (thesis, baseline)", base, std::nullopt, "reference")};
+    for (double lambda : {0.1, 0.0}) {
+      const Aggregate& a = res["blend_" + G(lambda)];
+      table.push_back(MaeRow("lambda = " + G(lambda), a, std::nullopt, "-"));
+      csv.AddMae("blend", "lambda_" + G(lambda), a, std::nullopt);
+    }
+    md += "## Beyond the thesis: the command blend lambda of (4.12), SSUKF\n\n" + MarkdownTable(kMaeHeader, table) +
+          "\nNot a thesis table and not a band: the same trials with a weaker or no blend of the joint rates towards "
+          "their commands.\n\n";
   }
 
   // ---- EST-10: wall time per step.
