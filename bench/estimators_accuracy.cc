@@ -104,6 +104,9 @@ constexpr int kModules = 16;
 // Modules 3, 6, 7 and 12 (1-based) of Tables 4.4 and 4.5; module 7 is Fig. 4.7's joint.
 constexpr std::array<int, 4> kFaultModules{2, 5, 6, 11};
 constexpr int kTrackedJoint = 6;
+// Joint j turns modules j+1 ... m-1 (kinematics.h), so the last joint moves no module with an
+// IMU: without its encoder nothing observes it. EST-9's joint statistics cover the others.
+constexpr int kImuObservedJoints = kModules - 1;
 
 // ------------------------------------------------------------------------------------------
 // Options and command line.
@@ -524,7 +527,7 @@ struct RunResult {
   std::vector<double> joint_mae_deg, joint_max_error_deg;  // per joint, after convergence
   std::vector<long> joint_inside_3sigma;                   // per joint (track_joint_sigma)
   long joint_samples = 0;                                  // samples after convergence
-  double joints_mae_deg = 0;                               // all joints, after convergence
+  double joints_mae_deg = 0;  // joints 0 ... kImuObservedJoints-1 (also below), after convergence
   // The same with each error wrapped to (-180, 180] deg: h is 2 pi-periodic in every joint
   // angle, so an estimate a whole turn off predicts the same readings.
   double joints_mae_wrapped_deg = 0;
@@ -615,6 +618,7 @@ RunResult RunFilter(const Trial& trial, const Variant& v, bool keep_series) {
       if (p != nullptr && ej <= 3 * std::sqrt((*p)(est::kJointState + j, est::kJointState + j))) {
         ++r.joint_inside_3sigma[ju];
       }
+      if (j >= kImuObservedJoints) continue;
       sum_joints_raw += ej / kDeg;
       joints_sum += ej_wrapped / kDeg;
       r.joint_max_raw_error_deg = std::max(r.joint_max_raw_error_deg, ej / kDeg);
@@ -634,11 +638,11 @@ RunResult RunFilter(const Trial& trial, const Variant& v, bool keep_series) {
   r.yaw_mae_late_aligned_deg = sum_late_yaw / n;
   for (double& j : r.joint_mae_deg) j /= n;
   r.joint_samples = counted;
-  r.joints_mae_deg = sum_joints_raw / (kModules * n);
-  r.joints_mae_wrapped_deg = sum_joints / (kModules * n);
-  r.joints_mae_middle_third_deg = sum_middle / (kModules * static_cast<double>(std::max(middle_n, 1L)));
-  r.joints_mae_last_third_deg = sum_last / (kModules * static_cast<double>(std::max(last_n, 1L)));
-  r.joints_truth_mean_abs_deg = sum_truth / (kModules * n);
+  r.joints_mae_deg = sum_joints_raw / (kImuObservedJoints * n);
+  r.joints_mae_wrapped_deg = sum_joints / (kImuObservedJoints * n);
+  r.joints_mae_middle_third_deg = sum_middle / (kImuObservedJoints * static_cast<double>(std::max(middle_n, 1L)));
+  r.joints_mae_last_third_deg = sum_last / (kImuObservedJoints * static_cast<double>(std::max(last_n, 1L)));
+  r.joints_truth_mean_abs_deg = sum_truth / (kImuObservedJoints * n);
   r.yaw_drift_deg_s = drift_den > 0 ? drift_num / drift_den : 0;
   r.mean_step_s = sum_step_s / static_cast<double>(std::max(steps, 1L));
   for (auto st : {est::PoseFilterStatus::kResetNonFiniteState, est::PoseFilterStatus::kResetFactorisation,
@@ -1339,7 +1343,8 @@ int RunBenchmark(const BenchOptions& o) {
     double worst = 0;
     for (const RunResult& r : a.runs) worst = std::max(worst, r.joint_max_raw_error_deg);
     Band b9{"EST-9",
-            "all encoders removed: joint angles observable and bounded: wrapped MAE over all joints <= half "
+            "all encoders removed: joint angles observable and bounded (joints 0-14; joint 15 moves no IMU): "
+            "wrapped MAE <= half "
             "the error of a blind estimate (mean |theta|), last third <= 1.5x middle third + 0.5 deg, no "
             "estimate ever a half turn or more off (raw error < 180 deg), finite"};
     b9.met = a.Finite() && mae <= 0.5 * blind && last <= 1.5 * mid + 0.5 && worst < 180;
@@ -1353,6 +1358,18 @@ int RunBenchmark(const BenchOptions& o) {
                           F(a.Mae(0)) + " / " + F(a.Mae(1)) + " / " + F(a.Mae(2)), b9.Verdict()}}) +
           "\n\"Wrapped\" takes each error to (-180, 180]: the measurement model cannot tell an estimate a "
           "whole turn off, so the wrapped error is what the IMUs observe; the raw one is the state's.\n\n";
+    {  // Per joint: which ones drift.
+      std::vector<Row> rows;
+      for (size_t j = 0; j < static_cast<size_t>(kModules); ++j) {
+        double jmax = 0;
+        for (const RunResult& r : a.runs) jmax = std::max(jmax, r.joint_max_error_deg[j]);
+        rows.push_back({std::to_string(j), F(a.Mean([j](const RunResult& r) { return r.joint_mae_deg[j]; })),
+                        F(jmax, 1)});
+      }
+      md += "Per joint (0-based; joint j turns modules j+1 ... 15, so joint 15 moves no IMU and, without its "
+            "encoder, nothing observes it; it is left out of the band):\n\n" +
+            MarkdownTable({"Joint", "MAE (raw)", "Largest raw error"}, rows) + "\n";
+    }
     csv.Add("EST-9", "no_encoders", "joint_mae", raw, "deg");
     csv.Add("EST-9", "no_encoders", "joint_mae_wrapped", mae, "deg");
     csv.Add("EST-9", "no_encoders", "joint_mae_middle_third", mid, "deg");
