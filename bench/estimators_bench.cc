@@ -7,6 +7,7 @@
 #include <benchmark/benchmark.h>
 
 #include "snake/estimators/body_frames.h"
+#include "snake/estimators/helix_centreline.h"
 #include "snake/estimators/kinematics.h"
 #include "snake/estimators/virtual_chassis.h"
 
@@ -14,6 +15,9 @@ namespace {
 
 using snake::estimators::BodyFrameEstimate;
 using snake::estimators::ChainKinematics;
+using snake::estimators::HelixCentreline;
+using snake::estimators::HelixCentrelineEstimate;
+using snake::estimators::HelixCentrelineOptions;
 using snake::estimators::KinematicsOptions;
 using snake::estimators::ModuleJacobian;
 using snake::estimators::ShapeMatchingChassis;
@@ -135,5 +139,30 @@ void BM_ShapeEvaluation(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_ShapeEvaluation)->Arg(8)->Arg(16)->Arg(32)->Arg(64);
+
+// The helix centreline refinement (A.3.3) of a pipe-crawling helix (A = 0.5, 1.5 waves per
+// body, delta = pi/2), with the default 3 x 9 starts: not a control-cycle computation (the
+// thesis replaces it with lookup tables in real time), measured to say how far from it it is.
+void BM_HelixCentreline(benchmark::State& state) {
+  const int m = static_cast<int>(state.range(0));
+  const ChainKinematics fk = Kinematics(m);
+  std::vector<double> q(static_cast<size_t>(m));
+  for (size_t i = 0; i < q.size(); ++i) {
+    const double phase = 2 * kPi * 1.5 / m * static_cast<double>(i);
+    q[i] = 0.5 * std::sin(i % 2 == 0 ? phase + kPi / 2 : phase);
+  }
+  std::vector<Eigen::Isometry3d> poses(q.size());
+  fk.ForwardKinematics(q, poses);
+  HelixCentrelineOptions o;
+  o.module_count = m;
+  const HelixCentreline dut(o);
+  HelixCentrelineEstimate e;
+  for (auto _ : state) {
+    dut.Compute(poses, nullptr, &e);
+    benchmark::DoNotOptimize(e.body_in_base.data());
+  }
+  state.counters["evaluations"] = static_cast<double>(e.evaluations);
+}
+BENCHMARK(BM_HelixCentreline)->Arg(16)->Arg(32)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
