@@ -100,6 +100,8 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   ThrowUnless(std::isfinite(o.quaternion_radial_variance) && o.quaternion_radial_variance > 0,
               "PoseFilterOptions::quaternion_radial_variance must be > 0");
   ThrowUnless(std::isfinite(o.max_dt_s) && o.max_dt_s > 0, "PoseFilterOptions::max_dt_s must be > 0");
+  ThrowUnless(o.outlier_passes >= 1 && o.outlier_passes <= 2 * kMaxModules,
+              "PoseFilterOptions::outlier_passes must be in 1.." + std::to_string(2 * kMaxModules));
   const auto& nz = o.noise;
   for (double v : {nz.world_accel_m2_s5, nz.angular_accel_rad2_s5, nz.joint_accel_rad2_s5, nz.angular_accel_gain_per_s,
                    nz.angular_rate_gain_per_s3, nz.joint_accel_gain_per_s, nz.joint_rate_gain_per_s3,
@@ -654,7 +656,10 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     ResetToSafe();
     return Count(PoseFilterStatus::kResetNonFiniteState);
   }
-  if (options_.outlier_detection) {
+  // Algorithm 1 (one pass by default; outlier_passes > 1 re-tests the sensors left after each
+  // removal, the removed ones excluded from the statistics like missing ones).
+  std::fill(sensor_removed_.begin(), sensor_removed_.end(), uint8_t{0});
+  for (int pass = 0; options_.outlier_detection && pass < options_.outlier_passes; ++pass) {
     // d^-s = d - u~_s^T (I - B_s^T B_s)^-1 u~_s with B = L_G^-1 Y^T and u~ = S~^-1 r~: the
     // spec's shortcut of (4.21) in whitened coordinates (the R scalings cancel), computed from
     // the p x p factor instead of inverting the 7m x 7m S.
@@ -674,7 +679,8 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       const int row = s < m ? AccelRow(m, module) : GyroRow(m, module);
       const uint8_t bit = s < m ? kMissingAccel : kMissingGyro;
       const int k = pos[static_cast<size_t>(row)];
-      const bool valid = (missing_[static_cast<size_t>(module)] & bit) == 0 && k >= 0;
+      const bool valid = (missing_[static_cast<size_t>(module)] & bit) == 0 && k >= 0 &&
+                         sensor_removed_[static_cast<size_t>(s)] == 0;
       sensor_valid_[static_cast<size_t>(s)] = valid ? 1 : 0;
       d_loo_[static_cast<size_t>(s)] = 0;
       if (!valid) continue;
@@ -683,12 +689,15 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       d_loo_[static_cast<size_t>(s)] = d - us.dot(c.llt().solve(us));
     }
     const size_t ns = static_cast<size_t>(2 * m);
-    last_outliers_ = classifier_.Classify({d_loo_.data(), ns}, {sensor_group_.data(), ns},
-                                          {sensor_valid_.data(), ns}, {sensor_flag_.data(), ns});
-    if (last_outliers_ > 0) {
-      outliers_total_ += last_outliers_;
+    const int flagged = classifier_.Classify({d_loo_.data(), ns}, {sensor_group_.data(), ns},
+                                             {sensor_valid_.data(), ns}, {sensor_flag_.data(), ns});
+    if (flagged == 0) break;
+    {  // remove (or inflate) the flagged sensors and refactorise G: the update is redone without them
+      last_outliers_ += flagged;
+      outliers_total_ += flagged;
       for (int s = 0; s < 2 * m; ++s) {
         if (sensor_flag_[static_cast<size_t>(s)] == 0) continue;
+        sensor_removed_[static_cast<size_t>(s)] = 1;
         outlier_flags_[static_cast<size_t>(s % m)] |= static_cast<uint8_t>(s < m ? 1 : 2);
         const int k = pos[static_cast<size_t>(s < m ? AccelRow(m, s % m) : GyroRow(m, s % m))];
         if (remove) {

@@ -283,7 +283,9 @@ TEST(PoseFilterTest, DISABLED_ThreeFiltersAgree) {
 // below), but within ~0.5 s the filters lose the attitude (the NIS of the remaining rows grows)
 // and detection stops: 155/800 accelerometer flags (SSUKF), head error 115 deg; the clean EKF
 // run itself is 75 deg off (seed 21 spins the body up to 20 rad/s). Unchanged by the geodesic
-// quaternion chart.
+// quaternion chart. Cause: the one pass flags only 2 of the 4 flipped gyros (masked by the
+// flipped accelerometers, swamped by their good neighbours through the joint rates; see
+// Od3FlippedGyrosNeedTheRetestOnFirstUpdates and estimators/README.md, "Outlier detection").
 TEST(PoseFilterTest, DISABLED_Od3SignFlippedImusAreFlagged) {
   const int m = 16;
   const std::vector<int> bad = {2, 5, 6, 11};
@@ -385,6 +387,49 @@ TEST(PoseFilterTest, Od3FlippedAccelerometersFlaggedOnFirstUpdates) {
       }
     }
     EXPECT_EQ(dut.outliers_flagged() >= 12, true);
+  }
+}
+
+// Spec 7.5 OD-3 on the first updates, the gyros: the one-pass Algorithm 1 (the default) misses
+// flipped gyros that move at 0.2-1.2 rad/s (residual 2|w|, 12-80 sigma_gamma) because the four
+// flipped accelerometers and the coupled good gyros mask them (estimators/README.md, "Outlier
+// detection"): at least one of the four flipped gyros is missed on every one of the first 5
+// updates. With outlier_passes > 1 the flipped accelerometers are removed first and the re-test
+// flags all four flipped gyros on each of these updates. Both are measured facts of seed 21,
+// kept as a test so that a change of either shows.
+TEST(PoseFilterTest, Od3FlippedGyrosNeedTheRetestOnFirstUpdates) {
+  const int m = 16;
+  const std::vector<int> bad = {2, 5, 6, 11};
+  for (int passes : {1, 8}) {
+    PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+    o.outlier_passes = passes;
+    Simulator sim(o, 21);
+    PoseFilter dut(o);
+    const Eigen::MatrixXd p0 = InitialP(o, m);
+    std::mt19937 init_rng(3);
+    ASSERT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
+    for (int k = 0; k < 5; ++k) {
+      sim.Advance();
+      std::vector<ModuleReading> corrupted = sim.readings();
+      for (int i : bad) {
+        corrupted[static_cast<size_t>(i)].accel_m_s2 *= -1;
+        corrupted[static_cast<size_t>(i)].gyro_rad_s *= -1;
+      }
+      ASSERT_EQ(dut.Step(sim.time_s(), corrupted, sim.commands()), PoseFilterStatus::kOk);
+      int accels = 0, gyros = 0;
+      for (int i : bad) {
+        // Moving (spec 7.5: a flipped gyro must be flagged where |w_module| > 5 sigma_gamma).
+        ASSERT_GT(sim.ModuleRate(i).norm(), 5 * std::sqrt(o.noise.gyro_rad2_s2));
+        accels += (dut.outlier_flags(i) & 1) != 0 ? 1 : 0;
+        gyros += (dut.outlier_flags(i) & 2) != 0 ? 1 : 0;
+      }
+      EXPECT_EQ(accels, 4) << "passes " << passes << " step " << k;
+      if (passes == 1) {
+        EXPECT_LT(gyros, 4) << "step " << k;
+      } else {
+        EXPECT_EQ(gyros, 4) << "step " << k;
+      }
+    }
   }
 }
 
@@ -771,6 +816,9 @@ TEST(PoseFilterTest, RejectsBadOptions) {
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   o = Options(PoseFilterKind::kEkf, 8);
   o.outlier.threshold = -1;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.outlier_passes = 0;
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
 }
 

@@ -106,6 +106,13 @@ struct PoseFilterOptions {
   double inflated_variance = 1e6;  // spec 4.9/4.10: R of a missing or outlier element (inflate modes)
   bool outlier_detection = true;
   OutlierOptions outlier;
+  /// Passes of Algorithm 1 per update. 1 (default) is the thesis's single pass: flag, then redo
+  /// the update without the flagged sensors. k > 1 re-tests the sensors left after each removal
+  /// (distances from the S of the remaining rows; removed sensors are excluded from mu and sigma
+  /// like missing ones) until a pass flags none or k passes ran. Not the default: it is not the
+  /// spec's Algorithm 1 and it raises the false flags on clean data. Why it exists (the
+  /// sign-flip case, spec 7.5 OD-3 / EST-6): estimators/README.md, "Outlier detection".
+  int outlier_passes = 1;
   // UKF: the scaled unscented transform (spec 4.7, A16: alpha = 1, beta = 0, kappa = 0: spread sqrt(n)).
   double ukf_alpha = 1;
   double ukf_beta = 0;
@@ -237,6 +244,7 @@ class PoseFilter {
   }
   long outliers_flagged() const { return outliers_total_; }
   /// Modules' d^-s of the last update (accelerometers 0..m-1, gyros m..2m-1), for diagnostics.
+  /// With outlier_passes > 1: the distances of the last pass (0 for sensors removed before it).
   std::span<const double> last_leave_one_out() const {
     return {d_loo_.data(), static_cast<size_t>(2 * m_)};
   }
@@ -288,7 +296,7 @@ class PoseFilter {
   PoseShapes mean_shapes_{};
   Eigen::MatrixXd z_scratch_;
   std::array<double, kMaxSensors> d_loo_{};
-  std::array<uint8_t, kMaxSensors> sensor_group_{}, sensor_valid_{}, sensor_flag_{};
+  std::array<uint8_t, kMaxSensors> sensor_group_{}, sensor_valid_{}, sensor_flag_{}, sensor_removed_{};
   std::array<uint8_t, kMaxModules> outlier_flags_{};
   std::array<uint8_t, kMaxModules> missing_{};
   int last_outliers_ = 0;
