@@ -1,5 +1,6 @@
 #include "snake/estimators/helix_centreline.h"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <string>
@@ -56,6 +57,17 @@ struct CylinderResiduals {
     return 0;
   }
 };
+
+// mean(d_i) of A.5: the links' mean distance from the line through `point` along unit `axis`.
+double MeanDistance(std::span<const Eigen::Vector3d> positions, const Eigen::Vector3d& point,
+                    const Eigen::Vector3d& axis) {
+  double sum = 0;
+  for (const auto& x : positions) {
+    const Eigen::Vector3d r = x - point;
+    sum += (r - r.dot(axis) * axis).norm();
+  }
+  return sum / static_cast<double>(std::max<size_t>(positions.size(), 1));
+}
 
 }  // namespace
 
@@ -126,12 +138,7 @@ ChainStatus HelixCentreline::Compute(std::span<const Eigen::Isometry3d> modules,
     frame.e1 = axes.col((k + 1) % 3);
     frame.e2 = axes.col((k + 2) % 3);
     frame.a0 = p_bar;
-    double start_radius = 0;
-    for (const auto& x : positions) {
-      const Eigen::Vector3d r = x - frame.a0;
-      start_radius += (r - r.dot(frame.v0) * frame.v0).norm();
-    }
-    start_radius /= static_cast<double>(m);
+    const double start_radius = MeanDistance(positions, frame.a0, frame.v0);
     CylinderResiduals functor{&frame, positions};
     Eigen::NumericalDiff<CylinderResiduals> numerical(functor);
     for (int start = 0; start <= options_.restarts; ++start) {
@@ -171,12 +178,7 @@ ChainStatus HelixCentreline::Compute(std::span<const Eigen::Isometry3d> modules,
   const size_t ref = options_.reference_index >= 0 ? static_cast<size_t>(options_.reference_index) : m / 2;
   const Eigen::Vector3d r = p[ref] - a;
   const Eigen::Vector3d y = r - r.dot(v) * v;
-  double radius = 0;
-  for (const auto& x : positions) {
-    const Eigen::Vector3d q = x - a;
-    radius += (q - q.dot(v) * v).norm();
-  }
-  radius /= static_cast<double>(m);
+  const double radius = MeanDistance(positions, a, v);
   if (!(y.norm() > 1e-9 * std::max(radius, 1e-3))) return ChainStatus::kDegenerateShape;
   Eigen::Matrix3d rot;
   rot.col(1) = y.normalized();

@@ -4,12 +4,14 @@
 // modules' reports into ModuleReadings, command joint positions, compare head attitudes.
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <vector>
 
 #include <Eigen/Core>
 
 #include "snake/estimators/pose_filter.h"
 #include "snake/vcan_sim/chain.h"
+#include "snake/vcan_sim/world.h"
 
 namespace snake::estimators::testing {
 
@@ -43,6 +45,25 @@ inline void Command(vcan_sim::Chain& chain, const std::vector<double>& targets) 
     u.position_rad = targets[static_cast<size_t>(i)];
     chain.module(i).SubmitCommand(u);
   }
+}
+
+// A bend of both joint planes: joint i at amplitude sin(0.8 i).
+inline std::vector<double> Bend(int m, double amplitude_rad) {
+  std::vector<double> q(static_cast<size_t>(m));
+  for (int i = 0; i < m; ++i) q[static_cast<size_t>(i)] = amplitude_rad * std::sin(0.8 * i);
+  return q;
+}
+
+// The body motion of a rolling gait: rolling about the world x at 0.5 rad/s and turning in yaw
+// at 0.3 rad/s, for 20 s.
+inline std::unique_ptr<vcan_sim::PrescribedWorld> RollingAndTurningWorld() {
+  vcan_sim::PrescribedMotion motion;
+  vcan_sim::MotionSegment seg;
+  seg.duration_s = 20;
+  seg.roll_rate_rad_s = 0.5;
+  seg.yaw_rate_rad_s = 0.3;
+  motion.segments.push_back(seg);
+  return std::make_unique<vcan_sim::PrescribedWorld>(motion);
 }
 
 }  // namespace snake::estimators::testing

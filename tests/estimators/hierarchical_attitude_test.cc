@@ -66,12 +66,6 @@ Errors Track(vcan_sim::Chain& chain, HierarchicalAttitude& dut, double duration_
   return e;
 }
 
-// A planar-ish bend: alternating joints at +-amplitude (a wave of both joint planes).
-std::vector<double> Bend(int m, double amplitude_rad) {
-  std::vector<double> q(static_cast<size_t>(m));
-  for (int i = 0; i < m; ++i) q[static_cast<size_t>(i)] = amplitude_rad * std::sin(0.8 * i);
-  return q;
-}
 
 TEST(HierarchicalAttitudeTest, TiltedChainAtRestLevelsTheHead) {
   vcan_sim::ChainConfig c;
@@ -91,16 +85,10 @@ TEST(HierarchicalAttitudeTest, TiltedChainAtRestLevelsTheHead) {
 // 0.3 rad/s (a rolling gait's body motion): the head's roll and pitch within 3 deg, and the yaw
 // change (dead reckoning) within 3 deg over 12 s.
 TEST(HierarchicalAttitudeTest, RollingAndTurningBentChainIsTracked) {
-  vcan_sim::PrescribedMotion motion;
-  vcan_sim::MotionSegment seg;
-  seg.duration_s = 20;
-  seg.roll_rate_rad_s = 0.5;
-  seg.yaw_rate_rad_s = 0.3;
-  motion.segments.push_back(seg);
   vcan_sim::ChainConfig c;
   c.num_modules = 12;
   c.seed = 5;
-  vcan_sim::Chain chain(c, std::make_unique<vcan_sim::PrescribedWorld>(motion));
+  vcan_sim::Chain chain(c, RollingAndTurningWorld());
   HierarchicalAttitude dut(Options(12));
   const Errors e = Track(chain, dut, 14, 200, 2, Bend(12, 0.4));
   EXPECT_LT(e.max_roll_pitch_rad, 3 * kDeg);

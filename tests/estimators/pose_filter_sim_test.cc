@@ -51,11 +51,6 @@ PoseFilterOptions Options(PoseFilterKind kind, int m) {
   return o;
 }
 
-std::vector<double> Bend(int m, double amplitude_rad) {
-  std::vector<double> q(static_cast<size_t>(m));
-  for (int i = 0; i < m; ++i) q[static_cast<size_t>(i)] = amplitude_rad * std::sin(0.8 * i);
-  return q;
-}
 
 class PoseFilterSimTest : public ::testing::TestWithParam<PoseFilterKind> {};
 
@@ -101,16 +96,10 @@ INSTANTIATE_TEST_SUITE_P(AllFrames, PoseFilterBodyFrameSimTest,
 // EST-1's band (5 deg, on the largest error rather than the mean) on a bent chain rolling at
 // 0.5 rad/s and turning at 0.3 rad/s.
 void RollingAndTurning(PoseFilterKind kind) {
-  vcan_sim::PrescribedMotion motion;
-  vcan_sim::MotionSegment seg;
-  seg.duration_s = 20;
-  seg.roll_rate_rad_s = 0.5;
-  seg.yaw_rate_rad_s = 0.3;
-  motion.segments.push_back(seg);
   vcan_sim::ChainConfig c;
   c.num_modules = 12;
   c.seed = 5;
-  vcan_sim::Chain chain(c, std::make_unique<vcan_sim::PrescribedWorld>(motion));
+  vcan_sim::Chain chain(c, RollingAndTurningWorld());
   PoseFilter dut(Options(kind, 12));
   const double e = MaxRollPitchError(chain, dut, 10, 100, 2, Bend(12, 0.4));
   EXPECT_LT(e, 5 * kDeg);

@@ -123,6 +123,18 @@ class Simulator {
   std::vector<ModuleReading> readings_;
 };
 
+// Spec 7.5 OD-3: the modules (3, 6, 7, 12, 1-based) whose accelerometer and gyro are
+// sign-flipped, and the readings with them flipped.
+const std::vector<int> kFlippedModules = {2, 5, 6, 11};
+
+std::vector<ModuleReading> SignFlipped(std::vector<ModuleReading> readings, const std::vector<int>& modules) {
+  for (int i : modules) {
+    readings[static_cast<size_t>(i)].accel_m_s2 *= -1;
+    readings[static_cast<size_t>(i)].gyro_rad_s *= -1;
+  }
+  return readings;
+}
+
 // Xi(q): an orthonormal basis of the tangent space of the unit quaternions at q.
 Eigen::Matrix<double, 4, 3> Tangent(const Eigen::Vector4d& q) {
   Eigen::Matrix<double, 4, 3> xi;
@@ -288,7 +300,7 @@ TEST(PoseFilterTest, DISABLED_ThreeFiltersAgree) {
 // Od3FlippedGyrosNeedTheRetestOnFirstUpdates and estimators/README.md, "Outlier detection").
 TEST(PoseFilterTest, DISABLED_Od3SignFlippedImusAreFlagged) {
   const int m = 16;
-  const std::vector<int> bad = {2, 5, 6, 11};
+  const std::vector<int>& bad = kFlippedModules;
   for (PoseFilterKind kind : {PoseFilterKind::kSsukf, PoseFilterKind::kEkf}) {
     const PoseFilterOptions o = Options(kind, m);
     Simulator sim(o, 21);
@@ -311,11 +323,7 @@ TEST(PoseFilterTest, DISABLED_Od3SignFlippedImusAreFlagged) {
       sim.Advance();
       ASSERT_EQ(clean.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
       for (int i = 0; i < m; ++i) clean_false += std::popcount(clean.outlier_flags(i));
-      std::vector<ModuleReading> corrupted = sim.readings();
-      for (int i : bad) {
-        corrupted[static_cast<size_t>(i)].accel_m_s2 *= -1;
-        corrupted[static_cast<size_t>(i)].gyro_rad_s *= -1;
-      }
+      const std::vector<ModuleReading> corrupted = SignFlipped(sim.readings(), bad);
       ASSERT_EQ(dut.Step(sim.time_s(), corrupted, sim.commands()), PoseFilterStatus::kOk);
       ASSERT_NE(blind.Step(sim.time_s(), corrupted, sim.commands()), PoseFilterStatus::kRejectedNonFinite);
       ++steps;
@@ -365,7 +373,7 @@ TEST(PoseFilterTest, DISABLED_Od3SignFlippedImusAreFlagged) {
 // sign-flipped accelerometers (modules 3, 6, 7, 12, 1-based) are flagged, by every filter.
 TEST(PoseFilterTest, Od3FlippedAccelerometersFlaggedOnFirstUpdates) {
   const int m = 16;
-  const std::vector<int> bad = {2, 5, 6, 11};
+  const std::vector<int>& bad = kFlippedModules;
   for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
     const PoseFilterOptions o = Options(kind, m);
     Simulator sim(o, 21);
@@ -375,11 +383,7 @@ TEST(PoseFilterTest, Od3FlippedAccelerometersFlaggedOnFirstUpdates) {
     ASSERT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
     for (int k = 0; k < 3; ++k) {
       sim.Advance();
-      std::vector<ModuleReading> corrupted = sim.readings();
-      for (int i : bad) {
-        corrupted[static_cast<size_t>(i)].accel_m_s2 *= -1;
-        corrupted[static_cast<size_t>(i)].gyro_rad_s *= -1;
-      }
+      const std::vector<ModuleReading> corrupted = SignFlipped(sim.readings(), bad);
       ASSERT_EQ(dut.Step(sim.time_s(), corrupted, sim.commands()), PoseFilterStatus::kOk);
       for (int i = 0; i < m; ++i) {
         const bool is_bad = std::find(bad.begin(), bad.end(), i) != bad.end();
@@ -399,7 +403,7 @@ TEST(PoseFilterTest, Od3FlippedAccelerometersFlaggedOnFirstUpdates) {
 // kept as a test so that a change of either shows.
 TEST(PoseFilterTest, Od3FlippedGyrosNeedTheRetestOnFirstUpdates) {
   const int m = 16;
-  const std::vector<int> bad = {2, 5, 6, 11};
+  const std::vector<int>& bad = kFlippedModules;
   for (int passes : {1, 8}) {
     PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
     o.outlier_passes = passes;
@@ -410,11 +414,7 @@ TEST(PoseFilterTest, Od3FlippedGyrosNeedTheRetestOnFirstUpdates) {
     ASSERT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
     for (int k = 0; k < 5; ++k) {
       sim.Advance();
-      std::vector<ModuleReading> corrupted = sim.readings();
-      for (int i : bad) {
-        corrupted[static_cast<size_t>(i)].accel_m_s2 *= -1;
-        corrupted[static_cast<size_t>(i)].gyro_rad_s *= -1;
-      }
+      const std::vector<ModuleReading> corrupted = SignFlipped(sim.readings(), bad);
       ASSERT_EQ(dut.Step(sim.time_s(), corrupted, sim.commands()), PoseFilterStatus::kOk);
       int accels = 0, gyros = 0;
       for (int i : bad) {
