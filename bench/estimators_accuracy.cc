@@ -353,12 +353,17 @@ struct TrialSample {
   std::vector<double> joint_rate_cmd_rad_s;
   Eigen::Matrix3d head_truth = Eigen::Matrix3d::Identity();  // head module in the world
   std::vector<double> joint_truth_rad;
+  std::vector<double> joint_rate_truth_rad_s;
 };
 
 struct Trial {
   uint64_t seed = 1;
   std::vector<TrialSample> samples;
   double dropout_fraction = 0;  // measured share of sensor groups missing
+  // RMS of the true joint rates' deviation from the commanded ones, and of the commands: what
+  // PoseNoiseOptions::command_rate_sigma_rad_s models.
+  double rate_deviation_rms_rad_s = 0;
+  double command_rate_rms_rad_s = 0;
   double generate_wall_s = 0;
 };
 
@@ -406,6 +411,7 @@ Trial GenerateTrial(const BenchOptions& o, uint64_t seed) {
     s.time_s = t_s;
     s.readings.resize(kModules);
     s.joint_truth_rad.resize(kModules);
+    s.joint_rate_truth_rad_s.resize(kModules);
     s.joint_rate_cmd_rad_s.resize(kModules);
     for (int i = 0; i < kModules; ++i) {
       const sim::ImuReading& imu = chain.module(i).imu_reading();
@@ -414,6 +420,7 @@ Trial GenerateTrial(const BenchOptions& o, uint64_t seed) {
       r.accel_m_s2 = {imu.accel_m_s2[0], imu.accel_m_s2[1], imu.accel_m_s2[2]};
       r.gyro_rad_s = {imu.gyro_rad_s[0], imu.gyro_rad_s[1], imu.gyro_rad_s[2]};
       s.joint_truth_rad[static_cast<size_t>(i)] = chain.truth().modules[static_cast<size_t>(i)].joint_angle_rad;
+      s.joint_rate_truth_rad_s[static_cast<size_t>(i)] = chain.truth().modules[static_cast<size_t>(i)].joint_rate_rad_s;
     }
     s.head_truth = chain.truth().modules[0].world_pose.linear();
     schedule.Rates(t_s, s.joint_rate_cmd_rad_s);
@@ -434,6 +441,17 @@ Trial GenerateTrial(const BenchOptions& o, uint64_t seed) {
     }
   }
   trial.dropout_fraction = static_cast<double>(missing) / static_cast<double>(groups);
+  double dev2 = 0, cmd2 = 0;
+  for (const TrialSample& s : trial.samples) {
+    for (size_t i = 0; i < s.joint_rate_cmd_rad_s.size(); ++i) {
+      const double d = s.joint_rate_truth_rad_s[i] - s.joint_rate_cmd_rad_s[i];
+      dev2 += d * d;
+      cmd2 += s.joint_rate_cmd_rad_s[i] * s.joint_rate_cmd_rad_s[i];
+    }
+  }
+  const double count = static_cast<double>(trial.samples.size() * kModules);
+  trial.rate_deviation_rms_rad_s = std::sqrt(dev2 / count);
+  trial.command_rate_rms_rad_s = std::sqrt(cmd2 / count);
   trial.generate_wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return trial;
 }
@@ -454,6 +472,7 @@ struct Variant {
   int imu_count = kModules;           // Fig. 4.9: IMUs of modules >= imu_count missing
   bool no_encoders = false;           // EST-9
   std::optional<double> command_blend;  // lambda of (4.12); unset: the model's default (0.25)
+  std::optional<double> command_rate_sigma;  // rad/s; unset: PoseNoiseOptions's default
   bool track_joint_sigma = false;     // read P every step (Table 4.4's 3 sigma)
 };
 
@@ -466,6 +485,7 @@ est::PoseFilterOptions FilterOptions(const Variant& v) {
   o.outlier_detection = v.outlier_detection;
   if (v.body_frame) o.model.body_frame = *v.body_frame;
   if (v.command_blend) o.model.command_blend = *v.command_blend;
+  if (v.command_rate_sigma) o.noise.command_rate_sigma_rad_s = *v.command_rate_sigma;
   return o;
 }
 
@@ -990,6 +1010,12 @@ std::vector<Variant> Variants() {
     a.command_blend = lambda;
     v.push_back(a);
   }
+  for (double sigma : {0.0, 0.25, 1.0}) {
+    Variant a;
+    a.id = "cmd_sigma_" + G(sigma);
+    a.command_rate_sigma = sigma;
+    v.push_back(a);
+  }
   Variant blind;
   blind.id = "no_encoders";
   blind.no_encoders = true;
@@ -1040,8 +1066,13 @@ int RunBenchmark(const BenchOptions& o) {
   res.by_id["imus_16"] = res["ssukf"];  // identical configuration and data
   // Trials free their samples here; only the aggregates are needed from now on.
   size_t sample_count = trials.front().samples.size();
-  double dropout = 0;
-  for (const Trial& t : trials) dropout += t.dropout_fraction / static_cast<double>(trials.size());
+  double dropout = 0, rate_dev = 0, rate_cmd = 0;
+  for (const Trial& t : trials) {
+    const double w = 1 / static_cast<double>(trials.size());
+    dropout += w * t.dropout_fraction;
+    rate_dev += w * t.rate_deviation_rms_rad_s;
+    rate_cmd += w * t.command_rate_rms_rad_s;
+  }
   trials.clear();
 
   std::string md;
@@ -1057,7 +1088,10 @@ int RunBenchmark(const BenchOptions& o) {
         "with the world's yaw-rate segments of +-0.3 rad/s, roll and pitch oscillations of +-10 deg at 0.2 Hz " +
         "and 0.05 m/s of translation (spec 7.6). Sensor noise is spec 7.6's (encoders 0.01 rad, gyro 0.02 rad/s " +
         "with a 1e-3 rad/s/sqrt(s) bias walk, accelerometer 0.3 m/s^2). " + F(100 * dropout, 1) +
-        " % of the sensor groups are dropped at random (baseline 5 %).\n\n";
+        " % of the sensor groups are dropped at random (baseline 5 %). The series-elastic joints deviate " +
+        F(rate_dev, 2) + " rad/s RMS from their commanded rates (commands " + F(rate_cmd, 2) +
+        " rad/s RMS); the filters model it with command_rate_sigma_rad_s = " +
+        F(est::PoseNoiseOptions{}.command_rate_sigma_rad_s, 2) + " rad/s (0 = the thesis's exact commands).\n\n";
   md += "Metric: the mean absolute error of the head module's ZYX roll, pitch and yaw in degrees (spec 5.1, A17), " +
         std::string("errors wrapped to (-180, 180], yaw aligned to the truth at t = 0, the first ") +
         F(kConvergence_s, 0) + " s left out as convergence, averaged over the trials. The Euler angles are those " +
@@ -1380,19 +1414,30 @@ int RunBenchmark(const BenchOptions& o) {
     bands.push_back(b9);
   }
 
-  // ---- Beyond the thesis: how much the command blend (4.12) costs. lambda = 0.25 is the
-  // thesis's value and the baseline's; the blend pulls theta_dot towards the commanded rate as if
-  // the command were exact, while the emulator's series-elastic joints lag their commands.
+  // ---- Beyond the thesis: the command blend (4.12). lambda = 0.25 is the thesis's value and the
+  // baseline's; the blend pulls theta_dot towards the commanded rate, while the emulator's
+  // series-elastic joints lag their commands. command_rate_sigma_rad_s says how far.
   {
-    std::vector<Row> table{MaeRow("lambda = 0.25 (thesis, baseline)", base, std::nullopt, "reference")};
+    const double sigma0 = est::PoseNoiseOptions{}.command_rate_sigma_rad_s;
+    std::vector<Row> table{MaeRow("lambda = 0.25 (thesis), command sigma " + G(sigma0) + " rad/s (baseline)", base,
+                                  std::nullopt, "reference")};
     for (double lambda : {0.1, 0.0}) {
       const Aggregate& a = res["blend_" + G(lambda)];
       table.push_back(MaeRow("lambda = " + G(lambda), a, std::nullopt, "-"));
       csv.AddMae("blend", "lambda_" + G(lambda), a, std::nullopt);
     }
-    md += "## Beyond the thesis: the command blend lambda of (4.12), SSUKF\n\n" + MarkdownTable(kMaeHeader, table) +
+    for (double sigma : {0.0, 0.25, 1.0}) {
+      const Aggregate& a = res["cmd_sigma_" + G(sigma)];
+      table.push_back(MaeRow("command sigma " + G(sigma) + " rad/s" + (sigma == 0 ? " (thesis: commands exact)" : ""),
+                             a, std::nullopt, "-"));
+      csv.AddMae("blend", "command_sigma_" + G(sigma), a, std::nullopt);
+    }
+    md += "## Beyond the thesis: the command blend lambda of (4.12) and its command sigma, SSUKF\n\n" +
+          MarkdownTable(kMaeHeader, table) +
           "\nNot a thesis table and not a band: the same trials with a weaker or no blend of the joint rates towards "
-          "their commands.\n\n";
+          "their commands, and with other values of the joints' deviation from their commands that the blend "
+          "assumes (PoseNoiseOptions::command_rate_sigma_rad_s; 0 takes the commands as exact, as the thesis's F "
+          "does).\n\n";
   }
 
   // ---- EST-10: wall time per step.

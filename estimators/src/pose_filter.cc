@@ -112,6 +112,11 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
     ThrowUnless(std::isfinite(v) && v > 0, "PoseNoiseOptions: measurement variances must be > 0");
   }
   ThrowUnless(std::isfinite(nz.exponent) && nz.exponent > 0, "PoseNoiseOptions::exponent must be > 0");
+  ThrowUnless(std::isfinite(nz.command_rate_sigma_rad_s) && nz.command_rate_sigma_rad_s >= 0,
+              "PoseNoiseOptions::command_rate_sigma_rad_s must be finite and >= 0");
+  ThrowUnless(nz.command_rate_sigma_rad_s == 0 || o.model.command_blend < 1,
+              "PoseNoiseOptions::command_rate_sigma_rad_s > 0 needs PoseModelOptions::command_blend < 1 "
+              "(a blend of 1 overwrites the rate with the command)");
   for (double v : {o.initial_accel_sigma_m_s2, o.initial_attitude_sigma, o.initial_rate_sigma_rad_s,
                    o.initial_angular_accel_sigma_rad_s2, o.initial_joint_sigma_rad, o.initial_joint_rate_sigma_rad_s,
                    o.initial_joint_accel_sigma_rad_s2}) {
@@ -319,7 +324,7 @@ void PoseFilter::ResetToSafe() {
   have_sigma_ = false;
 }
 
-void PoseFilter::ProcessNoise(const Eigen::VectorXd& x, double dt) {
+void PoseFilter::ProcessNoise(const Eigen::VectorXd& x, double dt, bool has_commands) {
   const auto& o = options_.noise;
   const int m = m_;
   const bool adjust = o.state_based_adjustment;
@@ -338,6 +343,12 @@ void PoseFilter::ProcessNoise(const Eigen::VectorXd& x, double dt) {
       qj += o.joint_accel_gain_per_s * Power(dd * dd, o.exponent) + o.joint_rate_gain_per_s3 * Power(d * d, o.exponent);
     }
     q_diag_(JointAccelState(m) + j) = qj * dt;
+  }
+  const double lambda = options_.model.command_blend;
+  if (has_commands && lambda > 0 && o.command_rate_sigma_rad_s > 0) {
+    // Per step, not a density: the command's error is not white in time.
+    const double s = lambda * o.command_rate_sigma_rad_s / (1 - lambda);
+    q_diag_.segment(JointRateState(m), m).setConstant(s * s);
   }
 }
 
@@ -433,7 +444,7 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
   if (dt == 0) return Count(PoseFilterStatus::kRejectedDuplicateTimestamp);
   if (dt < 0 || dt > options_.max_dt_s) return Count(PoseFilterStatus::kRejectedDt);
   MaterialiseCovariance();  // two predictions in a row
-  ProcessNoise(x_, dt);
+  ProcessNoise(x_, dt, !cmd.empty());
   // Q is added before the propagation (spec 4.1): P- = F (P + Q) F^T, sigma points of P + Q.
   if (!FactorisePrior(true)) {
     ResetToSafe();

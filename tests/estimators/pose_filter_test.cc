@@ -5,6 +5,7 @@
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -28,6 +29,8 @@ PoseFilterOptions Options(PoseFilterKind kind, int m = 16) {
   o.model.kinematics.module_count = m;
   o.model.chassis.module_count = m;
   o.noise.state_based_adjustment = false;  // the simulator's noise is the filters' base noise
+  // The simulated joints follow the blend of their commands exactly (see Simulator::Advance).
+  o.noise.command_rate_sigma_rad_s = 0;
   return o;
 }
 
@@ -64,6 +67,12 @@ class Simulator {
       noisy(kAngularAccelState + k) += std::sqrt(n.angular_accel_rad2_s5 * kDt) * g_(rng_);
     }
     for (int j = 0; j < m_; ++j) noisy(JointAccelState(m_) + j) += std::sqrt(n.joint_accel_rad2_s5 * kDt) * g_(rng_);
+    // The joints' deviation from their commands, as the filters' Q models it (0 unless a test
+    // sets command_rate_sigma_rad_s; then no random draw, so the other tests' streams stay).
+    if (n.command_rate_sigma_rad_s > 0) {
+      const double lambda = o_.model.command_blend, c = lambda * n.command_rate_sigma_rad_s / (1 - lambda);
+      for (int j = 0; j < m_; ++j) noisy(JointRateState(m_) + j) += c * g_(rng_);
+    }
     model_.Process(noisy, kDt, cmd_, x_);
     x_.segment<4>(kQuaternionState).normalize();
     Measure();
@@ -190,6 +199,54 @@ double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
   return Eigen::AngleAxisd(a.transpose() * b).angle() * 180 / kPi;
 }
 
+// Mean NEES over runs at each step (outlier rejection off: it drops the sensors with the
+// largest residuals, which biases a consistency test by construction).
+struct NeesResult {
+  int dof = 0, steps = 0, inside = 0;
+  double overall = 0, lo = 0, hi = 0;
+  std::string Summary() const {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "mean NEES %.1f (dof %d), %d of %d steps inside [%.1f, %.1f]", overall, dof,
+                  inside, steps, lo, hi);
+    return buf;
+  }
+};
+
+NeesResult RunNees(PoseFilterOptions o, int runs = 12, int steps = 40) {
+  const int m = o.model.kinematics.module_count;
+  o.outlier_detection = false;
+  NeesResult r;
+  r.dof = PoseStateSize(m) - 1;
+  r.steps = steps;
+  std::vector<double> mean_nees(static_cast<size_t>(steps), 0.0);
+  std::mt19937 init_rng(42);
+  for (int run = 0; run < runs; ++run) {
+    Simulator sim(o, 1000 + static_cast<uint32_t>(run));
+    PoseFilter dut(o);
+    const Eigen::MatrixXd p0 = InitialP(o, m);
+    EXPECT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
+    for (int k = 0; k < steps; ++k) {
+      sim.Advance();
+      EXPECT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+      mean_nees[static_cast<size_t>(k)] += Nees(dut.state(), dut.covariance(), sim.truth()) / runs;
+    }
+  }
+  r.lo = ChiSquareQuantile(runs * r.dof, -1.96) / runs;
+  r.hi = ChiSquareQuantile(runs * r.dof, 1.96) / runs;
+  for (double v : mean_nees) {
+    r.inside += v >= r.lo && v <= r.hi ? 1 : 0;
+    r.overall += v / steps;
+  }
+  return r;
+}
+
+// Inside the two-sided 95 % band at >= 85 % of the steps (95 % expected for a consistent filter),
+// and the overall mean within 15 % of the dimension.
+void ExpectConsistent(const NeesResult& r) {
+  EXPECT_GE(r.inside, static_cast<int>(0.85 * r.steps)) << r.Summary();
+  EXPECT_NEAR(r.overall, r.dof, 0.15 * r.dof) << r.Summary();
+}
+
 // The NEES of each filter, averaged over runs at every step, lies inside the two-sided 95 %
 // chi-square band of the run average at >= 85 % of the steps (95 % expected for a consistent
 // filter), and its overall mean is within 15 % of the dimension.
@@ -201,37 +258,9 @@ double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
 class ConsistencyTest : public ::testing::TestWithParam<PoseFilterKind> {};
 
 TEST_P(ConsistencyTest, NeesWithinChiSquareBounds) {
-  const int m = 16, runs = 12, steps = 40;
-  PoseFilterOptions o = Options(GetParam(), m);
-  // The filter core: outlier rejection drops the sensors with the largest residuals, which
-  // biases a consistency test by construction.
-  o.outlier_detection = false;
-  const int dof = PoseStateSize(m) - 1;
-  std::vector<double> mean_nees(static_cast<size_t>(steps), 0.0);
-  std::mt19937 init_rng(42);
-  for (int run = 0; run < runs; ++run) {
-    Simulator sim(o, 1000 + static_cast<uint32_t>(run));
-    PoseFilter dut(o);
-    const Eigen::MatrixXd p0 = InitialP(o, m);
-    ASSERT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
-    for (int k = 0; k < steps; ++k) {
-      sim.Advance();
-      ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
-      mean_nees[static_cast<size_t>(k)] += Nees(dut.state(), dut.covariance(), sim.truth()) / runs;
-    }
-  }
-  const double lo = ChiSquareQuantile(runs * dof, -1.96) / runs, hi = ChiSquareQuantile(runs * dof, 1.96) / runs;
-  int inside = 0;
-  double overall = 0;
-  for (double v : mean_nees) {
-    inside += v >= lo && v <= hi ? 1 : 0;
-    overall += v / steps;
-  }
-  EXPECT_GE(inside, static_cast<int>(0.85 * steps)) << "band [" << lo << ", " << hi << "], mean " << overall;
-  EXPECT_NEAR(overall, dof, 0.15 * dof);
-
-  std::printf("%s: mean NEES %.1f (dof %d), %d of %d steps inside [%.1f, %.1f]\n",
-              std::string(PoseFilterKindName(GetParam())).c_str(), overall, dof, inside, steps, lo, hi);
+  const NeesResult r = RunNees(Options(GetParam(), 16));
+  ExpectConsistent(r);
+  std::printf("%s: %s\n", std::string(PoseFilterKindName(GetParam())).c_str(), r.Summary().c_str());
 }
 
 INSTANTIATE_TEST_SUITE_P(Consistent, ConsistencyTest, ::testing::Values(PoseFilterKind::kUkf),
@@ -246,6 +275,20 @@ INSTANTIATE_TEST_SUITE_P(Consistent, ConsistencyTest, ::testing::Values(PoseFilt
 INSTANTIATE_TEST_SUITE_P(DISABLED_Pending, ConsistencyTest,
                          ::testing::Values(PoseFilterKind::kEkf, PoseFilterKind::kSsukf),
                          [](const auto& param_info) { return std::string(PoseFilterKindName(param_info.param)); });
+
+// The joints deviating from their commands (PoseNoiseOptions::command_rate_sigma_rad_s, the
+// library's default of 0.5 rad/s; the truth's rates deviate by the same law): the UKF stays
+// consistent. Measured: mean 62.6, 34 of 40 steps inside [54.0, 66.4]. The same filter without
+// the term (the commands taken as exact, the rate variance shrunk by (1 - lambda)^2 a step) on the
+// same data: mean 66 538. The EKF (592) and SSUKF (666) on these data: estimators/README.md.
+TEST(PoseFilterTest, UkfConsistentWhenJointsDeviateFromCommands) {
+  PoseFilterOptions o = Options(PoseFilterKind::kUkf, 16);
+  o.noise.command_rate_sigma_rad_s = PoseNoiseOptions{}.command_rate_sigma_rad_s;
+  ASSERT_GT(o.noise.command_rate_sigma_rad_s, 0);
+  const NeesResult r = RunNees(o);
+  ExpectConsistent(r);
+  std::printf("ukf, command deviation %.2f rad/s: %s\n", o.noise.command_rate_sigma_rad_s, r.Summary().c_str());
+}
 
 // EST-2 on model data: the three filters' head orientations within 1 deg of each other, joint
 // angles within 0.01 rad, once converged (after 1 s).

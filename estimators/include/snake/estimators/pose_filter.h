@@ -96,6 +96,16 @@ struct PoseNoiseOptions {
   double joint_accel_gain_per_s = 0.1;       // c3 on theta_ddot_j^2
   double joint_rate_gain_per_s3 = 2;         // c4 on theta_dot_j^2
   double accel_per_gyro_m2_s2 = 0.5;         // c5: R_alpha,i += c5 |gamma_i|^2 (measured; predicted if missing)
+  /// sigma_c of the joints' actual rates about their commands. Reading: the blend (4.12) fuses
+  /// the estimate with the command, so it adds lambda^2 sigma_c^2 to each joint rate's variance
+  /// per step (added before F as lambda^2 sigma_c^2 / (1 - lambda)^2; needs lambda < 1). 0 = the
+  /// thesis's F alone, which takes the command as exact and shrinks the rate variance by
+  /// (1 - lambda)^2 a step although "the joints deviate significantly from their commands"
+  /// (spec 4.3). 0.5 rad/s: the emulated series-elastic joints deviate 0.28 rad/s RMS from their
+  /// commanded rates (commands 1.13 rad/s RMS; the accuracy benchmark measures it). Taken as
+  /// white per step that is 0.28; a persistent deviation needs 0.28 sqrt((2 - lambda) / lambda)
+  /// = 0.74 for the blend's steady rate variance to cover it. 0.5 lies between the two.
+  double command_rate_sigma_rad_s = 0.5;
 };
 
 struct PoseFilterOptions {
@@ -255,7 +265,7 @@ class PoseFilter {
   void InitialCovariance();
   PoseFilterStatus Start(double time_s);
   bool FactorisePrior(bool add_q);
-  void ProcessNoise(const Eigen::VectorXd& x, double dt);
+  void ProcessNoise(const Eigen::VectorXd& x, double dt, bool has_commands);
   void ConditionPosterior();
   bool EvaluateSigmaMeasurements();
   void MaterialiseCovariance();
