@@ -331,8 +331,15 @@ TEST(MetaGroupTest, BusyPollSpinsThroughTheCollectionWindow) {
     }
     cpu_fraction[busy] = static_cast<double>(ThreadCpuNs() - cpu0) / static_cast<double>(wall);
   }
+  // What a plain spin gets of this thread's wall time right now: a loaded machine preempts any
+  // spin, so the busy cycle is judged against it rather than against 1.
+  const int64_t spin_cpu0 = ThreadCpuNs(), spin_wall0 = Now();
+  while (Now() - spin_wall0 < 100 * kMs) {
+  }
+  const double available = static_cast<double>(ThreadCpuNs() - spin_cpu0) / static_cast<double>(Now() - spin_wall0);
   EXPECT_LT(cpu_fraction[0], 0.1) << "sleeping in ppoll";
-  EXPECT_GT(cpu_fraction[1], 0.3) << "spinning (0.3: a loaded machine may preempt the spin)";
+  EXPECT_GT(cpu_fraction[1], 0.5 * available) << "spinning; a plain spin got " << available;
+  EXPECT_GT(cpu_fraction[1], 3 * cpu_fraction[0]);
 }
 
 TEST(MetaGroupTest, BadConstructionIsNamed) {
