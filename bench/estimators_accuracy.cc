@@ -117,6 +117,7 @@ struct BenchOptions {
   double duration_s = 45;
   double rate_Hz = 20;
   bool quick = false;
+  bool refined = false;  // --profile refined: est::RefinedPoseFilter on every configuration
 };
 
 // %.6g, "nan" for a non-finite value.
@@ -133,7 +134,7 @@ class UsageError : public std::runtime_error {
 };
 
 constexpr std::string_view kUsage =
-    "usage: snake-estimators-accuracy [--out DIR] [--seeds N] [--duration S] [--rate HZ] [--quick]\n"
+    "usage: snake-estimators-accuracy [--out DIR] [--seeds N] [--duration S] [--rate HZ] [--profile P] [--quick]\n"
     "  Reproduces thesis Tables 4.1-4.6 and Fig. 4.9 with the pose filters on vcan_sim and\n"
     "  judges them against the acceptance bands EST-1..EST-10 (thesis_estimation.md 7.6).\n"
     "  --out DIR      output directory (default ./accuracy): accuracy_tables.md, accuracy.csv,\n"
@@ -141,6 +142,9 @@ constexpr std::string_view kUsage =
     "  --seeds N      number of trials, seeds 1..N (default 3; 1..100)\n"
     "  --duration S   length of one trial in seconds (default 45; 5..3600)\n"
     "  --rate HZ      filter rate, 1000/k Hz for an integer k (default 20)\n"
+    "  --profile P    thesis (default): the spec's readings of the thesis's filter; refined:\n"
+    "                 snaked's refinements (RefinedPoseFilter: command sigma, central gyro\n"
+    "                 difference, 10 ms shape step) on every configuration\n"
     "  --quick        smoke-test size: 1 seed, 10 s (explicit --seeds/--duration still apply)\n";
 
 double ParseDouble(std::string_view option, const char* text) {
@@ -199,6 +203,10 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
                          " Hz is not 1000/k Hz for an integer k (the emulator ticks at 1 kHz and the readings are "
                          "sampled on ticks; e.g. 20, 25, 50, 100)");
       }
+    } else if (a == "--profile") {
+      const std::string p = value();
+      if (p != "thesis" && p != "refined") throw UsageError("--profile: '" + p + "' is not thesis or refined");
+      o.refined = p == "refined";
     } else if (a == "--quick") {
       o.quick = true;
     } else {
@@ -472,12 +480,13 @@ struct Variant {
   int imu_count = kModules;           // Fig. 4.9: IMUs of modules >= imu_count missing
   bool no_encoders = false;           // EST-9
   std::optional<double> command_blend;  // lambda of (4.12); unset: the model's default (0.25)
-  std::optional<double> command_rate_sigma;  // rad/s; unset: PoseNoiseOptions's default
+  std::optional<double> command_rate_sigma;  // rad/s; unset: the profile's
+  bool refined = false;                       // the profile: est::RefinedPoseFilter first
   bool track_joint_sigma = false;     // read P every step (Table 4.4's 3 sigma)
 };
 
 est::PoseFilterOptions FilterOptions(const Variant& v) {
-  est::PoseFilterOptions o;
+  est::PoseFilterOptions o = v.refined ? est::RefinedPoseFilter({}) : est::PoseFilterOptions{};
   o.kind = v.kind;
   o.model.kinematics.module_count = kModules;
   o.model.chassis.module_count = kModules;
@@ -520,11 +529,6 @@ Eigen::Matrix3d HeadVehicleAxes() {
       0, -1, 0,   //
       -1, 0, 0;
   return d;
-}
-
-// ZYX (yaw-pitch-roll) angles (roll, pitch, yaw) of a rotation, rad.
-Eigen::Vector3d RollPitchYaw(const Eigen::Matrix3d& r) {
-  return {std::atan2(r(2, 1), r(2, 2)), std::asin(std::clamp(-r(2, 0), -1.0, 1.0)), std::atan2(r(1, 0), r(0, 0))};
 }
 
 double Wrap(double a) {
@@ -597,8 +601,8 @@ RunResult RunFilter(const Trial& trial, const Variant& v, bool keep_series) {
     }
     r.max_quaternion_norm_error =
         std::max(r.max_quaternion_norm_error, std::abs(x.segment<4>(est::kQuaternionState).norm() - 1));
-    const Eigen::Vector3d e = RollPitchYaw(filter.HeadOrientation() * axes);
-    const Eigen::Vector3d t = RollPitchYaw(s.head_truth * axes);
+    const Eigen::Vector3d e = est::RollPitchYaw(filter.HeadOrientation() * axes);
+    const Eigen::Vector3d t = est::RollPitchYaw(s.head_truth * axes);
     if (k == 0) yaw_offset = Wrap(e(2) - t(2));
     const Eigen::Vector3d est_aligned(e(0), e(1), Wrap(e(2) - yaw_offset));
     Eigen::Vector3d err;
@@ -959,7 +963,19 @@ void WriteFile(const std::filesystem::path& path, const std::string& text) {
 // ------------------------------------------------------------------------------------------
 // The benchmark.
 
-std::vector<Variant> Variants() {
+// The profile's own command sigma, and the other values its blend table shows.
+double ProfileCommandSigma(bool refined) {
+  return (refined ? est::RefinedPoseFilter({}) : est::PoseFilterOptions{}).noise.command_rate_sigma_rad_s;
+}
+std::vector<double> CommandSigmaRows(bool refined) {
+  std::vector<double> rows;
+  for (double sigma : {0.0, 0.25, 0.5, 1.0}) {
+    if (sigma != ProfileCommandSigma(refined)) rows.push_back(sigma);
+  }
+  return rows;
+}
+
+std::vector<Variant> Variants(bool refined) {
   std::vector<Variant> v;
   const std::array<std::pair<const char*, est::PoseFilterKind>, 3> kinds{
       {{"ekf", est::PoseFilterKind::kEkf}, {"ukf", est::PoseFilterKind::kUkf}, {"ssukf", est::PoseFilterKind::kSsukf}}};
@@ -1010,12 +1026,13 @@ std::vector<Variant> Variants() {
     a.command_blend = lambda;
     v.push_back(a);
   }
-  for (double sigma : {0.0, 0.25, 1.0}) {
+  for (double sigma : CommandSigmaRows(refined)) {
     Variant a;
     a.id = "cmd_sigma_" + G(sigma);
     a.command_rate_sigma = sigma;
     v.push_back(a);
   }
+  for (Variant& a : v) a.refined = refined;
   Variant blind;
   blind.id = "no_encoders";
   blind.no_encoders = true;
@@ -1044,7 +1061,7 @@ int RunBenchmark(const BenchOptions& o) {
   std::filesystem::create_directories(o.out_dir, ec);
   if (ec) throw std::runtime_error("--out: cannot create " + o.out_dir.string() + ": " + ec.message());
 
-  const std::vector<Variant> variants = Variants();
+  const std::vector<Variant> variants = Variants(o.refined);
   std::vector<Trial> trials;
   Results res;
   for (int seed = 1; seed <= o.seeds; ++seed) {
@@ -1080,7 +1097,8 @@ int RunBenchmark(const BenchOptions& o) {
   std::vector<Band> bands;
   const Aggregate& base = res["ssukf"];
 
-  md += "# Pose filter accuracy in emulation (thesis Tables 4.1-4.6, Fig. 4.9)\n\n";
+  md += std::string("# Pose filter accuracy in emulation (thesis Tables 4.1-4.6, Fig. 4.9)") +
+        (o.refined ? ", refined profile" : "") + "\n\n";
   md += "Generated by `snake-estimators-accuracy`. " + std::to_string(o.seeds) + " trial(s) (seeds 1.." +
         std::to_string(o.seeds) + ") of " + F(o.duration_s, 0) + " s, filters at " + G(o.rate_Hz) + " Hz (" +
         std::to_string(sample_count) + " samples per trial), 16 modules. Each trial runs slithering forward, " +
@@ -1090,8 +1108,13 @@ int RunBenchmark(const BenchOptions& o) {
         "with a 1e-3 rad/s/sqrt(s) bias walk, accelerometer 0.3 m/s^2). " + F(100 * dropout, 1) +
         " % of the sensor groups are dropped at random (baseline 5 %). The series-elastic joints deviate " +
         F(rate_dev, 2) + " rad/s RMS from their commanded rates (commands " + F(rate_cmd, 2) +
-        " rad/s RMS); the filters model it with command_rate_sigma_rad_s = " +
-        F(est::PoseNoiseOptions{}.command_rate_sigma_rad_s, 2) + " rad/s (0 = the thesis's exact commands).\n\n";
+        " rad/s RMS); the filters model it with command_rate_sigma_rad_s = " + F(ProfileCommandSigma(o.refined), 2) +
+        " rad/s (0 = the thesis's exact commands).\n\n" +
+        (o.refined ? "Profile: **refined** (`--profile refined`): every configuration is est::RefinedPoseFilter of "
+                     "the one named: the command sigma above, the central gyro difference and nearby shapes 10 ms "
+                     "apart; beyond the spec's readings. The bands are the same.\n\n"
+                   : "Profile: **thesis** (the default): the spec's readings of the thesis's filter. "
+                     "`--profile refined` runs snaked's refinements.\n\n");
   md += "Metric: the mean absolute error of the head module's ZYX roll, pitch and yaw in degrees (spec 5.1, A17), " +
         std::string("errors wrapped to (-180, 180], yaw aligned to the truth at t = 0, the first ") +
         F(kConvergence_s, 0) + " s left out as convergence, averaged over the trials. The Euler angles are those " +
@@ -1418,7 +1441,7 @@ int RunBenchmark(const BenchOptions& o) {
   // baseline's; the blend pulls theta_dot towards the commanded rate, while the emulator's
   // series-elastic joints lag their commands. command_rate_sigma_rad_s says how far.
   {
-    const double sigma0 = est::PoseNoiseOptions{}.command_rate_sigma_rad_s;
+    const double sigma0 = ProfileCommandSigma(o.refined);
     std::vector<Row> table{MaeRow("lambda = 0.25 (thesis), command sigma " + G(sigma0) + " rad/s (baseline)", base,
                                   std::nullopt, "reference")};
     for (double lambda : {0.1, 0.0}) {
@@ -1426,7 +1449,7 @@ int RunBenchmark(const BenchOptions& o) {
       table.push_back(MaeRow("lambda = " + G(lambda), a, std::nullopt, "-"));
       csv.AddMae("blend", "lambda_" + G(lambda), a, std::nullopt);
     }
-    for (double sigma : {0.0, 0.25, 1.0}) {
+    for (double sigma : CommandSigmaRows(o.refined)) {
       const Aggregate& a = res["cmd_sigma_" + G(sigma)];
       table.push_back(MaeRow("command sigma " + G(sigma) + " rad/s" + (sigma == 0 ? " (thesis: commands exact)" : ""),
                              a, std::nullopt, "-"));

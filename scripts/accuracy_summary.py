@@ -4,6 +4,8 @@ table, for estimators/README.md: one row per thesis condition with the measured 
 yaw MAE next to the thesis's, then the bands. The numbers come from the CSV only.
 
     scripts/accuracy_summary.py build/release/accuracy/accuracy.csv
+    scripts/accuracy_summary.py "thesis profile=docs/estimators_accuracy.csv" \
+        "refined=docs/estimators_accuracy_refined.csv"
 """
 import csv
 import sys
@@ -30,7 +32,7 @@ def fmt(v):
     return "-" if v is None else f"{v:.1f}"
 
 
-def main(path):
+def load(path):
     values, thesis, bands = {}, {}, {}
     with open(path, newline="") as f:
         for r in csv.DictReader(f):
@@ -43,23 +45,40 @@ def main(path):
                 thesis[key] = float(r["thesis"])
             if r["table"] == "bands":
                 bands[r["condition"]] = values[key]
-    print("| Condition | Measured roll / pitch / yaw | Thesis |")
-    print("|---|---|---|")
+    return values, thesis, bands
+
+
+def measured(path, values, table, cond):
+    m = [values.get((table, cond, a + "_mae")) for a in ("roll", "pitch", "yaw")]
+    if m[0] is None and table == "4.9" and cond == "imus_16":  # n = 16 is the baseline
+        m = [values.get(("4.1", "SSUKF", a + "_mae")) for a in ("roll", "pitch", "yaw")]
+    if all(v is None for v in m):
+        sys.exit(f"accuracy_summary: {path} has no row {table},{cond}")
+    return " / ".join(fmt(v) for v in m)
+
+
+def main(paths, names):
+    runs = [load(p) for p in paths]
+    thesis = runs[0][1]
+    heads = [f"Measured roll / pitch / yaw ({n})" if n else "Measured roll / pitch / yaw" for n in names]
+    print("| Condition | " + " | ".join(heads) + " | Thesis |")
+    print("|---|" + "---|" * len(paths) + "---|")
     for table, cond, label in ROWS:
-        m = [values.get((table, cond, a + "_mae")) for a in ("roll", "pitch", "yaw")]
-        if m[0] is None and table == "4.9" and cond == "imus_16":  # n = 16 is the baseline
-            m = [values.get(("4.1", "SSUKF", a + "_mae")) for a in ("roll", "pitch", "yaw")]
-        if all(v is None for v in m):
-            sys.exit(f"accuracy_summary: {path} has no row {table},{cond}")
+        cells = [measured(p, r[0], table, cond) for p, r in zip(paths, runs)]
         t = [thesis.get((table, cond, a + "_mae")) for a in ("roll", "pitch", "yaw")]
         ts = " / ".join(fmt(v) for v in t) if any(v is not None for v in t) else "-"
-        print(f"| {label} | {' / '.join(fmt(v) for v in m)} | {ts} |")
+        print(f"| {label} | {' | '.join(cells)} | {ts} |")
     print()
-    order = sorted(bands, key=lambda b: int(b.split("-")[1]))
-    print("Bands: " + ", ".join(f"{b} {'MET' if bands[b] else 'NOT MET'}" for b in order) + ".")
+    for n, (_, _, bands) in zip(names, runs):
+        order = sorted(bands, key=lambda b: int(b.split("-")[1]))
+        prefix = f"Bands ({n}): " if n else "Bands: "
+        print(prefix + ", ".join(f"{b} {'MET' if bands[b] else 'NOT MET'}" for b in order) + ".")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
+    # NAME=CSV pairs name the columns (e.g. thesis=a.csv refined=b.csv); a bare CSV is unnamed.
+    args = sys.argv[1:]
+    if not args:
         sys.exit(__doc__)
-    main(sys.argv[1])
+    pairs = [a.split("=", 1) if "=" in a else ("", a) for a in args]
+    main([p for _, p in pairs], [n for n, _ in pairs])

@@ -9,8 +9,9 @@
 #   scripts/setup.sh bench           build the release preset and run the benchmarks
 #   scripts/setup.sh accuracy        build the release preset and run the pose filters' accuracy
 #                                    benchmark (thesis Tables 4.1-4.6, Fig. 4.9, bands EST-1..10;
-#                                    about a minute): accuracy_tables.md, accuracy.csv and
-#                                    fig_4_5_4_6.svg in the --out directory
+#                                    about two minutes) in both profiles: accuracy_tables.md,
+#                                    accuracy.csv and fig_4_5_4_6.svg in the --out directory's
+#                                    thesis/ (the spec's readings) and refined/ (snaked's refinements)
 #
 # Options (after the job):
 #   --preset NAME   CMake preset (default: dev; fuzz uses "fuzz", bench and accuracy "release")
@@ -115,5 +116,7 @@ case "$job" in
     BUSY_POLL=0 bench/udp_e2e.sh "$build_dir" 60 1000 || echo "setup.sh: UDP benchmark (sleeping): targets not met"
     exec bench/sim_e2e.sh "$build_dir" 10 ;;
   accuracy)
-    exec "$build_dir/bench/snake-estimators-accuracy" --out "${accuracy_out:-$build_dir/accuracy}" ;;
+    out="${accuracy_out:-$build_dir/accuracy}"
+    "$build_dir/bench/snake-estimators-accuracy" --profile thesis --out "$out/thesis"
+    exec "$build_dir/bench/snake-estimators-accuracy" --profile refined --out "$out/refined" ;;
 esac

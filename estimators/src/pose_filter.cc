@@ -60,6 +60,13 @@ Eigen::Matrix4d TransportAlong(const Eigen::Vector4d& q, const Eigen::Vector4d& 
 
 }  // namespace
 
+PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o) {
+  o.noise.command_rate_sigma_rad_s = 0.5;
+  o.model.gyro_difference = GyroDifference::kCentral;
+  o.model.shape_step_s = 0.01;
+  return o;
+}
+
 std::string_view PoseFilterKindName(PoseFilterKind kind) {
   switch (kind) {
     case PoseFilterKind::kEkf: return "ekf";

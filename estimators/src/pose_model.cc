@@ -1,5 +1,6 @@
 #include "snake/estimators/pose_model.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -47,6 +48,10 @@ Eigen::Vector3d EffectiveRate(const PoseModelOptions& o, const Eigen::Ref<const 
 double Blend(const PoseModelOptions& o, bool has_commands) { return has_commands ? o.command_blend : 0.0; }
 
 }  // namespace
+
+Eigen::Vector3d RollPitchYaw(const Eigen::Matrix3d& r) {
+  return {std::atan2(r(2, 1), r(2, 2)), std::asin(std::clamp(-r(2, 0), -1.0, 1.0)), std::atan2(r(1, 0), r(0, 0))};
+}
 
 Eigen::Matrix3d QuaternionToRotation(const Eigen::Vector4d& q) {
   const Eigen::Quaterniond u(q(0), q(1), q(2), q(3));

@@ -38,7 +38,7 @@ constexpr const char* kUsage =
     "usage: snake-estimate LOG.csv [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]\n"
     "                      [--outliers on|off] [--noise-adjustment on|off] [--missing remove|inflate]\n"
     "                      [--body-frame virtual_chassis|shape_matching|head_fixed|head_orientation_com]\n"
-    "                      [--lenient]\n"
+    "                      [--profile thesis|refined] [--lenient]\n"
     "  LOG.csv: the sensor log ('-' for standard input); estimates go to --out (default stdout)\n";
 
 struct Options {
@@ -50,6 +50,7 @@ struct Options {
   bool noise_adjustment = true;
   MissingDataMode missing = MissingDataMode::kRemove;
   BodyFrameKind body_frame = BodyFrameKind::kVirtualChassis;
+  bool refined = false;  // --profile refined: RefinedPoseFilter (pose filters only)
   bool lenient = false;
 };
 
@@ -109,17 +110,18 @@ Options Parse(int argc, char** argv) {
                                     "' is not one of virtual_chassis, shape_matching, head_fixed, head_orientation_com");
       }
       o.body_frame = *kind;
+    } else if (a == "--profile") {
+      if (v != "thesis" && v != "refined") throw std::invalid_argument("--profile: '" + v + "' is not thesis or refined");
+      o.refined = v == "refined";
     } else {
       throw std::invalid_argument("unknown option " + a);
     }
   }
   if (o.log.empty()) throw std::invalid_argument("no sensor log given");
+  if (o.refined && o.hierarchical) {
+    throw std::invalid_argument("--profile refined: the profile is the pose filters'; --filter hierarchical has none");
+  }
   return o;
-}
-
-// ZYX (yaw-pitch-roll) Euler angles: the spec's reading of the thesis's unstated convention (5.1).
-Eigen::Vector3d RollPitchYaw(const Eigen::Matrix3d& r) {
-  return {std::atan2(r(2, 1), r(2, 2)), std::asin(std::clamp(-r(2, 0), -1.0, 1.0)), std::atan2(r(1, 0), r(0, 0))};
 }
 
 int Run(const Options& o) {
@@ -162,7 +164,7 @@ int Run(const Options& o) {
   if (m < 3) throw std::runtime_error("the sensor log has " + std::to_string(m) + " modules; the filter needs 3 or more");
 
   // 2. The filter.
-  PoseFilterOptions fo;
+  PoseFilterOptions fo = o.refined ? RefinedPoseFilter({}) : PoseFilterOptions{};
   fo.kind = o.kind;
   fo.model.kinematics.module_count = m;
   fo.model.chassis.module_count = m;

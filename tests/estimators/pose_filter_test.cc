@@ -30,7 +30,7 @@ PoseFilterOptions Options(PoseFilterKind kind, int m = 16) {
   o.model.chassis.module_count = m;
   o.noise.state_based_adjustment = false;  // the simulator's noise is the filters' base noise
   // The simulated joints follow the blend of their commands exactly (see Simulator::Advance).
-  o.noise.command_rate_sigma_rad_s = 0;
+  EXPECT_EQ(o.noise.command_rate_sigma_rad_s, 0);
   return o;
 }
 
@@ -102,7 +102,9 @@ class Simulator {
   }
   void Measure() {
     PoseShapes s;
-    EXPECT_EQ(model_.Measure(x_, have_ref_ ? &ref_ : nullptr, kDt, &s, z_), ChainStatus::kOk);
+    // The nearby shapes' delta as the filters take it (PoseModelOptions::shape_step_s).
+    const double delta = o_.model.shape_step_s > 0 ? o_.model.shape_step_s : kDt;
+    EXPECT_EQ(model_.Measure(x_, have_ref_ ? &ref_ : nullptr, delta, &s, z_), ChainStatus::kOk);
     ref_ = s.shape[0].chassis_in_base;
     have_ref_ = true;
     head_in_body_ = s.shape[0].rotation[0];
@@ -276,18 +278,39 @@ INSTANTIATE_TEST_SUITE_P(DISABLED_Pending, ConsistencyTest,
                          ::testing::Values(PoseFilterKind::kEkf, PoseFilterKind::kSsukf),
                          [](const auto& param_info) { return std::string(PoseFilterKindName(param_info.param)); });
 
-// The joints deviating from their commands (PoseNoiseOptions::command_rate_sigma_rad_s, the
-// library's default of 0.5 rad/s; the truth's rates deviate by the same law): the UKF stays
-// consistent. Measured: mean 62.6, 34 of 40 steps inside [54.0, 66.4]. The same filter without
-// the term (the commands taken as exact, the rate variance shrunk by (1 - lambda)^2 a step) on the
-// same data: mean 66 538. The EKF (592) and SSUKF (666) on these data: estimators/README.md.
+// The joints deviating from their commands (PoseNoiseOptions::command_rate_sigma_rad_s,
+// RefinedPoseFilter's 0.5 rad/s; the truth's rates deviate by the same law): the UKF stays
+// consistent, with the command sigma alone and with all of RefinedPoseFilter (the simulator
+// measures with the same central gyro difference and 10 ms shape step). Measured: mean 62.6 and
+// 62.9, 34 of 40 steps inside [54.0, 66.4] (the first four steps are the initial transient, 79 to
+// 70). The same filter without the term (the commands taken as exact, the rate variance shrunk
+// by (1 - lambda)^2 a step) on the same data: mean 66 538. The EKF (592; refined 558) and SSUKF
+// (666; refined 16 048) on these data: estimators/README.md.
 TEST(PoseFilterTest, UkfConsistentWhenJointsDeviateFromCommands) {
   PoseFilterOptions o = Options(PoseFilterKind::kUkf, 16);
-  o.noise.command_rate_sigma_rad_s = PoseNoiseOptions{}.command_rate_sigma_rad_s;
+  o.noise.command_rate_sigma_rad_s = RefinedPoseFilter(o).noise.command_rate_sigma_rad_s;
   ASSERT_GT(o.noise.command_rate_sigma_rad_s, 0);
-  const NeesResult r = RunNees(o);
-  ExpectConsistent(r);
-  std::printf("ukf, command deviation %.2f rad/s: %s\n", o.noise.command_rate_sigma_rad_s, r.Summary().c_str());
+  for (const PoseFilterOptions& options : {o, RefinedPoseFilter(o)}) {
+    const NeesResult r = RunNees(options);
+    ExpectConsistent(r);
+    std::printf("ukf, command deviation %.2f rad/s, %s: %s\n", options.noise.command_rate_sigma_rad_s,
+                options.model.shape_step_s > 0 ? "refined" : "thesis model", r.Summary().c_str());
+  }
+}
+
+// RefinedPoseFilter changes exactly its three options and keeps the caller's others.
+TEST(PoseFilterTest, RefinedPoseFilterSetsItsThreeOptions) {
+  PoseFilterOptions o = Options(PoseFilterKind::kEkf, 12);
+  o.model.command_blend = 0.3;
+  const PoseFilterOptions r = RefinedPoseFilter(o);
+  EXPECT_EQ(r.noise.command_rate_sigma_rad_s, 0.5);
+  EXPECT_EQ(r.model.gyro_difference, GyroDifference::kCentral);
+  EXPECT_EQ(r.model.shape_step_s, 0.01);
+  EXPECT_EQ(r.kind, PoseFilterKind::kEkf);
+  EXPECT_EQ(r.model.kinematics.module_count, 12);
+  EXPECT_EQ(r.model.command_blend, 0.3);
+  EXPECT_EQ(r.noise.state_based_adjustment, o.noise.state_based_adjustment);
+  EXPECT_NO_THROW(PoseFilter{r});
 }
 
 // EST-2 on model data: the three filters' head orientations within 1 deg of each other, joint

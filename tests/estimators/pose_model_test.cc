@@ -49,6 +49,22 @@ Eigen::VectorXd RandomState(int m, std::mt19937* rng) {
 
 // ---- 7.3 Process model ----
 
+// ZYX Euler angles invert R = Rz(yaw) Ry(pitch) Rx(roll), including near the pitch poles and at
+// yaw = pi (atan2's branch), and clamp a pitch entry rounded past 1.
+TEST(PoseModelTest, RollPitchYawInvertsZyx) {
+  for (const Eigen::Vector3d& rpy : {Eigen::Vector3d(0.3, -0.2, 1.1), Eigen::Vector3d(-2.9, 1.4, -0.4),
+                                     Eigen::Vector3d(0.1, -1.5, 3.14159), Eigen::Vector3d(0, 0, 0)}) {
+    const Eigen::Matrix3d r = (Eigen::AngleAxisd(rpy.z(), Eigen::Vector3d::UnitZ()) *
+                               Eigen::AngleAxisd(rpy.y(), Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(rpy.x(), Eigen::Vector3d::UnitX()))
+                                  .toRotationMatrix();
+    EXPECT_LT((RollPitchYaw(r) - rpy).norm(), 1e-9) << rpy.transpose();
+  }
+  Eigen::Matrix3d pole = Eigen::AngleAxisd(-kPi / 2, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  pole(2, 0) = 1 + 1e-15;
+  EXPECT_NEAR(RollPitchYaw(pole).y(), -kPi / 2, 1e-12);  // asin(-1), not NaN
+}
+
 TEST(PoseModelTest, Pm1QuaternionClosedFormEqualsMatrixExponential) {
   std::mt19937 rng(11);
   std::normal_distribution<double> n(0, 1);

@@ -54,6 +54,13 @@ bad=$(awk -F, 'NR > 1 {
   }' "$csv")
 [ -z "$bad" ] || fail "CSV: $bad"
 grep -q "^bands,EST-1,met,[01],bool,,ok$" "$csv" || fail "EST-1 band row: $(grep "^bands,EST-1," "$csv")"
+grep -q "^Profile: \*\*thesis\*\*" "$md" || fail "the default run does not say it is the thesis profile"
+
+# The refined profile: the same tables, and it says so (5 s trial: its options, not its numbers).
+"$prog" --quick --duration 5 --profile refined --out "$work/refined" >/dev/null 2>"$work/stderr_refined.txt" \
+  || fail "--profile refined: exit $?: $(tail -n 20 "$work/stderr_refined.txt")"
+grep -q "^Profile: \*\*refined\*\*" "$work/refined/accuracy_tables.md" || fail "the refined run does not say so"
+grep -q "^## Acceptance bands" "$work/refined/accuracy_tables.md" || fail "the refined run has no band summary"
 
 # Bad options: non-zero exit and a message that names the option.
 check_bad() {
@@ -68,6 +75,7 @@ check_bad "--rate" --rate 30 --out "$work/bad"
 check_bad "--seeds" --seeds 0 --out "$work/bad"
 check_bad "--duration" --duration -3 --out "$work/bad"
 check_bad "--bogus" --bogus --out "$work/bad"
+check_bad "--profile" --profile fast --out "$work/bad"
 check_bad "--out" --quick --out
 [ ! -e "$work/bad" ] || fail "a rejected command line still wrote $work/bad"
 

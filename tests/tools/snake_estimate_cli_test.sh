@@ -43,6 +43,8 @@ run_and_check() {
 for filter in ssukf ukf ekf hierarchical; do run_and_check "$filter" "$filter"; done
 # The other body frames of Table 4.6.
 for frame in shape_matching head_fixed head_orientation_com; do run_and_check "ssukf-$frame" ssukf --body-frame "$frame"; done
+# snaked's refinements (RefinedPoseFilter).
+run_and_check "ekf-refined" ekf --profile refined
 
 # A bad line stops it, naming the place; --lenient skips it and says so.
 { head -n 20 "$work/log.csv"; echo "0.5,0,zz,0,0,0,0,0,0,0"; } > "$work/bad.csv"
@@ -56,4 +58,8 @@ err=$("$build/estimators/snake-estimate" "$work/log.csv" --filter pf 2>&1); rc=$
 [ "$rc" = 2 ] && grep -q "\-\-filter: 'pf' is not one of ssukf, ukf, ekf, hierarchical" <<<"$err" || fail "bad --filter: exit $rc: $err"
 err=$("$build/estimators/snake-estimate" "$work/log.csv" --body-frame tail 2>&1); rc=$?
 [ "$rc" = 2 ] && grep -q "\-\-body-frame: 'tail' is not one of virtual_chassis" <<<"$err" || fail "bad --body-frame: exit $rc: $err"
+err=$("$build/estimators/snake-estimate" "$work/log.csv" --profile best 2>&1); rc=$?
+[ "$rc" = 2 ] && grep -q "\-\-profile: 'best' is not thesis or refined" <<<"$err" || fail "bad --profile: exit $rc: $err"
+err=$("$build/estimators/snake-estimate" "$work/log.csv" --filter hierarchical --profile refined 2>&1); rc=$?
+[ "$rc" = 2 ] && grep -q "\-\-filter hierarchical has none" <<<"$err" || fail "--profile with hierarchical: exit $rc: $err"
 echo "snake-estimate CLI: OK (truth roll/pitch $t_roll/$t_pitch rad)"

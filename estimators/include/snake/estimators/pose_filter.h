@@ -34,6 +34,15 @@ namespace snake::estimators {
 enum class PoseFilterKind : uint8_t { kEkf, kUkf, kSsukf };
 std::string_view PoseFilterKindName(PoseFilterKind kind);
 
+struct PoseFilterOptions;
+/// snaked's refinements beyond the spec's readings, which stay the defaults (each measured in the
+/// accuracy benchmark's `--profile refined`, estimators/README.md): the blend's command sigma
+/// (PoseNoiseOptions::command_rate_sigma_rad_s = 0.5 rad/s), the central gyro difference (the
+/// spec's "allowed refinement" of A4) and nearby shapes 10 ms apart (A5's delta, 0.01 s instead of
+/// the filter's dt: the thesis's backward difference over dt = 50 ms predicts the internal rate
+/// half a step late, which biased the joints during sidewinding). Everything else is kept.
+PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o);
+
 /// Missing data (spec 4.9).
 enum class MissingDataMode : uint8_t {
   /// Missing rows are removed from the update (option A, the exact limit of R -> infinity).
@@ -101,11 +110,12 @@ struct PoseNoiseOptions {
   /// per step (added before F as lambda^2 sigma_c^2 / (1 - lambda)^2; needs lambda < 1). 0 = the
   /// thesis's F alone, which takes the command as exact and shrinks the rate variance by
   /// (1 - lambda)^2 a step although "the joints deviate significantly from their commands"
-  /// (spec 4.3). 0.5 rad/s: the emulated series-elastic joints deviate 0.28 rad/s RMS from their
+  /// (spec 4.3); the default, as the spec's Q is the thesis's literal form. RefinedPoseFilter
+  /// sets 0.5 rad/s: the emulated series-elastic joints deviate 0.28 rad/s RMS from their
   /// commanded rates (commands 1.13 rad/s RMS; the accuracy benchmark measures it). Taken as
   /// white per step that is 0.28; a persistent deviation needs 0.28 sqrt((2 - lambda) / lambda)
   /// = 0.74 for the blend's steady rate variance to cover it. 0.5 lies between the two.
-  double command_rate_sigma_rad_s = 0.5;
+  double command_rate_sigma_rad_s = 0;
 };
 
 struct PoseFilterOptions {

@@ -159,6 +159,9 @@ class PoseModel {
 
 /// Rotation matrix (body -> world) of a scalar-first quaternion, normalised first.
 Eigen::Matrix3d QuaternionToRotation(const Eigen::Vector4d& q);
+/// ZYX (yaw-pitch-roll) Euler angles (roll, pitch, yaw) in rad of R = Rz(yaw) Ry(pitch) Rx(roll):
+/// the spec's reading of the thesis's unstated convention (5.1, A17). Pitch in [-pi/2, pi/2].
+Eigen::Vector3d RollPitchYaw(const Eigen::Matrix3d& r);
 /// vee of the antisymmetric part: 0.5 [X32 - X23, X13 - X31, X21 - X12] (1-based).
 Eigen::Vector3d VeeAntisymmetric(const Eigen::Matrix3d& x);
 
