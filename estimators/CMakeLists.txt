@@ -4,7 +4,7 @@ snake_add_library(NAME estimators
   SOURCES src/thermal.cc src/spring_stiffness.cc
     src/body_frames.cc src/kinematics.cc src/virtual_chassis.cc
     src/pose_model.cc src/pose_filter.cc src/outlier_detector.cc
-    src/gait_function.cc src/gait_parameter_ekf.cc
+    src/gait_parameter_ekf.cc
     src/sensor_log.cc src/hierarchical_attitude.cc src/helix_centreline.cc
   DEPS snake::common Eigen3::Eigen)
 

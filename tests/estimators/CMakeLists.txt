@@ -16,10 +16,8 @@ endforeach()
 snake_add_test(NAME estimators_sensor_log_test SOURCES sensor_log_test.cc
   DEPS snake::estimators snake::vcan_sim snake::tests)
 
-# The gait function (pure) and the gait-parameter EKF (vcan_sim for the end-to-end estimate of a
-# gait commanded to an emulated chain).
-snake_add_test(NAME estimators_gait_function_test SOURCES gait_function_test.cc
-  DEPS snake::estimators snake::tests)
+# The gait-parameter EKF (vcan_sim for the end-to-end estimate of a gait commanded to an emulated
+# chain); its measurement model, the gait function, is tested in tests/common.
 snake_add_test(NAME estimators_gait_parameter_ekf_test SOURCES gait_parameter_ekf_test.cc
   DEPS snake::estimators snake::vcan_sim snake::tests)
 

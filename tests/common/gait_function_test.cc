@@ -1,7 +1,8 @@
-// The gait function used as the gait-parameter EKF's measurement model: the spec's numbered gait
-// cases (thesis_gaits_compliance.md section 7, G1-G8, E7, P4, P5) with their values and
-// tolerances, and the analytic Jacobian against central differences for random parameters.
-#include "snake/estimators/gait_function.h"
+// The gait function (the gaits' generator and the gait-parameter EKF's measurement model): the
+// spec's numbered gait cases (thesis_gaits_compliance.md section 7, G1-G8, E7, P4, P5) with their
+// values and tolerances, and the analytic Jacobian against central differences for random
+// parameters.
+#include "snake/common/gait_function.h"
 
 #include <array>
 #include <cmath>
@@ -14,7 +15,7 @@
 
 #include "snake/common/random.h"
 
-namespace snake::estimators {
+namespace snake::common {
 namespace {
 
 constexpr double kPi = std::numbers::pi;
@@ -315,4 +316,4 @@ TEST(GaitFunctionTest, BadOptionsThrowNamingTheOption) {
 }
 
 }  // namespace
-}  // namespace snake::estimators
+}  // namespace snake::common

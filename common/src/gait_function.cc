@@ -1,11 +1,11 @@
-#include "snake/estimators/gait_function.h"
+#include "snake/common/gait_function.h"
 
 #include <cmath>
 #include <numbers>
 #include <stdexcept>
 #include <string>
 
-namespace snake::estimators {
+namespace snake::common {
 namespace {
 
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
@@ -190,4 +190,4 @@ void GaitFunction::Evaluate(std::span<const double> params, std::span<double> an
   }
 }
 
-}  // namespace snake::estimators
+}  // namespace snake::common
