@@ -5,6 +5,7 @@ add_subdirectory(protocol)
 add_subdirectory(drivers)
 add_subdirectory(vcan_sim)
 add_subdirectory(estimators)
+add_subdirectory(gaits)
 
 # Layering: lower layers never include headers of higher ones (CMakeLists.txt states the order).
 add_test(NAME layering_check

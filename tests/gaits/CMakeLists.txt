@@ -1,0 +1,8 @@
+# The gait library: parameters and their validation; the helix geometry conversions (estimators'
+# helix centreline fit is the independent check of the forward-kinematics shape); the generator
+# (the spec's gait cases, each gait's defining property, transitions, limits, no allocation).
+snake_add_test(NAME gaits_gait_parameters_test SOURCES gait_parameters_test.cc DEPS snake::gaits)
+snake_add_test(NAME gaits_helix_geometry_test SOURCES helix_geometry_test.cc
+  DEPS snake::gaits snake::estimators)
+snake_add_test(NAME gaits_gait_generator_test SOURCES gait_generator_test.cc
+  DEPS snake::gaits snake::tests)
