@@ -22,7 +22,51 @@ void CheckLink(double link_length_m) {
   if (!std::isfinite(link_length_m) || link_length_m <= 0) Bad("link_length_m", link_length_m, "(0, inf) m");
 }
 
+// d_l and the spacing of l between neighbouring joints, as the gait function sets them.
+struct PipeSpacing {
+  double joint_length_SL;
+  double l_step_SL;
+};
+
+PipeSpacing Spacing(const PipeJoints& j) {
+  if (j.joint_count < 2 || j.joint_count > common::kMaxGaitJoints) {
+    Bad("PipeJoints::joint_count", j.joint_count, "[2, 64]");
+  }
+  if (!std::isfinite(j.joint_length_SL)) Bad("PipeJoints::joint_length_SL", j.joint_length_SL, "finite (<= 0: 1/N)");
+  const double n = static_cast<double>(j.joint_count);
+  const double d = j.joint_length_SL > 0 ? j.joint_length_SL : 1.0 / n;
+  const double step = j.discretization == common::PipeDiscretization::kEndpoints ? 1.0 / (n - 1.0) : 1.0 / n;
+  return {d, step};
+}
+
+void CheckFinite(const char* name, double v) {
+  if (!std::isfinite(v)) Bad(name, v, "finite");
+}
+
 }  // namespace
+
+PipeHelixShape PipeFromHelix(const HelixShape& shape, const PipeJoints& joints) {
+  const PipeSpacing s = Spacing(joints);
+  CheckFinite("amplitude_rad", shape.amplitude_rad);
+  CheckFinite("spatial_frequency_cycles_per_module", shape.spatial_frequency_cycles_per_module);
+  return {shape.amplitude_rad / s.joint_length_SL, shape.spatial_frequency_cycles_per_module / s.l_step_SL};
+}
+
+HelixShape HelixFromPipe(const PipeHelixShape& shape, const PipeJoints& joints) {
+  const PipeSpacing s = Spacing(joints);
+  CheckFinite("amplitude_rad_per_SL", shape.amplitude_rad_per_SL);
+  CheckFinite("spatial_frequency_cycles_per_SL", shape.spatial_frequency_cycles_per_SL);
+  return {shape.amplitude_rad_per_SL * s.joint_length_SL, shape.spatial_frequency_cycles_per_SL * s.l_step_SL};
+}
+
+double PipePhaseOffset_cycles(const HelixShape& shape, const PipeJoints& joints) {
+  Spacing(joints);
+  CheckFinite("spatial_frequency_cycles_per_module", shape.spatial_frequency_cycles_per_module);
+  // Module n = i + 1 against l_i: xi_3 = 2 pi (gamma_3 + nu_3 (i + 1)) equals
+  // xi_5 = 2 pi (gamma_5 + nu_5 l_i) when gamma_5 = gamma_3 + nu_3 (1 - l_0 / l_step).
+  const double nu = shape.spatial_frequency_cycles_per_module;
+  return joints.discretization == common::PipeDiscretization::kEndpoints ? nu : nu / 2.0;
+}
 
 HelixGeometry GeometryFromHelix(const HelixShape& shape, double link_length_m) {
   CheckLink(link_length_m);

@@ -1,7 +1,7 @@
 // Helix radius and pitch <-> amplitude and spatial frequency: the analytic cases of the spec
 // (the rolling arc r = 2L/A, its G9 circumradii; pitch 1.6 L at A = 1.2, nu = 0.015), round
 // trips, the errors, and the helix built by forward kinematics (spec 1.3's chain) measured with
-// the estimators' helix centreline fit.
+// the estimators' helix centreline fit; the Ch. 3 <-> Ch. 5 (pipe) forms.
 #include "snake/gaits/helix_geometry.h"
 
 #include <cmath>
@@ -155,6 +155,49 @@ TEST(HelixGeometryTest, HelixMatchesForwardKinematics) {
     EXPECT_NEAR(pitch, want.pitch_m, 0.05 * want.pitch_m)
         << "A = " << shape.amplitude_rad << " nu = " << shape.spatial_frequency_cycles_per_module;
   }
+}
+
+// Spec 2.5's conversions between the Ch. 3 and Ch. 5 forms, for N = 16 and convention (a):
+// nu_3 = 0.015 -> nu_5 = 0.225; nu_5 = 1.75 -> 0.117 cycles per joint spacing; a 0.35 rad joint
+// amplitude -> A_5 = 5.6 rad/SL.
+TEST(HelixGeometryTest, PipeFormSpecExamples) {
+  const PipeJoints joints;  // 16, endpoints, d_l = 1/16
+  EXPECT_NEAR(PipeFromHelix({0.35, 0.015}, joints).spatial_frequency_cycles_per_SL, 0.225, 1e-15);
+  EXPECT_NEAR(PipeFromHelix({0.35, 0.015}, joints).amplitude_rad_per_SL, 5.6, 1e-14);
+  EXPECT_NEAR(HelixFromPipe({5.6, 1.75}, joints).spatial_frequency_cycles_per_module, 1.75 / 15, 1e-15);
+  EXPECT_NEAR(HelixFromPipe({5.6, 1.75}, joints).amplitude_rad, 0.35, 1e-15);
+  EXPECT_EQ(PipePhaseOffset_cycles({0.35, 0.015}, joints), 0.015);
+}
+
+// The converted pipe gait, with its phase offset, gives the helix gait's joint angles exactly,
+// for both discretizations and an explicit joint length.
+TEST(HelixGeometryTest, PipeFormGivesTheSameJointAngles) {
+  for (const auto disc : {common::PipeDiscretization::kEndpoints, common::PipeDiscretization::kMidpoints}) {
+    for (double joint_length : {0.0, 0.07}) {
+      const PipeJoints joints{16, disc, joint_length};
+      const HelixShape helix{0.8, 0.05};
+      const double gamma3 = 0.3;
+      const auto want = HelixAngles(helix, 16, gamma3);
+      const PipeHelixShape pipe = PipeFromHelix(helix, joints);
+      common::GaitFunctionOptions o;
+      o.model = common::GaitModel::kPipeCrawl;
+      o.discretization = disc;
+      o.joint_length_SL = joint_length;
+      const common::GaitFunction g(o);
+      std::vector<double> got(16);
+      const double a[3] = {gamma3 + PipePhaseOffset_cycles(helix, joints), pipe.amplitude_rad_per_SL,
+                           pipe.spatial_frequency_cycles_per_SL};
+      g.Evaluate(a, got);
+      for (std::size_t i = 0; i < 16; ++i) EXPECT_NEAR(got[i], want[i], 1e-12) << i;
+      const HelixShape back = HelixFromPipe(pipe, joints);
+      EXPECT_NEAR(back.amplitude_rad, helix.amplitude_rad, 1e-15);
+      EXPECT_NEAR(back.spatial_frequency_cycles_per_module, helix.spatial_frequency_cycles_per_module, 1e-15);
+    }
+  }
+  EXPECT_NE(Message([] { PipeFromHelix({0.3, 0.1}, PipeJoints{1}); }).find("PipeJoints::joint_count = 1"),
+            std::string::npos);
+  EXPECT_NE(Message([] { HelixFromPipe({std::nan(""), 1.0}, PipeJoints{}); }).find("amplitude_rad_per_SL = nan"),
+            std::string::npos);
 }
 
 TEST(HelixGeometryTest, ErrorsNameTheParameter) {

@@ -1,5 +1,7 @@
 #pragma once
 
+#include "snake/common/gait_function.h"
+
 // Conversions between the helix gait's parameters (eq. 3.1-3.3: amplitude A in rad, spatial
 // frequency nu in cycles/module) and the helix an operator thinks in (radius and pitch), for a
 // given link length L (the joint spacing, one module).
@@ -37,5 +39,29 @@ HelixGeometry GeometryFromHelix(const HelixShape& shape, double link_length_m);
 /// @throws std::invalid_argument naming the parameter (radius_m < 0, non-finite values,
 /// link_length_m not > 0, radius and pitch both 0, or a result outside the helix gait's ranges).
 HelixShape HelixFromGeometry(const HelixGeometry& geometry, double link_length_m);
+
+/// The Ch. 5 pipe form of the helix: A in rad/SL and nu in cycles/SL (eq. 5.1-5.2).
+struct PipeHelixShape {
+  double amplitude_rad_per_SL = 0.0;
+  double spatial_frequency_cycles_per_SL = 0.0;
+};
+
+/// How the pipe gaits place their joints (GaitGeneratorOptions' fields of the same names).
+struct PipeJoints {
+  int joint_count = 16;
+  common::PipeDiscretization discretization = common::PipeDiscretization::kEndpoints;
+  double joint_length_SL = 0.0;  // <= 0: 1 / N
+};
+
+/// Ch. 3 per-module form <-> Ch. 5 pipe form for uniform joints (gait spec 2.5, derived):
+/// A_5 = A_3 / d_l and nu_5 = nu_3 / (l spacing), i.e. nu_5 = nu_3 (N - 1) for kEndpoints and
+/// nu_3 N for kMidpoints; the two then give the same joint angles with the phase offset
+/// PipePhaseOffset_cycles() (gamma_5 = gamma_3 + offset: nu_3 for kEndpoints, nu_3 / 2 for
+/// kMidpoints). With the radius and pitch conversions above, an operator's pipe radius and pitch become
+/// pipe-gait parameters. @throws std::invalid_argument naming a bad joint_count (2 ... 64) or a
+/// non-finite value.
+PipeHelixShape PipeFromHelix(const HelixShape& shape, const PipeJoints& joints);
+HelixShape HelixFromPipe(const PipeHelixShape& shape, const PipeJoints& joints);
+double PipePhaseOffset_cycles(const HelixShape& shape, const PipeJoints& joints);
 
 }  // namespace snake::gaits
