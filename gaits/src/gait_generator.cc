@@ -238,7 +238,7 @@ GaitResult GaitGenerator::Evaluate(double dt_s, std::span<double> out) noexcept 
   const auto hold = [&](GaitStatus status) {
     std::copy_n(state_.last_command_rad.begin(), m, out.begin());
     r.status = status;
-    r.blending = !state_.blend_pending && state_.blend_fraction < 1.0;
+    r.blending = state_.blend_pending || state_.blend_fraction < 1.0;
     r.blend_fraction = state_.blend_fraction;
     return r;
   };

@@ -509,6 +509,9 @@ TEST(GaitLimitsTest, BadTicksAreReportedNotThrown) {
     EXPECT_EQ(gen.Evaluate(dt, q).status, GaitStatus::kBadTimeStep) << dt;
     EXPECT_EQ(q, held);
   }
+  gen.SetGait(RollingParameters{});  // the blend starts on the next good tick, and is reported
+  EXPECT_TRUE(gen.Evaluate(-1.0, q).blending);
+  EXPECT_EQ(q, held);
   std::vector<double> small(15, 9.0);
   EXPECT_EQ(gen.Evaluate(kDt, small).status, GaitStatus::kWrongSize);
   EXPECT_EQ(small, std::vector<double>(15, 9.0));

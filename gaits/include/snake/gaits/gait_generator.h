@@ -79,7 +79,7 @@ enum JointLimitFlag : uint8_t {
 struct GaitResult {
   GaitStatus status = GaitStatus::kOk;
   GaitKind kind = GaitKind::kSerpenoid;
-  bool blending = false;        // a gait-switch blend is in progress
+  bool blending = false;        // a gait-switch blend is in progress (or starts next tick)
   double blend_fraction = 1.0;  // weight of the new gait, 0 ... 1
   int angle_limited_joints = 0;
   int velocity_limited_joints = 0;
