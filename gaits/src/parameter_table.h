@@ -33,8 +33,8 @@ inline constexpr double kNuSL_cycles = 4.0;
 // 2 Hz gait exceeds above 0.28 rad amplitude; faster is not a gait but a fault.
 inline constexpr double kOmega_rad_s = 4 * kPi;
 inline constexpr double kOmega_cycles_s = 2.0;
-// Curvature amplitudes per snake length: d_l A <= 40/8 rad even for 8 joints is already past the
-// joint range, so larger is a typo; the joint-angle clamp reports what the range lets through.
+// Curvature amplitudes per snake length: 40 rad/SL is a 2.5 rad joint angle at d_l = 1/16, past
+// the joint range already, so more is a typo; the joint-angle clamp reports what gets through.
 inline constexpr double kCurvature = 40.0;
 
 template <class P>
