@@ -1032,11 +1032,11 @@ std::vector<Variant> Variants(bool refined) {
     a.command_rate_sigma = sigma;
     v.push_back(a);
   }
-  for (Variant& a : v) a.refined = refined;
   Variant blind;
   blind.id = "no_encoders";
   blind.no_encoders = true;
   v.push_back(blind);
+  for (Variant& a : v) a.refined = refined;  // last: every configuration
   return v;
 }
 
