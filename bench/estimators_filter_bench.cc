@@ -35,10 +35,12 @@ std::vector<ModuleReading> Readings(int m, std::mt19937* rng) {
   return r;
 }
 
-void BM_FilterStep(benchmark::State& state, PoseFilterKind kind) {
+void BM_FilterStep(benchmark::State& state, PoseFilterKind kind, int iterations = 1, double ssukf_alpha = 1) {
   const int m = static_cast<int>(state.range(0));
   PoseFilterOptions o;
   o.kind = kind;
+  o.ekf_iterations = o.sigma_iterations = iterations;
+  o.ssukf_alpha = ssukf_alpha;
   o.model.kinematics.module_count = m;
   o.model.chassis.module_count = m;
   PoseFilter dut(o);
@@ -65,6 +67,11 @@ void BM_Ekf(benchmark::State& state) { BM_FilterStep(state, PoseFilterKind::kEkf
 BENCHMARK(BM_Ssukf)->Arg(8)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_Ukf)->Arg(8)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_Ekf)->Arg(8)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
+// The iterated updates of the NEES test's consistent configurations (pose_filter.h).
+void BM_EkfIterated(benchmark::State& state) { BM_FilterStep(state, PoseFilterKind::kEkf, 2); }
+void BM_SsukfScaledIterated(benchmark::State& state) { BM_FilterStep(state, PoseFilterKind::kSsukf, 2, 0.2); }
+BENCHMARK(BM_EkfIterated)->Arg(16)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_SsukfScaledIterated)->Arg(16)->Unit(benchmark::kMicrosecond);
 
 // Leave-one-out distances of the 2m IMU sensors for an SPD S of size 7m.
 void BM_Outlier(benchmark::State& state, bool efficient) {

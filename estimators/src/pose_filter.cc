@@ -97,6 +97,11 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
               "PoseFilterOptions::inflated_variance must be > 0");
   ThrowUnless(std::isfinite(o.ekf_jacobian_step) && o.ekf_jacobian_step > 0,
               "PoseFilterOptions::ekf_jacobian_step must be > 0");
+  ThrowUnless(o.ekf_iterations >= 1 && o.ekf_iterations <= 100, "PoseFilterOptions::ekf_iterations must be in 1..100");
+  ThrowUnless(o.sigma_iterations >= 1 && o.sigma_iterations <= 100,
+              "PoseFilterOptions::sigma_iterations must be in 1..100");
+  ThrowUnless(std::isfinite(o.iteration_tolerance) && o.iteration_tolerance >= 0,
+              "PoseFilterOptions::iteration_tolerance must be >= 0");
   ThrowUnless(std::isfinite(o.quaternion_radial_variance) && o.quaternion_radial_variance > 0,
               "PoseFilterOptions::quaternion_radial_variance must be > 0");
   ThrowUnless(std::isfinite(o.max_dt_s) && o.max_dt_s > 0, "PoseFilterOptions::max_dt_s must be > 0");
@@ -200,6 +205,9 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   llt_p_.compute(Eigen::MatrixXd::Identity(n, n));
   z_ = Eigen::VectorXd::Zero(nz_);
   z_hat_ = Eigen::VectorXd::Zero(nz_);
+  z_iter_ = Eigen::VectorXd::Zero(nz_);
+  row_weight_ = Eigen::VectorXd::Zero(nz_);
+  v_prev_ = Eigen::VectorXd::Zero(p_);
   r_diag_ = Eigen::VectorXd::Zero(nz_);
   resid_ = Eigen::VectorXd::Zero(nz_);
   u_ = Eigen::VectorXd::Zero(nz_);
@@ -557,6 +565,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   }
   std::fill(outlier_flags_.begin(), outlier_flags_.end(), uint8_t{0});
   last_outliers_ = 0;
+  last_iterations_ = 1;
   if (present == 0) {
     // Every module missing: keep the prediction (spec 4.2: the state still iterates).
     MaterialiseCovariance();
@@ -645,6 +654,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     const double w = 1 / std::sqrt(r_diag_(row));
     y_.row(k) = w * h_.row(row);
     resid_(k) = w * (z_(row) - z_hat_(row));
+    row_weight_(k) = w;
   }
   auto factor_g = [&]() {
     g_.setIdentity();
@@ -709,6 +719,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
             const double scale = std::sqrt(r_diag_(row) / options_.inflated_variance);
             y_.row(k + a) *= scale;
             resid_(k + a) *= scale;
+            row_weight_(k + a) *= scale;
           }
         }
       }
@@ -720,6 +731,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
             active_[static_cast<size_t>(w)] = active_[static_cast<size_t>(k)];
             y_.row(w) = y_.row(k);
             resid_(w) = resid_(k);
+            row_weight_(w) = row_weight_(k);
           }
           ++w;
         }
@@ -738,17 +750,25 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   llt_g_.solveInPlace(v_);
   last_nis_ = resid_.head(na).squaredNorm() - ytr_.dot(v_);
   const Eigen::Vector4d q_prior = x_.segment<4>(kQuaternionState);
+  const int iterations = options_.kind == PoseFilterKind::kEkf ? options_.ekf_iterations : options_.sigma_iterations;
+  const bool transported = iterations > 1;  // t_ then holds X with its q rows carried to the posterior
+  if (transported && !IterateUpdate(na, iterations, delta, ref, ref_shape)) {
+    ResetToSafe();
+    return Count(PoseFilterStatus::kResetModelFailure);
+  }
+  if (!transported) t_ = sqrt_;
   x_.noalias() += sqrt_ * v_;
-  t_ = sqrt_;
   llt_g_.matrixU().solveInPlace<Eigen::OnTheRight>(t_);
   if (options_.quaternion_chart != QuaternionChart::kAdditive) {
     // q moves along the geodesic; the deviations (and so P) are carried along with it.
     const Eigen::Vector4d dq = x_.segment<4>(kQuaternionState) - q_prior;
     x_.segment<4>(kQuaternionState) = ExpAt(q_prior, dq);
-    const Eigen::Matrix4d transport = TransportAlong(q_prior, dq);
-    Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, 2 * kMaxPoseStates + 1> rows =
-        transport * t_.middleRows<4>(kQuaternionState);
-    t_.middleRows<4>(kQuaternionState) = rows;
+    if (!transported) {
+      const Eigen::Matrix4d transport = TransportAlong(q_prior, dq);
+      Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, 2 * kMaxPoseStates + 1> rows =
+          transport * t_.middleRows<4>(kQuaternionState);
+      t_.middleRows<4>(kQuaternionState) = rows;
+    }
   }
   p_cov_.setZero();
   p_cov_.selfadjointView<Eigen::Lower>().rankUpdate(t_);
@@ -768,6 +788,83 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   }
   last_good_x_ = x_;
   return Count(PoseFilterStatus::kOk);
+}
+
+bool PoseFilter::IterateUpdate(int na, int iterations, double delta, const Eigen::Matrix3d* ref,
+                               const ChainShape* ref_shape) {
+  // Gauss-Newton on |dx|^2_{P-^-1} + |z - h(x- + dx)|^2_{R^-1} (Bell and Cathey 1993), dx = X v
+  // in the square-root coordinates of P- = X X^T. x_i = x- + X v_i, q along its geodesic. The
+  // linearisation at x_i acts on deviations there, so X's q rows are transported first (on the
+  // geodesic, Log_{x_i}(x-) = -T X v_i exactly). EKF: Z_i = H_i T X. Sigma-point filters: the
+  // prior's sigma points shifted to x_i (the same deviations, transported), Z_i their weighted
+  // measurement deviations: the statistical linearisation over P- at x_i. Rows, weights and the
+  // removed outliers stay those of the first update.
+  const bool ekf = options_.kind == PoseFilterKind::kEkf;
+  const bool geodesic = options_.quaternion_chart != QuaternionChart::kAdditive;
+  const Eigen::Vector4d q_prior = x_.segment<4>(kQuaternionState);
+  const int points = static_cast<int>(wm_.size());
+  Eigen::Matrix4d transport = Eigen::Matrix4d::Identity();
+  Eigen::Vector4d dq = Eigen::Vector4d::Zero();
+  auto linearisation_point = [&]() {  // x_tmp_ = x- + X v_, t_ = X carried to x_tmp_
+    x_tmp_ = x_;
+    x_tmp_.noalias() += sqrt_ * v_;
+    t_ = sqrt_;
+    dq = x_tmp_.segment<4>(kQuaternionState) - q_prior;
+    if (geodesic) {
+      x_tmp_.segment<4>(kQuaternionState) = ExpAt(q_prior, dq);
+      transport = TransportAlong(q_prior, dq);
+      Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, 2 * kMaxPoseStates + 1> rows =
+          transport * t_.middleRows<4>(kQuaternionState);
+      t_.middleRows<4>(kQuaternionState) = rows;
+    } else {
+      x_tmp_.segment<4>(kQuaternionState).normalize();
+    }
+  };
+  if (!ekf) sigma_prior_ = sigma_;  // the prior's points (sigma_prior_ is free once the prior is formed)
+  last_iterations_ = 1;
+  for (int iter = 1; iter < iterations; ++iter) {
+    linearisation_point();
+    const Eigen::VectorXd* zi = &z_iter_;
+    if (ekf) {
+      if (model_.MeasurementJacobian(x_tmp_, ref, delta, options_.ekf_jacobian_step, shapes_, z_scratch_, z_sigma_,
+                                     ref_shape) != ChainStatus::kOk) {
+        return false;
+      }
+      model_.AssembleMeasurement(x_tmp_, shapes_[0], delta, z_iter_);
+      h_.noalias() = z_sigma_ * t_;
+    } else {
+      for (int i = 0; i < points; ++i) {
+        auto col = sigma_.col(i);
+        col = sigma_prior_.col(i) + (x_tmp_ - x_);
+        if (geodesic) {
+          const Eigen::Vector4d dev = LogAt(q_prior, sigma_prior_.col(i).segment<4>(kQuaternionState));
+          col.segment<4>(kQuaternionState) = ExpAt(x_tmp_.segment<4>(kQuaternionState), transport * dev);
+        } else {
+          col.segment<4>(kQuaternionState) = (sigma_prior_.col(i).segment<4>(kQuaternionState) + dq).normalized();
+        }
+      }
+      if (!EvaluateSigmaMeasurements()) return false;
+      zi = &z_hat_;
+    }
+    for (int k = 0; k < na; ++k) {
+      const int row = active_[static_cast<size_t>(k)];
+      y_.row(k) = row_weight_(k) * h_.row(row);
+      resid_(k) = row_weight_(k) * (z_(row) - (*zi)(row));
+    }
+    // z - h(x_i) - H_i (x- - x_i) = z - h(x_i) + (H_i T X) v_i.
+    resid_.head(na).noalias() += y_.topRows(na) * v_;
+    g_.setIdentity();
+    g_.selfadjointView<Eigen::Lower>().rankUpdate(y_.topRows(na).transpose());
+    llt_g_.compute(g_);
+    if (llt_g_.info() != Eigen::Success) return false;
+    v_prev_ = v_;
+    v_.noalias() = y_.topRows(na).transpose() * resid_.head(na);
+    llt_g_.solveInPlace(v_);
+    last_iterations_ = iter + 1;
+    if ((v_ - v_prev_).norm() <= options_.iteration_tolerance) break;
+  }
+  linearisation_point();  // t_ for P = T X G^-1 X^T T^T at the posterior
+  return true;
 }
 
 PoseFilterStatus PoseFilter::Step(double time_s, std::span<const ModuleReading> readings,

@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <ostream>
 #include <random>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -196,13 +198,27 @@ double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
 // Measured (geodesic quaternion chart, the default): UKF mean 61.9, 37 of 40 steps inside
 // [54.0, 66.4]. With the additive chart it was 68.4 and 14 of 40: the renormalised sigma points
 // shrank the unobserved yaw's sigma from 0.100 to 0.039 rad while its error stayed 0.15 rad.
-// The EKF (74.0, 27 of 40) and the SSUKF (78.5, 16 of 40) still fail; they are instantiated
-// as DISABLED_ below (estimators/README.md, "Known weaknesses").
-class ConsistencyTest : public ::testing::TestWithParam<PoseFilterKind> {};
+// The iterated EKF (ekf_iterations = 2): 61.6, 37 of 40. The scaled, iterated SSUKF
+// (ssukf_alpha = 0.2, sigma_iterations = 2): 61.9, 36 of 40. The thesis's EKF and SSUKF (the
+// defaults) still fail; they are instantiated as DISABLED_ below (estimators/README.md, "Known
+// weaknesses").
+struct FilterCase {
+  const char* name;
+  PoseFilterKind kind;
+  int ekf_iterations = 1;
+  int sigma_iterations = 1;
+  double ssukf_alpha = 1;
+};
+void PrintTo(const FilterCase& c, std::ostream* os) { *os << c.name; }
+class ConsistencyTest : public ::testing::TestWithParam<FilterCase> {};
 
 TEST_P(ConsistencyTest, NeesWithinChiSquareBounds) {
   const int m = 16, runs = 12, steps = 40;
-  PoseFilterOptions o = Options(GetParam(), m);
+  const FilterCase& c = GetParam();
+  PoseFilterOptions o = Options(c.kind, m);
+  o.ekf_iterations = c.ekf_iterations;
+  o.sigma_iterations = c.sigma_iterations;
+  o.ssukf_alpha = c.ssukf_alpha;
   // The filter core: outlier rejection drops the sensors with the largest residuals, which
   // biases a consistency test by construction.
   o.outlier_detection = false;
@@ -230,22 +246,33 @@ TEST_P(ConsistencyTest, NeesWithinChiSquareBounds) {
   EXPECT_GE(inside, static_cast<int>(0.85 * steps)) << "band [" << lo << ", " << hi << "], mean " << overall;
   EXPECT_NEAR(overall, dof, 0.15 * dof);
 
-  std::printf("%s: mean NEES %.1f (dof %d), %d of %d steps inside [%.1f, %.1f]\n",
-              std::string(PoseFilterKindName(GetParam())).c_str(), overall, dof, inside, steps, lo, hi);
+  std::printf("%s: mean NEES %.1f (dof %d), %d of %d steps inside [%.1f, %.1f]\n", c.name, overall, dof, inside,
+              steps, lo, hi);
 }
 
-INSTANTIATE_TEST_SUITE_P(Consistent, ConsistencyTest, ::testing::Values(PoseFilterKind::kUkf),
-                         [](const auto& param_info) { return std::string(PoseFilterKindName(param_info.param)); });
-// DISABLED: NOT MET. EKF: the first updates (NEES 200, 86, 79) are linearised at a prior whose
-// joint rates are 0.2 rad/s off; the gyro rows' theta x theta_dot cross term (the chassis's
-// internal rate) leaves a whitened linearisation residual of 260-480 in 4 of 12 runs, and a
-// theta combination ends 18 sigma off. One run passes a near-ambiguous chassis at step 22
-// (S3/S2 = 0.93, where 0.01 rad of joint noise turns the chassis 0.3 rad): NEES 302. SSUKF: the
-// simplex's third moments turn h's curvature into spurious cross-covariances (the yaw sigma
-// drops 0.100 -> 0.089 on the first update although h is yaw-invariant); 238 on the first step.
+std::string CaseName(const ::testing::TestParamInfo<FilterCase>& info) { return info.param.name; }
+
+INSTANTIATE_TEST_SUITE_P(Consistent, ConsistencyTest,
+                         ::testing::Values(FilterCase{"ukf", PoseFilterKind::kUkf, 1, 1, 1},
+                                           FilterCase{"ekf_iterated", PoseFilterKind::kEkf, 2, 1, 1},
+                                           FilterCase{"ssukf_scaled_iterated", PoseFilterKind::kSsukf, 1, 2, 0.2}),
+                         CaseName);
+// DISABLED: NOT MET by the thesis's filters (the defaults).
+// EKF: 74.0, 27 of 40; per step 200, 86, 79, ... and 302 at step 22. The first updates are
+// linearised at a prior whose joint rates are 0.2 rad/s off (the gyro rows' theta x theta_dot
+// cross term); step 22 passes a near-ambiguous chassis (S3/S2 = 0.93). H itself is accurate
+// (steps 1e-8 ... 1e-3 give 74.0-74.1); the linearisation point is the cause: one
+// re-linearisation at the posterior gives 63, 68, 69 and 59 at step 22 (ekf_iterated above).
+// SSUKF: 78.5, 16 of 40; 238 at step 1, 319 at step 22, a rising 70-78 at the end. The simplex
+// has E[u_r^2 u_c] = -alpha sqrt((n+1)/((c+1)(c+2))) for every r < c (-0.15 at q's first row),
+// so h's second-order bias becomes a cross-covariance of every later state: the unobservable
+// yaw's sigma drops 0.100 -> 0.088 on the first update (0.099 at alpha = 0.3 or 0.2).
+// Iterating alone (sigma_iterations = 2): 72.0, 14 of 40. A small alpha alone (0.2): 67.2, 31
+// of 40, whose first steps (190, 85, 78) then have the EKF's linearisation error.
 INSTANTIATE_TEST_SUITE_P(DISABLED_Pending, ConsistencyTest,
-                         ::testing::Values(PoseFilterKind::kEkf, PoseFilterKind::kSsukf),
-                         [](const auto& param_info) { return std::string(PoseFilterKindName(param_info.param)); });
+                         ::testing::Values(FilterCase{"ekf", PoseFilterKind::kEkf, 1, 1, 1},
+                                           FilterCase{"ssukf", PoseFilterKind::kSsukf, 1, 1, 1}),
+                         CaseName);
 
 // EST-2 on model data: the three filters' head orientations within 1 deg of each other, joint
 // angles within 0.01 rad, once converged (after 1 s).
@@ -256,6 +283,9 @@ INSTANTIATE_TEST_SUITE_P(DISABLED_Pending, ConsistencyTest,
 // the truth. With the scaled simplex (ssukf_alpha 0.2 or less) all three agree to 0.5 deg, but
 // then the SSUKF head is 7.0-7.6 deg from the truth (the initial yaw error is 4.7 deg and the
 // first second's rate errors add to it), beyond the 5 deg asked here of the whole attitude.
+// The NEES test's consistent configurations (iterated EKF, UKF with sigma_iterations = 2, scaled
+// iterated SSUKF) come closer but still miss: they agree to 1.02 deg and 0.0006 rad, the SSUKF
+// head within 5.22 deg (the EKF's 4.72, against 7.74 uniterated).
 TEST(PoseFilterTest, DISABLED_ThreeFiltersAgree) {
   const int m = 16;
   std::vector<PoseFilter> filters;
@@ -752,54 +782,63 @@ TEST(PoseFilterTest, DivergenceResetsAndRepairsAreCounted) {
 TEST(PoseFilterTest, CovarianceStaysSymmetricAndQuaternionUnit) {
   const int m = 16;
   for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
-    PoseFilterOptions o = Options(kind, m);
-    o.noise.state_based_adjustment = true;
-    Simulator sim(o, 12);
-    PoseFilter dut(o);
-    ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
-    for (int k = 0; k < 60; ++k) {
-      sim.Advance();
-      ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
-      const Eigen::MatrixXd& p = dut.covariance();
-      EXPECT_EQ((p - p.transpose()).cwiseAbs().maxCoeff(), 0.0);
-      EXPECT_EQ(p.llt().info(), Eigen::Success);
-      EXPECT_NEAR(dut.state().segment<4>(kQuaternionState).norm(), 1, 1e-14);
+    for (int iterations : {1, 3}) {
+      PoseFilterOptions o = Options(kind, m);
+      o.noise.state_based_adjustment = true;
+      o.ekf_iterations = o.sigma_iterations = iterations;
+      Simulator sim(o, 12);
+      PoseFilter dut(o);
+      ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
+      for (int k = 0; k < 60; ++k) {
+        sim.Advance();
+        ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+        const Eigen::MatrixXd& p = dut.covariance();
+        EXPECT_EQ((p - p.transpose()).cwiseAbs().maxCoeff(), 0.0);
+        EXPECT_EQ(p.llt().info(), Eigen::Success);
+        EXPECT_NEAR(dut.state().segment<4>(kQuaternionState).norm(), 1, 1e-14);
+        EXPECT_GE(dut.last_iterations(), 1);
+        EXPECT_LE(dut.last_iterations(), iterations);
+      }
     }
   }
 }
 
-// The per-step cycle allocates nothing, for every filter, with outliers and missing data.
+// The per-step cycle allocates nothing, for every filter, with outliers and missing data, and
+// with the iterated update.
 TEST(PoseFilterTest, StepDoesNotAllocate) {
   const int m = 16;
   for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
-    for (MissingDataMode mode : {MissingDataMode::kRemove, MissingDataMode::kInflateZeroInnovation}) {
-      PoseFilterOptions o = Options(kind, m);
-      o.noise.state_based_adjustment = true;
-      o.missing_data = mode;
-      Simulator sim(o, 13);
-      PoseFilter dut(o);
-      ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
-      sim.Advance();
-      ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
-      std::vector<std::vector<ModuleReading>> inputs;
-      std::vector<double> times;
-      for (int k = 0; k < 4; ++k) {
+    for (int iterations : {1, 3}) {
+      for (MissingDataMode mode : {MissingDataMode::kRemove, MissingDataMode::kInflateZeroInnovation}) {
+        PoseFilterOptions o = Options(kind, m);
+        o.noise.state_based_adjustment = true;
+        o.missing_data = mode;
+        o.ekf_iterations = o.sigma_iterations = iterations;
+        Simulator sim(o, 13);
+        PoseFilter dut(o);
+        ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
         sim.Advance();
-        inputs.push_back(sim.readings());
-        times.push_back(sim.time_s());
+        ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+        std::vector<std::vector<ModuleReading>> inputs;
+        std::vector<double> times;
+        for (int k = 0; k < 4; ++k) {
+          sim.Advance();
+          inputs.push_back(sim.readings());
+          times.push_back(sim.time_s());
+        }
+        inputs[1][3].accel_m_s2 *= -1;  // an outlier
+        inputs[2][5].missing = kMissingAll;
+        for (auto& reading : inputs[3]) reading.missing = kMissingAll;
+        const std::vector<double> cmd = sim.commands();
+        snake::testing::LimitMalloc guard;
+        for (size_t k = 0; k < inputs.size(); ++k) {
+          const PoseFilterStatus s = dut.Step(times[k], inputs[k], cmd);
+          EXPECT_TRUE(s == PoseFilterStatus::kOk || s == PoseFilterStatus::kPredictOnly) << PoseFilterStatusName(s);
+        }
+        EXPECT_EQ(dut.Predict(times.back()), PoseFilterStatus::kRejectedDuplicateTimestamp);
+        (void)dut.covariance();
+        EXPECT_EQ(guard.allocations(), 0) << PoseFilterKindName(kind) << ", iterations " << iterations;
       }
-      inputs[1][3].accel_m_s2 *= -1;  // an outlier
-      inputs[2][5].missing = kMissingAll;
-      for (auto& reading : inputs[3]) reading.missing = kMissingAll;
-      const std::vector<double> cmd = sim.commands();
-      snake::testing::LimitMalloc guard;
-      for (size_t k = 0; k < inputs.size(); ++k) {
-        const PoseFilterStatus s = dut.Step(times[k], inputs[k], cmd);
-        EXPECT_TRUE(s == PoseFilterStatus::kOk || s == PoseFilterStatus::kPredictOnly) << PoseFilterStatusName(s);
-      }
-      EXPECT_EQ(dut.Predict(times.back()), PoseFilterStatus::kRejectedDuplicateTimestamp);
-      (void)dut.covariance();
-      EXPECT_EQ(guard.allocations(), 0) << PoseFilterKindName(kind);
     }
   }
 }
@@ -819,6 +858,15 @@ TEST(PoseFilterTest, RejectsBadOptions) {
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   o = Options(PoseFilterKind::kSsukf, 8);
   o.outlier_passes = 0;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kEkf, 8);
+  o.ekf_iterations = 0;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.sigma_iterations = 0;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kEkf, 8);
+  o.iteration_tolerance = -1;
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
 }
 

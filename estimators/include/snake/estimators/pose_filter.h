@@ -120,8 +120,9 @@ struct PoseFilterOptions {
   double ssukf_w0 = 0;  // SSUKF centre weight in [0, 1) (spec 4.7)
   /// The scaled simplex (Julier's scaled UT applied to the simplex, A16's tuning constants):
   /// points at alpha times the simplex's spread; centre covariance weight max(0, W0/alpha^2 +
-  /// 2 - 1/alpha^2 - alpha^2 + beta). alpha = 1, beta = 0 is the plain simplex (default; see
-  /// estimators/README.md, "Known weaknesses", for what smaller alphas measured).
+  /// 2 - 1/alpha^2 - alpha^2 + beta). alpha = 1, beta = 0 is the plain simplex (default). The
+  /// simplex's third moments scale with alpha; with sigma_iterations = 2, alpha = 0.2 passes the
+  /// NEES test that alpha = 1 fails (estimators/README.md, "Known weaknesses").
   double ssukf_alpha = 1;
   double ssukf_beta = 0;
   /// Factor P + Q in the order [joints | rigid] (true) or the state's order (false). With
@@ -129,6 +130,20 @@ struct PoseFilterOptions {
   /// (faster), but the simplex's most asymmetric dimensions then fall on a, q, w, w_dot.
   bool sigma_joints_first = true;
   double ekf_jacobian_step = 1e-6;  // central-difference step of H (spec 4.6)
+  /// Measurement linearisations per update. 1 is the thesis's filter (linearised once, at the
+  /// prior). k > 1 is the Gauss-Newton iterated update: h is re-linearised at the current
+  /// posterior, x_{i+1} = x- + K_i (z - h(x_i) - H_i (x- - x_i)), until the step's length in
+  /// P-'s square-root coordinates is below iteration_tolerance or k linearisations ran; P comes
+  /// from the last linearisation. EKF (ekf_iterations): H_i at x_i, the iterated EKF. UKF and
+  /// SSUKF (sigma_iterations): the prior's sigma points shifted to x_i, a statistical
+  /// linearisation over P- at x_i. Outlier detection runs once, on the prior's innovation
+  /// (Algorithm 1). Not the thesis's filters, so not the defaults: they make the EKF (2) and
+  /// the scaled SSUKF consistent on the NEES test, but do not improve roll and pitch on the
+  /// accuracy benchmark and cost 1.5-1.75 times the step (estimators/README.md, "Known
+  /// weaknesses").
+  int ekf_iterations = 1;
+  int sigma_iterations = 1;
+  double iteration_tolerance = 1e-3;
   double quaternion_radial_variance = 1e-10;
   /// Default kGeodesic (the spec marks the additive handling as an interpretation; kAdditive
   /// keeps it). Measured on the model-data NEES test (12 runs x 40 steps, 60 dof): the UKF's
@@ -225,6 +240,8 @@ class PoseFilter {
   int last_outlier_count() const { return last_outliers_; }
   /// Normalised innovation squared and its dimension of the last update (consistency checks).
   double last_nis() const { return last_nis_; }
+  /// Linearisations of h in the last update (1 unless ekf_iterations or sigma_iterations > 1).
+  int last_iterations() const { return last_iterations_; }
   int last_measurement_dimension() const { return last_active_; }
 
   /// Q of the last prediction (diagonal, per step: density x dt) and R of the last update
@@ -262,6 +279,9 @@ class PoseFilter {
   void SigmaDeviations();
   // The sigma point x + deviation (deviation in the permuted order of sigma_prior_'s columns).
   void SigmaPoint(int column, Eigen::Ref<Eigen::VectorXd> out) const;
+  // The iterated update's re-linearisations (ekf_iterations, sigma_iterations > 1), after the
+  // first update's v_; leaves t_ = X carried to the posterior. False: h or G failed.
+  bool IterateUpdate(int na, int iterations, double delta, const Eigen::Matrix3d* ref, const ChainShape* ref_shape);
 
   PoseFilterOptions options_;
   PoseModel model_;
@@ -288,6 +308,8 @@ class PoseFilter {
   bool have_reference_ = false;
   // Measurement side.
   Eigen::VectorXd z_, z_hat_, r_diag_, resid_, u_, v_, ytr_;
+  Eigen::VectorXd z_iter_, v_prev_, row_weight_;  // IEKF: h(x_i), the previous step, R^-1/2 per active row
+  int last_iterations_ = 0;
   Eigen::MatrixXd z_sigma_, h_, y_, g_, b_, t_;
   Eigen::LLT<Eigen::MatrixXd> llt_g_;
   std::array<int, kMaxPoseMeasurements> active_{};
