@@ -139,7 +139,7 @@ struct PoseFilterOptions {
   /// linearisation over P- at x_i. Outlier detection runs once, on the prior's innovation
   /// (Algorithm 1). Not the thesis's filters, so not the defaults: they make the EKF (2) and
   /// the scaled SSUKF consistent on the NEES test, but do not improve roll and pitch on the
-  /// accuracy benchmark and cost 1.5-1.75 times the step (estimators/README.md, "Known
+  /// accuracy benchmark and cost 1.7-1.8 times the step (estimators/README.md, "Known
   /// weaknesses").
   int ekf_iterations = 1;
   int sigma_iterations = 1;
