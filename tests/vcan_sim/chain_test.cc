@@ -568,5 +568,30 @@ TEST(ChainTest, StepWithoutSerialTrafficDoesNotAllocate) {
   EXPECT_EQ(guard.allocations(), 0);
 }
 
+// A hand holds a commanded chain (Fig. 3.6's mechanism): while held, the joints stay near where
+// they were grabbed, the springs' deflection carrying the command; released, they reach it.
+// Expected while held: the SEA spring k_s against the hold k_h leaves the joint at about
+// k_s / (k_s + k_h) of the command's pull once the motor has moved to the command.
+TEST(ChainTest, HoldStallsTheJointsAndReleasesThem) {
+  ChainConfig c = Config(3);
+  c.module.firmware.command_lifetime_ms = 0;
+  HoldOptions h;
+  h.start_s = 0;
+  h.duration_s = 3;
+  h.stiffness_Nm_rad = 100;
+  Chain chain(c, std::make_unique<HeldWorld>(std::make_unique<FixedWorld>(), h));
+  std::vector<uint8_t> payload(protocol::kMaxMetaBytes);
+  payload.resize(protocol::EncodeMeta(protocol::ParseMetaText("command { position_rad: 0.8 }"), payload).size);
+  std::vector<uint8_t> reply(protocol::kMaxMetaBytes);
+  for (int i = 0; i < 3; ++i) chain.module(i).HandleMeta(payload, 0, reply);
+  chain.RunUntil(2.5);
+  for (const ModuleTruth& t : chain.truth().modules) {
+    EXPECT_LT(std::abs(t.joint_angle_rad), 0.15) << "held";
+    EXPECT_GT(std::abs(t.spring_torque_Nm), 1.0) << "the spring carries the command";
+  }
+  chain.RunUntil(6.0);
+  for (const ModuleTruth& t : chain.truth().modules) EXPECT_NEAR(t.joint_angle_rad, 0.8, 0.05) << "released";
+}
+
 }  // namespace
 }  // namespace snake::vcan_sim

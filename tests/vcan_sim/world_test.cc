@@ -1,6 +1,10 @@
 #include "snake/vcan_sim/world.h"
 
+#include <algorithm>
 #include <cmath>
+#include <memory>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -77,6 +81,75 @@ TEST(WorldTest, ConstraintPushesBackOnlyBeyondContact) {
   for (double t : tau) EXPECT_EQ(t, 0.0);
   EXPECT_DOUBLE_EQ(w.ContactAmplitude(9.99), 1.1);
   EXPECT_DOUBLE_EQ(w.ContactAmplitude(10.0), 1.5);
+}
+
+// The hold pulls each held joint back to where it was when the hold began, with its spring and
+// damper, only inside its window; a later hold grabs the chain where it is then.
+TEST(WorldTest, HoldPullsBackToTheHeldAnglesInsideItsWindow) {
+  HoldOptions h;
+  h.start_s = 1;
+  h.duration_s = 2;
+  h.stiffness_Nm_rad = 100;
+  h.damping_Nms_rad = 2;
+  const HeldWorld w(std::make_unique<FixedWorld>(), h);
+  std::vector<double> angle = {0.3, -0.2}, rate = {0.5, 0.0}, tau(2, 0.0);
+  w.JointTorques(0.5, {angle, rate}, tau);
+  EXPECT_EQ(tau[0], 0.0);
+  EXPECT_EQ(tau[1], 0.0);
+  EXPECT_FALSE(w.Holding(0.5));
+  w.JointTorques(1.0, {angle, rate}, tau);  // grabbed at (0.3, -0.2): only the damper acts
+  EXPECT_NEAR(tau[0], -2 * 0.5, 1e-12);
+  EXPECT_NEAR(tau[1], 0.0, 1e-12);
+  angle = {0.35, -0.1};
+  std::fill(tau.begin(), tau.end(), 0.0);
+  w.JointTorques(2.0, {angle, rate}, tau);
+  EXPECT_NEAR(tau[0], -100 * 0.05 - 2 * 0.5, 1e-9);
+  EXPECT_NEAR(tau[1], -100 * 0.1, 1e-9);
+  std::fill(tau.begin(), tau.end(), 0.0);
+  w.JointTorques(3.0, {angle, rate}, tau);  // the window is [1, 3)
+  EXPECT_EQ(tau[0], 0.0);
+  EXPECT_FALSE(w.Holding(3.0));
+}
+
+TEST(WorldTest, HoldOfChosenJointsAndBadOptions) {
+  HoldOptions h;
+  h.joints = {1};
+  const HeldWorld w(std::make_unique<FixedWorld>(), h);
+  std::vector<double> angle = {0.0, 0.0, 0.0}, rate(3, 0.0), tau(3, 0.0);
+  w.JointTorques(0.0, {angle, rate}, tau);
+  angle = {0.1, 0.1, 0.1};
+  w.JointTorques(0.1, {angle, rate}, tau);
+  EXPECT_EQ(tau[0], 0.0);
+  EXPECT_NEAR(tau[1], -h.stiffness_Nm_rad * 0.1, 1e-12);
+  EXPECT_EQ(tau[2], 0.0);
+
+  auto bad = [](HoldOptions o, const char* name) {
+    try {
+      HeldWorld hw(std::make_unique<FixedWorld>(), o);
+      ADD_FAILURE() << name << " accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  };
+  HoldOptions o;
+  o.duration_s = 0;
+  bad(o, "duration_s");
+  o = {};
+  o.start_s = -1;
+  bad(o, "start_s");
+  o = {};
+  o.stiffness_Nm_rad = -1;
+  bad(o, "stiffness_Nm_rad");
+  o = {};
+  o.damping_Nms_rad = std::nan("");
+  bad(o, "damping_Nms_rad");
+  o = {};
+  o.joints = {-1};
+  bad(o, "joints");
+  o = {};
+  o.joints = {5};
+  const HeldWorld beyond(std::make_unique<FixedWorld>(), o);
+  EXPECT_THROW(beyond.JointTorques(0.0, {angle, rate}, tau), std::invalid_argument);
 }
 
 }  // namespace

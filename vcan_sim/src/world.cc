@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 namespace snake::vcan_sim {
 namespace {
@@ -113,6 +115,47 @@ void ConstrainedWorld::JointTorques(double t_s, const JointState& j, std::span<d
                         (radial_rate > 0 ? c_.damping_Nms_rad * radial_rate : 0.0);
     torque_Nm[i] -= 0.5 * push * ua;
     torque_Nm[i + 1] -= 0.5 * push * ub;
+  }
+}
+
+HeldWorld::HeldWorld(std::unique_ptr<World> inner, HoldOptions hold) : inner_(std::move(inner)), h_(std::move(hold)) {
+  auto need = [](bool ok, const std::string& what) {
+    if (!ok) throw std::invalid_argument("HoldOptions::" + what);
+  };
+  need(inner_ != nullptr, "the wrapped world is null");
+  need(std::isfinite(h_.start_s) && h_.start_s >= 0, "start_s must be finite and >= 0, not " + std::to_string(h_.start_s));
+  need(std::isfinite(h_.duration_s) && h_.duration_s > 0,
+       "duration_s must be finite and > 0, not " + std::to_string(h_.duration_s));
+  need(std::isfinite(h_.stiffness_Nm_rad) && h_.stiffness_Nm_rad >= 0,
+       "stiffness_Nm_rad must be finite and >= 0, not " + std::to_string(h_.stiffness_Nm_rad));
+  need(std::isfinite(h_.damping_Nms_rad) && h_.damping_Nms_rad >= 0,
+       "damping_Nms_rad must be finite and >= 0, not " + std::to_string(h_.damping_Nms_rad));
+  for (int j : h_.joints) need(j >= 0, "joints has a negative index " + std::to_string(j));
+}
+
+void HeldWorld::JointTorques(double t_s, const JointState& j, std::span<double> torque_Nm) const {
+  inner_->JointTorques(t_s, j, torque_Nm);
+  if (!Holding(t_s)) {
+    held_rad_.clear();  // a later hold grabs the chain where it is then
+    return;
+  }
+  const size_t n = j.angle_rad.size();
+  if (held_rad_.size() != n) {
+    for (int i : h_.joints) {
+      if (static_cast<size_t>(i) >= n) {
+        throw std::invalid_argument("HoldOptions::joints has joint " + std::to_string(i) + " but the chain has " +
+                                    std::to_string(n) + " joints");
+      }
+    }
+    held_rad_.assign(j.angle_rad.begin(), j.angle_rad.end());
+  }
+  auto pull = [&](size_t i) {
+    torque_Nm[i] -= h_.stiffness_Nm_rad * (j.angle_rad[i] - held_rad_[i]) + h_.damping_Nms_rad * j.rate_rad_s[i];
+  };
+  if (h_.joints.empty()) {
+    for (size_t i = 0; i < n; ++i) pull(i);
+  } else {
+    for (int i : h_.joints) pull(static_cast<size_t>(i));
   }
 }
 

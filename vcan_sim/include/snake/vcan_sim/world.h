@@ -127,6 +127,40 @@ class ConstrainedWorld : public World {
   EnvironmentConstraint c_;
 };
 
+/// A hand holding the chain (thesis Fig. 3.6: the snake is held for 3 s; under position
+/// compliance its gait stalls, then resumes). From start_s for duration_s every held joint is
+/// pulled back to the angle it had when the hold began, by a stiff damped spring in joint space;
+/// outside the window the hold adds nothing.
+struct HoldOptions {
+  double start_s = 0;
+  double duration_s = 3;
+  double stiffness_Nm_rad = 100;  // well above the SEA springs' (App. B: ~8 Nm/rad)
+  double damping_Nms_rad = 1;
+  std::vector<int> joints;        // 0-based; empty = every joint
+};
+
+/// Wraps a world and adds a hold. The held angles are captured on the first JointTorques call
+/// inside the window: the world is stepped by the chain's one thread, so that state is mutable.
+class HeldWorld : public World {
+ public:
+  /// @throws std::invalid_argument naming a bad option (negative time, stiffness or damping,
+  /// a duration <= 0, a negative joint index); JointTorques throws it at the hold's start for a
+  /// joint index beyond the chain.
+  HeldWorld(std::unique_ptr<World> inner, HoldOptions hold);
+  std::string name() const override { return inner_->name() + "+hold"; }
+  Eigen::Isometry3d BodyPose(double t_s) const override { return inner_->BodyPose(t_s); }
+  void JointTorques(double t_s, const JointState& joints, std::span<double> torque_Nm) const override;
+  bool ModulePoses(double t_s, const JointState& joints, std::span<Eigen::Isometry3d> out) const override {
+    return inner_->ModulePoses(t_s, joints, out);
+  }
+  bool Holding(double t_s) const { return t_s >= h_.start_s && t_s < h_.start_s + h_.duration_s; }
+
+ private:
+  std::unique_ptr<World> inner_;
+  HoldOptions h_;
+  mutable std::vector<double> held_rad_;  // empty until the hold begins
+};
+
 /// R = Rz(yaw) Ry(pitch) Rx(roll).
 Eigen::Matrix3d EulerZyx(double yaw, double pitch, double roll);
 
