@@ -52,6 +52,9 @@ TEST(ScenarioTest, BadValuesNameTheField) {
   EXPECT_EQ(Error("world { constraint { contact { start_s: 0 } } }"),
             "test.pb.txt: world.constraint.contact[0]: give exactly one of amplitude_rad and pole_radius_m");
   EXPECT_EQ(Error("faults { at_s: 1 }"), "test.pb.txt: faults[0]: names no fault");
+  EXPECT_EQ(Error("modules: 4 world { hold { joints: [1, 4] } }"),
+            "test.pb.txt: world.hold.joints[1]: joint 4 does not exist (chain of 4)");
+  EXPECT_EQ(Error("world { hold { duration_s: 0 } }"), "test.pb.txt: world.hold.duration_s: 0 is outside [0.001, 1e+09]");
   EXPECT_THROW(LoadScenario("/nonexistent/scenario.pb.txt"), std::invalid_argument);
 }
 
@@ -63,6 +66,7 @@ TEST(ScenarioTest, AFullScenarioParses) {
     world {
       prescribed { segment { duration_s: 5 yaw_rate_rad_s: 0.3 } roll_amplitude_rad: 0.17 roll_frequency_hz: 0.2 }
       constraint { kind: "pole" contact { start_s: 0 pole_radius_m: 0.05 } contact { start_s: 10 amplitude_rad: 1.5 } }
+      hold { start_s: 4 duration_s: 3 joints: [0, 1] }
     }
     transports { can { mode: "inprocess" bitrate_bps: 500000 } }
     faults { at_s: 1 imu_sign_flip { modules: [2, 5] } }
@@ -73,7 +77,7 @@ TEST(ScenarioTest, AFullScenarioParses) {
   EXPECT_EQ(emu.chain().module(0).plant().params().motor_model, MotorModel::kTorqueSource);
   EXPECT_EQ(emu.chain().module(0).plant().params().spring_constant_Nm_rad, 12.0);
   EXPECT_EQ(emu.can_bus()->options().bitrate_bps, 500000);
-  EXPECT_EQ(emu.chain().world().name(), "prescribed+pole");
+  EXPECT_EQ(emu.chain().world().name(), "prescribed+pole+hold");
 }
 
 // physics.body_frame names the anchor: the module mean by default, the virtual chassis or the

@@ -162,6 +162,19 @@ void ValidateScenario(const sim::v1::Scenario& s, const std::string& src) {
       CheckRange(src, f + ".start_s", k.start_s(), 0, 1e9);
     }
   }
+  if (w.has_hold()) {
+    const auto& h = w.hold();
+    CheckRange(src, "world.hold.start_s", h.start_s(), 0, 1e9);
+    if (h.has_duration_s()) CheckRange(src, "world.hold.duration_s", h.duration_s(), 1e-3, 1e9);
+    if (h.has_stiffness_nm_per_rad()) CheckRange(src, "world.hold.stiffness_nm_per_rad", h.stiffness_nm_per_rad(), 0, 1e6);
+    if (h.has_damping_nms_per_rad()) CheckRange(src, "world.hold.damping_nms_per_rad", h.damping_nms_per_rad(), 0, 1e6);
+    for (int i = 0; i < h.joints_size(); ++i) {
+      if (h.joints(i) < 0 || h.joints(i) >= static_cast<int>(s.modules())) {
+        Bad(src, "world.hold.joints[" + std::to_string(i) + "]",
+            "joint " + std::to_string(h.joints(i)) + " does not exist (chain of " + std::to_string(s.modules()) + ")");
+      }
+    }
+  }
   if (w.has_prescribed()) {
     for (int i = 0; i < w.prescribed().segment_size(); ++i) {
       CheckRange(src, "world.prescribed.segment[" + std::to_string(i) + "].duration_s",
@@ -341,6 +354,15 @@ Emulator::Emulator(const sim::v1::Scenario& scenario) : scenario_(scenario) {
     if (w.constraint().has_stiffness_nm_per_rad()) env.stiffness_Nm_rad = w.constraint().stiffness_nm_per_rad();
     if (w.constraint().has_damping_nms_per_rad()) env.damping_Nms_rad = w.constraint().damping_nms_per_rad();
     world = std::make_unique<ConstrainedWorld>(std::move(world), env);
+  }
+  if (w.has_hold()) {
+    HoldOptions h;
+    h.start_s = w.hold().start_s();
+    if (w.hold().has_duration_s()) h.duration_s = w.hold().duration_s();
+    if (w.hold().has_stiffness_nm_per_rad()) h.stiffness_Nm_rad = w.hold().stiffness_nm_per_rad();
+    if (w.hold().has_damping_nms_per_rad()) h.damping_Nms_rad = w.hold().damping_nms_per_rad();
+    h.joints.assign(w.hold().joints().begin(), w.hold().joints().end());
+    world = std::make_unique<HeldWorld>(std::move(world), h);
   }
   chain_ = std::make_unique<Chain>(c, std::move(world));
   if (t.serial().has_impairment()) {
