@@ -3,4 +3,4 @@ foreach(unit hex bytes random)
 endforeach()
 
 # The gait function shared by gaits and estimators (pure; random.h for the Jacobian checks).
-snake_add_test(NAME gait_function_test SOURCES gait_function_test.cc DEPS snake::common)
+snake_add_test(NAME gait_function_test SOURCES gait_function_test.cc DEPS snake::common snake::tests)

@@ -13,10 +13,14 @@
 
 #include <gtest/gtest.h>
 
+#include "snake/testing/gait_spec_cases.h"
+
 #include "snake/common/random.h"
 
 namespace snake::common {
 namespace {
+
+using testing::ExpectAngles;
 
 constexpr double kPi = std::numbers::pi;
 
@@ -33,11 +37,6 @@ std::vector<double> Angles(const GaitFunction& g, const std::vector<double>& par
   return out;
 }
 
-void ExpectAngles(const std::vector<double>& got, const std::vector<double>& want, double tol) {
-  ASSERT_EQ(got.size(), want.size());
-  for (std::size_t i = 0; i < want.size(); ++i) EXPECT_NEAR(got[i], want[i], tol) << "joint n = " << i + 1;
-}
-
 std::vector<double> SerpenoidAt(const SerpenoidEquation21& eq, double t) {
   std::array<double, 8> p{}, r{};
   SerpenoidFromEquation21(eq, t, p, r);
@@ -50,8 +49,7 @@ TEST(GaitFunctionTest, CompoundSerpenoidG1) {
                          .nu_lat_rad_per_module = 0.4, .beta_dor_rad = -0.05, .amplitude_dor_rad = 0.3,
                          .omega_dor_rad_s = 2.0, .nu_dor_rad_per_module = 0.4, .delta_rad = kPi / 4};
   ExpectAngles(Angles(Make(GaitModel::kSerpenoid), SerpenoidAt(eq, 0.5)),
-               {0.691270, 0.108387, 0.585098, -0.122419, 0.184672, -0.309297, -0.267115, -0.338889, -0.496215,
-                -0.193245, -0.363659, 0.039290, 0.050146, 0.217663, 0.494192, 0.233675},
+               testing::kG1Serpenoid,
                1e-6);
 }
 
@@ -103,11 +101,10 @@ TEST(GaitFunctionTest, RollingG2) {
 TEST(GaitFunctionTest, HelixG3) {
   const GaitFunction g = Make(GaitModel::kHelix);
   ExpectAngles(Angles(g, {0.0, 1.2, 0.015}),
-               {0.112930, 1.178745, 0.334789, 1.115732, 0.544789, 1.013194, 0.735488, 0.874762, 0.900133, 0.705342,
-                1.032890, 0.510935, 1.129057, 0.298428, 1.185226, 0.075349},
+               testing::kG3Helix,
                1e-6);
   const auto a = Angles(g, {0.25, 1.2, 0.015});
-  ExpectAngles({a.begin(), a.begin() + 4}, {1.194674, -0.224858, 1.152352, -0.441749}, 1e-6);
+  ExpectAngles({a.begin(), a.begin() + 4}, testing::kG3HelixQuarterCycleFirst4, 1e-6);
 }
 
 // G4: period, travelling wave, nu = 0 is rolling with gamma = omega t / 2 pi.
@@ -135,8 +132,7 @@ TEST(GaitFunctionTest, HelixIdentitiesG4) {
 // G5: Ch. 5 base pipe crawling, bending mode off.
 TEST(GaitFunctionTest, PipeCrawlG5) {
   ExpectAngles(Angles(Make(GaitModel::kPipeCrawl), {0.0, 5.6, 1.75}),
-               {0.000000, 0.260101, 0.348083, -0.205725, 0.072769, -0.303109, -0.332870, 0.142358, -0.142358,
-                0.332870, 0.303109, -0.072769, 0.205725, -0.348083, -0.260101, 0.000000},
+               testing::kG5PipeCrawl,
                1e-6);
 }
 
@@ -146,19 +142,17 @@ TEST(GaitFunctionTest, PipeBendG6) {
   const double mu = 4.0 / 15.0;
   const auto left = Angles(g, {0.0, 5.6, 1.75, 8.0, 0.0, mu, 0.1});
   ExpectAngles(left,
-               {0.014283, 0.102342, 0.274916, -0.011117, 0.500000, -0.016380, 0.139228, 0.056013, -0.069550,
-                0.249868, 0.262255, -0.067986, 0.199849, -0.344216, -0.259095, 0.000000},
+               testing::kG6BendLeft,
                1e-6);
   EXPECT_NEAR(left[4], 0.5, 1e-15);  // d_l A_kappa exactly: A_l = 0 at the centre
   const auto right = Angles(g, {0.0, 5.6, 1.75, 8.0, kPi, mu, 0.1});
   ExpectAngles(right,
-               {-0.014283, 0.102342, -0.136196, -0.011117, -0.500000, -0.016380, -0.271885, 0.056013, -0.098116,
-                0.249868, 0.261920, -0.067986, 0.199848, -0.344216, -0.259095, 0.000000},
+               testing::kG6BendRight,
                1e-6);
   const auto up = Angles(g, {0.0, 5.6, 1.75, 8.0, kPi / 2, mu, 0.1});
   EXPECT_NEAR(up[4], 0.0, 1e-15);
-  EXPECT_NEAR(up[3], -0.411486, 1e-6);
-  EXPECT_NEAR(up[5], -0.416749, 1e-6);
+  EXPECT_NEAR(up[3], testing::kG6BendDorsalJoint3, 1e-6);
+  EXPECT_NEAR(up[5], testing::kG6BendDorsalJoint5, 1e-6);
   for (std::size_t i = 12; i < 16; ++i) {
     EXPECT_NEAR(left[i], right[i], 1e-5);
     EXPECT_NEAR(left[i], up[i], 1e-5);

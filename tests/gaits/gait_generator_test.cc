@@ -15,10 +15,14 @@
 
 #include <gtest/gtest.h>
 
+#include "snake/testing/gait_spec_cases.h"
+
 #include "snake/testing/limit_malloc.h"
 
 namespace snake::gaits {
 namespace {
+
+using testing::ExpectAngles;
 
 constexpr double kPi = std::numbers::pi;
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -43,11 +47,6 @@ std::vector<double> At(const GaitParameters& p, double t_s, const GaitGeneratorO
   return out;
 }
 
-void ExpectAngles(const std::vector<double>& got, const std::vector<double>& want, double tol) {
-  ASSERT_EQ(got.size(), want.size());
-  for (std::size_t i = 0; i < want.size(); ++i) EXPECT_NEAR(got[i], want[i], tol) << "joint n = " << i + 1;
-}
-
 // G1: compound serpenoid, eq. 2.1-2.2, at t = 0.5 s.
 TEST(GaitGeneratorTest, CompoundSerpenoidG1) {
   const SerpenoidParameters p{.lateral_offset_rad = 0.1,
@@ -60,8 +59,7 @@ TEST(GaitGeneratorTest, CompoundSerpenoidG1) {
                               .dorsal_temporal_frequency_rad_s = 2.0,
                               .phase_shift_rad = kPi / 4};
   ExpectAngles(At(p, 0.5),
-               {0.691270, 0.108387, 0.585098, -0.122419, 0.184672, -0.309297, -0.267115, -0.338889, -0.496215,
-                -0.193245, -0.363659, 0.039290, 0.050146, 0.217663, 0.494192, 0.233675},
+               testing::kG1Serpenoid,
                1e-6);
 }
 
@@ -111,11 +109,10 @@ TEST(GaitGeneratorTest, PoleClimbingHelixG3) {
   PoleClimbingParameters p{.amplitude_rad = 1.2, .spatial_frequency_cycles_per_module = 0.015,
                            .temporal_frequency_cycles_s = 0.25};
   ExpectAngles(At(p, 0.0),
-               {0.112930, 1.178745, 0.334789, 1.115732, 0.544789, 1.013194, 0.735488, 0.874762, 0.900133, 0.705342,
-                1.032890, 0.510935, 1.129057, 0.298428, 1.185226, 0.075349},
+               testing::kG3Helix,
                1e-6);
   const auto q = At(p, 1.0);  // gamma = 0.25 cycles
-  ExpectAngles({q.begin(), q.begin() + 4}, {1.194674, -0.224858, 1.152352, -0.441749}, 1e-6);
+  ExpectAngles({q.begin(), q.begin() + 4}, testing::kG3HelixQuarterCycleFirst4, 1e-6);
   // The rolling helix is the same equation.
   const RollingHelixParameters h{.amplitude_rad = 1.2, .spatial_frequency_cycles_per_module = 0.015,
                                  .temporal_frequency_cycles_s = 0.25};
@@ -136,20 +133,16 @@ TEST(GaitGeneratorTest, HelixIdentitiesG4) {
                1e-12);
 }
 
-const std::vector<double> kG5 = {0.000000,  0.260101,  0.348083, -0.205725, 0.072769,  -0.303109,
-                                 -0.332870, 0.142358,  -0.142358, 0.332870, 0.303109,  -0.072769,
-                                 0.205725,  -0.348083, -0.260101, 0.000000};
-
 // G5: base pipe crawling; the modified gait with its bending mode off is exactly the same.
 TEST(GaitGeneratorTest, PipeCrawlG5AndBendOff) {
   ExpectAngles(At(PipeCrawlParameters{.amplitude_rad_per_SL = 5.6, .spatial_frequency_cycles_per_SL = 1.75}, 0.0),
-               kG5, 1e-6);
+               testing::kG5PipeCrawl, 1e-6);
   PipeCrawlBendParameters off;
   off.bending_mode_on = false;
   off.bend_location_SL = 0.5;  // the taper would act here (G8) if the mode were on
   off.bend_amplitude_rad_per_SL = 0.0;
   EXPECT_EQ(At(off, 0.7), At(PipeCrawlParameters{}, 0.7));
-  ExpectAngles(At(off, 0.0), kG5, 1e-6);
+  ExpectAngles(At(off, 0.0), testing::kG5PipeCrawl, 1e-6);
 }
 
 // G6: the bend centred on lateral joint 5 (mu = 4/15), phi = 0, pi, pi/2; G8: the taper with
@@ -160,21 +153,19 @@ TEST(GaitGeneratorTest, PipeBendG6G8) {
                             .bend_location_SL = 4.0 / 15.0, .bend_width_SL = 0.1};
   const auto left = At(p, 0.0);
   ExpectAngles(left,
-               {0.014283, 0.102342, 0.274916, -0.011117, 0.500000, -0.016380, 0.139228, 0.056013, -0.069550,
-                0.249868, 0.262255, -0.067986, 0.199849, -0.344216, -0.259095, 0.000000},
+               testing::kG6BendLeft,
                1e-6);
   EXPECT_NEAR(left[4], 0.5, 1e-15);  // d_l A_kappa, the taper is 0 at the centre
   p.bend_direction_rad = kPi;
   const auto right = At(p, 0.0);
   ExpectAngles(right,
-               {-0.014283, 0.102342, -0.136196, -0.011117, -0.500000, -0.016380, -0.271885, 0.056013, -0.098116,
-                0.249868, 0.261920, -0.067986, 0.199848, -0.344216, -0.259095, 0.000000},
+               testing::kG6BendRight,
                1e-6);
   p.bend_direction_rad = kPi / 2;
   const auto dorsal = At(p, 0.0);
   EXPECT_NEAR(dorsal[4], 0.0, 1e-15);
-  EXPECT_NEAR(dorsal[3], -0.411486, 1e-6);
-  EXPECT_NEAR(dorsal[5], -0.416749, 1e-6);
+  EXPECT_NEAR(dorsal[3], testing::kG6BendDorsalJoint3, 1e-6);
+  EXPECT_NEAR(dorsal[5], testing::kG6BendDorsalJoint5, 1e-6);
   for (std::size_t i = 12; i < 16; ++i) {
     EXPECT_NEAR(left[i], right[i], 1e-5);
     EXPECT_NEAR(left[i], dorsal[i], 1e-5);
