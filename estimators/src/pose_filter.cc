@@ -58,6 +58,14 @@ Eigen::Matrix4d TransportAlong(const Eigen::Vector4d& q, const Eigen::Vector4d& 
   return Eigen::Matrix4d::Identity() + ((std::cos(a) - 1) * u - std::sin(a) * q) * u.transpose();
 }
 
+// Carries the q rows of a square-root factor along the geodesic (rows <- transport rows), through
+// a fixed-size buffer: no aliasing, no allocation.
+void TransportQuaternionRows(const Eigen::Matrix4d& transport, Eigen::MatrixXd* t) {
+  const Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, 2 * kMaxPoseStates + 1> rows =
+      transport * t->middleRows<4>(kQuaternionState);
+  t->middleRows<4>(kQuaternionState) = rows;
+}
+
 }  // namespace
 
 PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o) {
@@ -548,7 +556,7 @@ void PoseFilter::SigmaDeviations() {
 bool PoseFilter::EvaluateSigmaMeasurements() {
   const Eigen::Matrix3d* ref = have_reference_ ? &reference_.chassis_in_base : nullptr;
   const ChainShape* ref_shape = have_reference_ ? &reference_ : nullptr;
-  const double delta = options_.model.shape_step_s > 0 ? options_.model.shape_step_s : dt_s_;
+  const double delta = model_.ShapeStep(dt_s_);
   const int points = static_cast<int>(wm_.size());
   const int k = 3 * m_;
   // Point 0 is the propagated mean of the prior; points whose joint blocks equal its own (those
@@ -596,7 +604,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   const Eigen::Matrix3d* ref = have_reference_ ? &reference_.chassis_in_base : nullptr;
   const ChainShape* ref_shape = have_reference_ ? &reference_ : nullptr;
   if (dt_s_ <= 0) dt_s_ = 0.05;  // an Update straight after Initialize: delta of h
-  const double delta = options_.model.shape_step_s > 0 ? options_.model.shape_step_s : dt_s_;
+  const double delta = model_.ShapeStep(dt_s_);
   // The prior's square root: from the prediction, or chol(P) (an Update without a Predict).
   if (!have_sigma_) {
     MaterialiseCovariance();
@@ -781,12 +789,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     // q moves along the geodesic; the deviations (and so P) are carried along with it.
     const Eigen::Vector4d dq = x_.segment<4>(kQuaternionState) - q_prior;
     x_.segment<4>(kQuaternionState) = ExpAt(q_prior, dq);
-    if (!transported) {
-      const Eigen::Matrix4d transport = TransportAlong(q_prior, dq);
-      Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, 2 * kMaxPoseStates + 1> rows =
-          transport * t_.middleRows<4>(kQuaternionState);
-      t_.middleRows<4>(kQuaternionState) = rows;
-    }
+    if (!transported) TransportQuaternionRows(TransportAlong(q_prior, dq), &t_);
   }
   p_cov_.setZero();
   p_cov_.selfadjointView<Eigen::Lower>().rankUpdate(t_);
@@ -831,9 +834,7 @@ bool PoseFilter::IterateUpdate(int na, int iterations, double delta, const Eigen
     if (geodesic) {
       x_tmp_.segment<4>(kQuaternionState) = ExpAt(q_prior, dq);
       transport = TransportAlong(q_prior, dq);
-      Eigen::Matrix<double, 4, Eigen::Dynamic, 0, 4, 2 * kMaxPoseStates + 1> rows =
-          transport * t_.middleRows<4>(kQuaternionState);
-      t_.middleRows<4>(kQuaternionState) = rows;
+      TransportQuaternionRows(transport, &t_);
     } else {
       x_tmp_.segment<4>(kQuaternionState).normalize();
     }

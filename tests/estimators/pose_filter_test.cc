@@ -104,8 +104,7 @@ class Simulator {
   void Measure() {
     PoseShapes s;
     // The nearby shapes' delta as the filters take it (PoseModelOptions::shape_step_s).
-    const double delta = o_.model.shape_step_s > 0 ? o_.model.shape_step_s : kDt;
-    EXPECT_EQ(model_.Measure(x_, have_ref_ ? &ref_ : nullptr, delta, &s, z_), ChainStatus::kOk);
+    EXPECT_EQ(model_.Measure(x_, have_ref_ ? &ref_ : nullptr, model_.ShapeStep(kDt), &s, z_), ChainStatus::kOk);
     ref_ = s.shape[0].chassis_in_base;
     have_ref_ = true;
     head_in_body_ = s.shape[0].rotation[0];

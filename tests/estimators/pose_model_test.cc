@@ -49,6 +49,16 @@ Eigen::VectorXd RandomState(int m, std::mt19937* rng) {
 
 // ---- 7.3 Process model ----
 
+// A5's delta: the filter step unless shape_step_s sets its own.
+TEST(PoseModelTest, ShapeStepIsTheFilterStepUnlessSet) {
+  PoseModelOptions o;
+  o.kinematics.module_count = 4;
+  o.chassis.module_count = 4;
+  EXPECT_EQ(PoseModel(o).ShapeStep(0.05), 0.05);
+  o.shape_step_s = 0.01;
+  EXPECT_EQ(PoseModel(o).ShapeStep(0.05), 0.01);
+}
+
 // ZYX Euler angles invert R = Rz(yaw) Ry(pitch) Rx(roll), including near the pitch poles and at
 // yaw = pi (atan2's branch), and clamp a pitch entry rounded past 1.
 TEST(PoseModelTest, RollPitchYawInvertsZyx) {

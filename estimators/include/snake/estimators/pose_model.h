@@ -103,6 +103,8 @@ class PoseModel {
   int measurement_size() const { return PoseMeasurementSize(m_); }
   const ChainKinematics& kinematics() const { return kinematics_; }
   const VirtualChassis& chassis() const { return chassis_; }
+  /// delta of the nearby shapes for a filter step of dt_s: shape_step_s, or dt_s when it is 0 (A5).
+  double ShapeStep(double dt_s) const { return options_.shape_step_s > 0 ? options_.shape_step_s : dt_s; }
 
   /// exp(-Psi dt / 2) of (4.5)-(4.6) in closed form: cos(s) I - sin(s)/|w| Psi, s = |w| dt / 2.
   static Eigen::Matrix4d QuaternionStep(const Eigen::Vector3d& rate_rad_s, double dt_s);
