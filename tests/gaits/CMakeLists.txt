@@ -6,3 +6,4 @@ snake_add_test(NAME gaits_helix_geometry_test SOURCES helix_geometry_test.cc
   DEPS snake::gaits snake::estimators)
 snake_add_test(NAME gaits_gait_generator_test SOURCES gait_generator_test.cc
   DEPS snake::gaits snake::tests)
+snake_add_test(NAME gaits_parameter_control_test SOURCES parameter_control_test.cc DEPS snake::gaits)
