@@ -118,6 +118,7 @@ struct BenchOptions {
   double rate_Hz = 20;
   bool quick = false;
   bool refined = false;  // --profile refined: est::RefinedPoseFilter on every configuration
+  std::vector<std::string> only;  // --only: these configurations, no tables or bands
 };
 
 // %.6g, "nan" for a non-finite value.
@@ -135,6 +136,7 @@ class UsageError : public std::runtime_error {
 
 constexpr std::string_view kUsage =
     "usage: snake-estimators-accuracy [--out DIR] [--seeds N] [--duration S] [--rate HZ] [--profile P] [--quick]\n"
+    "       [--only ID[,ID...]]\n"
     "  Reproduces thesis Tables 4.1-4.6 and Fig. 4.9 with the pose filters on vcan_sim and\n"
     "  judges them against the acceptance bands EST-1..EST-10 (thesis_estimation.md 7.6).\n"
     "  --out DIR      output directory (default ./accuracy): accuracy_tables.md, accuracy.csv,\n"
@@ -145,7 +147,9 @@ constexpr std::string_view kUsage =
     "  --profile P    thesis (default): the spec's readings of the thesis's filter; refined:\n"
     "                 snaked's refinements (RefinedPoseFilter: command sigma, central gyro\n"
     "                 difference, 10 ms shape step) on every configuration\n"
-    "  --quick        smoke-test size: 1 seed, 10 s (explicit --seeds/--duration still apply)\n";
+    "  --quick        smoke-test size: 1 seed, 10 s (explicit --seeds/--duration still apply)\n"
+    "  --only IDS     run only these configurations (comma-separated ids, e.g. ssukf,flipped_od_on)\n"
+    "                 and print their mean errors; no tables, bands or files (for development)\n";
 
 double ParseDouble(std::string_view option, const char* text) {
   char* end = nullptr;
@@ -209,6 +213,16 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
       o.refined = p == "refined";
     } else if (a == "--quick") {
       o.quick = true;
+    } else if (a == "--only") {
+      const std::string list = value();
+      size_t begin = 0;
+      while (begin <= list.size()) {
+        const size_t end = std::min(list.find(',', begin), list.size());
+        const std::string id = list.substr(begin, end - begin);
+        if (id.empty()) throw UsageError("--only: an empty configuration id in '" + list + "'");
+        o.only.push_back(id);
+        begin = end + 1;
+      }
     } else {
       throw UsageError("unknown option '" + a + "' (--help lists the options)");
     }
@@ -1057,11 +1071,24 @@ std::string Join(const std::vector<std::string>& parts, const std::string& sep) 
 
 int RunBenchmark(const BenchOptions& o) {
   const auto start = std::chrono::steady_clock::now();
-  std::error_code ec;
-  std::filesystem::create_directories(o.out_dir, ec);
-  if (ec) throw std::runtime_error("--out: cannot create " + o.out_dir.string() + ": " + ec.message());
-
-  const std::vector<Variant> variants = Variants(o.refined);
+  std::vector<Variant> variants = Variants(o.refined);
+  if (!o.only.empty()) {
+    std::vector<Variant> chosen;
+    for (const std::string& id : o.only) {
+      auto it = std::find_if(variants.begin(), variants.end(), [&](const Variant& v) { return v.id == id; });
+      if (it == variants.end()) {
+        std::string known;
+        for (const Variant& v : variants) known += (known.empty() ? "" : ", ") + v.id;
+        throw UsageError("--only: no configuration '" + id + "' (known: " + known + ")");
+      }
+      chosen.push_back(*it);
+    }
+    variants = chosen;
+  } else {
+    std::error_code ec;
+    std::filesystem::create_directories(o.out_dir, ec);
+    if (ec) throw std::runtime_error("--out: cannot create " + o.out_dir.string() + ": " + ec.message());
+  }
   std::vector<Trial> trials;
   Results res;
   for (int seed = 1; seed <= o.seeds; ++seed) {
@@ -1079,6 +1106,15 @@ int RunBenchmark(const BenchOptions& o) {
                    r.mae_deg[1], r.mae_deg[2],
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     }
+  }
+  if (!o.only.empty()) {
+    std::printf("%-24s %8s %8s %8s  (mean MAE over %d seed(s), deg)\n", "configuration", "roll", "pitch", "yaw",
+                o.seeds);
+    for (const Variant& v : variants) {
+      const Aggregate& a = res[v.id];
+      std::printf("%-24s %8.2f %8.2f %8.2f\n", v.id.c_str(), a.Mae(0), a.Mae(1), a.Mae(2));
+    }
+    return 0;
   }
   res.by_id["imus_16"] = res["ssukf"];  // identical configuration and data
   // Trials free their samples here; only the aggregates are needed from now on.
