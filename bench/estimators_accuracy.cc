@@ -146,7 +146,7 @@ constexpr std::string_view kUsage =
     "  --rate HZ      filter rate, 1000/k Hz for an integer k (default 20)\n"
     "  --profile P    thesis (default): the spec's readings of the thesis's filter; refined:\n"
     "                 snaked's refinements (RefinedPoseFilter: command sigma, central gyro\n"
-    "                 difference, 10 ms shape step) on every configuration\n"
+    "                 difference, 10 ms shape step, sensor quarantine) on every configuration\n"
     "  --quick        smoke-test size: 1 seed, 10 s (explicit --seeds/--duration still apply)\n"
     "  --only IDS     run only these configurations (comma-separated ids, e.g. ssukf,flipped_od_on)\n"
     "                 and print their mean errors; no tables, bands or files (for development)\n";
@@ -1108,11 +1108,14 @@ int RunBenchmark(const BenchOptions& o) {
     }
   }
   if (!o.only.empty()) {
-    std::printf("%-24s %8s %8s %8s  (mean MAE over %d seed(s), deg)\n", "configuration", "roll", "pitch", "yaw",
-                o.seeds);
+    std::printf("%-24s %8s %8s %8s %10s %9s %10s  (mean over %d seed(s); deg, outliers per step)\n",
+                "configuration", "roll", "pitch", "yaw", "yaw@2s", "outliers", "joints", o.seeds);
     for (const Variant& v : variants) {
       const Aggregate& a = res[v.id];
-      std::printf("%-24s %8.2f %8.2f %8.2f\n", v.id.c_str(), a.Mae(0), a.Mae(1), a.Mae(2));
+      std::printf("%-24s %8.2f %8.2f %8.2f %10.2f %9.2f %10.2f\n", v.id.c_str(), a.Mae(0), a.Mae(1), a.Mae(2),
+                  a.Mean([](const RunResult& r) { return r.yaw_mae_late_aligned_deg; }),
+                  a.Mean([](const RunResult& r) { return r.outliers_per_step; }),
+                  a.Mean([](const RunResult& r) { return r.joints_mae_wrapped_deg; }));
     }
     return 0;
   }
@@ -1147,8 +1150,9 @@ int RunBenchmark(const BenchOptions& o) {
         " rad/s RMS); the filters model it with command_rate_sigma_rad_s = " + F(ProfileCommandSigma(o.refined), 2) +
         " rad/s (0 = the thesis's exact commands).\n\n" +
         (o.refined ? "Profile: **refined** (`--profile refined`): every configuration is est::RefinedPoseFilter of "
-                     "the one named: the command sigma above, the central gyro difference and nearby shapes 10 ms "
-                     "apart; beyond the spec's readings. The bands are the same.\n\n"
+                     "the one named: the command sigma above, the central gyro difference, nearby shapes 10 ms "
+                     "apart and the sensor quarantine (gross outliers stay out until consistent again); beyond "
+                     "the spec's readings. The bands are the same.\n\n"
                    : "Profile: **thesis** (the default): the spec's readings of the thesis's filter. "
                      "`--profile refined` runs snaked's refinements.\n\n");
   md += "Metric: the mean absolute error of the head module's ZYX roll, pitch and yaw in degrees (spec 5.1, A17), " +

@@ -1,7 +1,9 @@
 #include "snake/estimators/pose_filter.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "snake/common/assert.h"
@@ -72,6 +74,7 @@ PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o) {
   o.noise.command_rate_sigma_rad_s = 0.5;
   o.model.gyro_difference = GyroDifference::kCentral;
   o.model.shape_step_s = 0.01;
+  o.quarantine.enabled = true;
   return o;
 }
 
@@ -122,6 +125,19 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   ThrowUnless(std::isfinite(o.max_dt_s) && o.max_dt_s > 0, "PoseFilterOptions::max_dt_s must be > 0");
   ThrowUnless(o.outlier_passes >= 1 && o.outlier_passes <= 2 * kMaxModules,
               "PoseFilterOptions::outlier_passes must be in 1.." + std::to_string(2 * kMaxModules));
+  const auto& qo = o.quarantine;
+  ThrowUnless(qo.window >= 1 && qo.window <= 32,
+              "PoseFilterOptions::quarantine.window = " + std::to_string(qo.window) + " must be in 1..32 updates");
+  ThrowUnless(qo.flags >= 1 && qo.flags <= qo.window, "PoseFilterOptions::quarantine.flags = " +
+                                                          std::to_string(qo.flags) + " must be in 1..window (" +
+                                                          std::to_string(qo.window) + ")");
+  ThrowUnless(std::isfinite(qo.release_threshold) && qo.release_threshold > 0,
+              "PoseFilterOptions::quarantine.release_threshold must be finite and > 0");
+  ThrowUnless(std::isfinite(qo.latch_threshold) && qo.latch_threshold >= qo.release_threshold,
+              "PoseFilterOptions::quarantine.latch_threshold must be finite and >= release_threshold");
+  ThrowUnless(qo.release_updates >= 1 && qo.release_updates <= 100000,
+              "PoseFilterOptions::quarantine.release_updates = " + std::to_string(qo.release_updates) +
+                  " must be in 1..100000");
   const auto& nz = o.noise;
   for (double v : {nz.world_accel_m2_s5, nz.angular_accel_rad2_s5, nz.joint_accel_rad2_s5, nz.angular_accel_gain_per_s,
                    nz.angular_rate_gain_per_s3, nz.joint_accel_gain_per_s, nz.joint_rate_gain_per_s3,
@@ -325,6 +341,7 @@ PoseFilterStatus PoseFilter::Initialize(double time_s, const Eigen::Ref<const Ei
 }
 
 PoseFilterStatus PoseFilter::Start(double time_s) {
+  ClearQuarantine();  // a new start judges every sensor afresh (a divergence reset keeps it)
   ConditionPosterior();
   time_s_ = time_s;
   dt_s_ = 0;
@@ -333,6 +350,77 @@ PoseFilterStatus PoseFilter::Start(double time_s) {
   have_sigma_ = false;
   last_good_x_ = x_;
   return PoseFilterStatus::kOk;
+}
+
+void PoseFilter::ClearQuarantine() {
+  flag_history_.fill(0);
+  consistent_updates_.fill(0);
+  quarantine_bits_.fill(0);
+  quarantined_now_ = 0;
+}
+
+// A sensor's own innovation distance against the prior, e^T (H P- H^T + R)_ss^-1 e over its 3
+// rows from `row`, with the predicted deviations h_ (all 7m rows are predicted, active or not).
+// +inf if that 3x3 block is not positive definite.
+double PoseFilter::OwnDistance(int row) const {
+  Eigen::Matrix3d c = h_.middleRows<3>(row) * h_.middleRows<3>(row).transpose();
+  c.diagonal() += r_diag_.segment<3>(row);
+  const Eigen::Vector3d e = z_.segment<3>(row) - z_hat_.segment<3>(row);
+  const Eigen::LLT<Eigen::Matrix3d> llt(c);
+  return llt.info() == Eigen::Success ? e.dot(llt.solve(e)) : std::numeric_limits<double>::infinity();
+}
+
+// Each quarantined sensor with a reading: its innovation against the prior, over its 3 rows,
+// with S_ss = H_s P- H_s^T + R_s from the predicted deviations h_ (all 7m rows are predicted,
+// whether active or not). Released after release_updates consistent updates in a row.
+void PoseFilter::TestQuarantinedSensors(std::span<const ModuleReading> readings) {
+  const int m = m_;
+  const auto& qo = options_.quarantine;
+  for (int s = 0; s < 2 * m; ++s) {
+    const int module = s % m;
+    const uint8_t bit = s < m ? kMissingAccel : kMissingGyro;
+    if ((quarantine_bits_[static_cast<size_t>(module)] & bit) == 0) continue;
+    if ((readings[static_cast<size_t>(module)].missing & bit) != 0) continue;  // nothing to test: unchanged
+    const bool consistent = OwnDistance(s < m ? AccelRow(m, module) : GyroRow(m, module)) < qo.release_threshold;
+    int& run = consistent_updates_[static_cast<size_t>(s)];
+    run = consistent ? run + 1 : 0;
+    if (run >= qo.release_updates) {
+      quarantine_bits_[static_cast<size_t>(module)] &= static_cast<uint8_t>(~bit);
+      flag_history_[static_cast<size_t>(s)] = 0;
+      run = 0;
+      --quarantined_now_;
+      ++releases_total_;
+    }
+  }
+}
+
+// After Algorithm 1: shift each tested sensor's flag into its history and latch the sensors
+// flagged often enough. They are missing from the next update on.
+void PoseFilter::UpdateQuarantine() {
+  const int m = m_;
+  const auto& qo = options_.quarantine;
+  const uint32_t mask = qo.window >= 32 ? ~uint32_t{0} : (uint32_t{1} << qo.window) - 1;
+  for (int s = 0; s < 2 * m; ++s) {
+    const int module = s % m;
+    const uint8_t bit = s < m ? kMissingAccel : kMissingGyro;
+    if ((missing_[static_cast<size_t>(module)] & bit) != 0) continue;  // missing or quarantined: not tested
+    // A flag counts only for a gross error: a sensor that Algorithm 1 flags because it stands out
+    // from the others but is within its own predicted spread (near missing modules, or without
+    // encoders, where P is wide) is not latched out (losing it there costs observability).
+    // Nor without the module's encoder: the IMUs then carry the shape, and a gross error more
+    // likely means the joint estimate is off (e.g. a whole turn, unobservable) than the sensor.
+    const bool flagged = (outlier_flags_[static_cast<size_t>(module)] & (s < m ? 1 : 2)) != 0 &&
+                         (missing_[static_cast<size_t>(module)] & kMissingEncoder) == 0 &&
+                         OwnDistance(s < m ? AccelRow(m, module) : GyroRow(m, module)) > qo.latch_threshold;
+    uint32_t& h = flag_history_[static_cast<size_t>(s)];
+    h = ((h << 1) | (flagged ? 1u : 0u)) & mask;
+    if (std::popcount(h) >= qo.flags) {
+      quarantine_bits_[static_cast<size_t>(module)] |= bit;
+      consistent_updates_[static_cast<size_t>(s)] = 0;
+      ++quarantined_now_;
+      ++quarantines_total_;
+    }
+  }
 }
 
 void PoseFilter::ResetToSafe() {
@@ -649,17 +737,20 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   int na = 0;
   for (int i = 0; i < m; ++i) {
     const auto& rd = readings[static_cast<size_t>(i)];
-    missing_[static_cast<size_t>(i)] = rd.missing;
+    // Quarantined sensors are missing (the bits are 0 unless options_.quarantine is enabled).
+    const uint8_t missing = rd.missing | quarantine_bits_[static_cast<size_t>(i)];
+    missing_[static_cast<size_t>(i)] = missing;
     z_(EncoderRow(m, i)) = rd.joint_rad;
     z_.segment<3>(AccelRow(m, i)) = rd.accel_m_s2;
     z_.segment<3>(GyroRow(m, i)) = rd.gyro_rad_s;
-    const Eigen::Vector3d gyro = (rd.missing & kMissingGyro) == 0 ? rd.gyro_rad_s : z_hat_.segment<3>(GyroRow(m, i));
+    const Eigen::Vector3d gyro = (missing & kMissingGyro) == 0 ? rd.gyro_rad_s : z_hat_.segment<3>(GyroRow(m, i));
     double ra = no.accel_m2_s4;
     if (no.state_based_adjustment) ra += no.accel_per_gyro_m2_s2 * Power(gyro.squaredNorm(), no.exponent);
     r_diag_(EncoderRow(m, i)) = no.encoder_rad2;
     r_diag_.segment<3>(AccelRow(m, i)).setConstant(ra);
     r_diag_.segment<3>(GyroRow(m, i)).setConstant(no.gyro_rad2_s2);
   }
+  if (options_.quarantine.enabled) TestQuarantinedSensors(readings);
   auto row_missing = [&](int row) {
     const int module = row < m ? row : (row < 4 * m ? (row - m) / 3 : (row - 4 * m) / 3);
     const uint8_t bit = row < m ? kMissingEncoder : (row < 4 * m ? kMissingAccel : kMissingGyro);
@@ -769,6 +860,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       }
     }
   }
+  if (options_.quarantine.enabled && options_.outlier_detection) UpdateQuarantine();
   // x = x- + X G^-1 Y^T r~;  P = X G^-1 X^T.
   // NIS r^T S^-1 r = r~.r~ - (Y^T r~)^T G^-1 (Y^T r~) (Woodbury).
   ytr_.noalias() = y_.topRows(na).transpose() * resid_.head(na);

@@ -325,13 +325,15 @@ TEST(PoseFilterTest, UkfConsistentWhenJointsDeviateFromCommands) {
 }
 
 // RefinedPoseFilter changes exactly its three options and keeps the caller's others.
-TEST(PoseFilterTest, RefinedPoseFilterSetsItsThreeOptions) {
+TEST(PoseFilterTest, RefinedPoseFilterSetsItsFourOptions) {
   PoseFilterOptions o = Options(PoseFilterKind::kEkf, 12);
   o.model.command_blend = 0.3;
   const PoseFilterOptions r = RefinedPoseFilter(o);
   EXPECT_EQ(r.noise.command_rate_sigma_rad_s, 0.5);
   EXPECT_EQ(r.model.gyro_difference, GyroDifference::kCentral);
   EXPECT_EQ(r.model.shape_step_s, 0.01);
+  EXPECT_TRUE(r.quarantine.enabled);
+  EXPECT_FALSE(o.quarantine.enabled);  // the library's default: Algorithm 1 as printed
   EXPECT_EQ(r.kind, PoseFilterKind::kEkf);
   EXPECT_EQ(r.model.kinematics.module_count, 12);
   EXPECT_EQ(r.model.command_blend, 0.3);
@@ -526,6 +528,97 @@ TEST(PoseFilterTest, Od3FlippedGyrosNeedTheRetestOnFirstUpdates) {
       }
     }
   }
+}
+
+// OD-3 over a run with the sensor quarantine at its defaults (not the thesis's Algorithm 1; off
+// by default): the data of DISABLED_Od3SignFlippedImusAreFlagged, one pass of Algorithm 1.
+// Expected: all 8 flipped sensors quarantined within the first 5 updates (the accelerometers on
+// the first; the gyros once the accelerometers no longer mask them) and kept there for the whole
+// run (a flipped accelerometer is 2 g off; a flipped gyro moving above 5 sigma_gamma is >= 10
+// sigma off, far beyond the 16.27 release threshold); the attitude within EST-6's 0.5 deg of
+// the clean run (mean head error after 1 s), where Algorithm 1 alone is 115 deg off; and no
+// clean sensor latched on the clean run (a latch needs a gross error, latch_threshold 100).
+TEST(PoseFilterTest, Od3SignFlippedImusAreQuarantined) {
+  const int m = 16;
+  const std::vector<int>& bad = kFlippedModules;
+  for (PoseFilterKind kind : {PoseFilterKind::kSsukf, PoseFilterKind::kUkf}) {
+    PoseFilterOptions o = Options(kind, m);
+    o.quarantine.enabled = true;
+    Simulator sim(o, 21);
+    PoseFilter dut(o), clean(o);
+    const Eigen::MatrixXd p0 = InitialP(o, m);
+    std::mt19937 init_rng(3);
+    const Eigen::VectorXd x0 = Perturbed(sim.truth(), p0, &init_rng);
+    ASSERT_EQ(dut.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+    ASSERT_EQ(clean.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+    double err_dut = 0, err_clean = 0;
+    int all_quarantined_from = -1, clean_quarantined_steps = 0;
+    for (int k = 0; k < 200; ++k) {
+      sim.Advance();
+      ASSERT_EQ(clean.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+      ASSERT_EQ(dut.Step(sim.time_s(), SignFlipped(sim.readings(), bad), sim.commands()), PoseFilterStatus::kOk);
+      int flipped_quarantined = 0;
+      for (int i : bad) flipped_quarantined += std::popcount(dut.quarantine_bits(i));
+      if (flipped_quarantined == 8) {
+        if (all_quarantined_from < 0) all_quarantined_from = k;
+      } else {
+        EXPECT_LT(all_quarantined_from, 0) << PoseFilterKindName(kind) << ": a flipped sensor released at step " << k;
+      }
+      clean_quarantined_steps += clean.quarantined_sensors();
+      if (k >= 20) {
+        const Eigen::Matrix3d truth = sim.TruthHead();
+        err_dut += AngleDeg(dut.HeadOrientation(), truth);
+        err_clean += AngleDeg(clean.HeadOrientation(), truth);
+      }
+    }
+    EXPECT_GE(all_quarantined_from, 0) << PoseFilterKindName(kind);
+    EXPECT_LT(all_quarantined_from, 5) << PoseFilterKindName(kind);
+    const double mean_dut = err_dut / 180, mean_clean = err_clean / 180;
+    EXPECT_LT(mean_dut, mean_clean + 0.5) << PoseFilterKindName(kind);
+    const double clean_per_step = clean_quarantined_steps / 200.0;
+    EXPECT_EQ(clean.quarantines(), 0) << PoseFilterKindName(kind);
+    std::printf("%s: all 8 flipped sensors quarantined from step %d; mean head error %.2f (quarantine) %.2f "
+                "(clean) deg; clean run: %.2f sensors quarantined per step, %ld quarantines\n",
+                std::string(PoseFilterKindName(kind)).c_str(), all_quarantined_from, mean_dut, mean_clean,
+                clean_per_step, clean.quarantines());
+  }
+}
+
+// The quarantine latches and releases by its counts: flagged on `flags` of `window` tested
+// updates, released after `release_updates` consistent ones. A single flipped accelerometer on
+// model data, flipped for 10 updates, then sound again.
+TEST(PoseFilterTest, QuarantineLatchesAndReleases) {
+  const int m = 16;
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+  o.quarantine.enabled = true;
+  o.quarantine.window = 4;
+  o.quarantine.flags = 2;
+  o.quarantine.release_updates = 6;
+  Simulator sim(o, 21);
+  PoseFilter dut(o);
+  const Eigen::MatrixXd p0 = InitialP(o, m);
+  std::mt19937 init_rng(3);
+  ASSERT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
+  const int module = 6;
+  int latched_at = -1, released_at = -1;
+  for (int k = 0; k < 40; ++k) {
+    sim.Advance();
+    std::vector<ModuleReading> r = sim.readings();
+    if (k < 10) r[module].accel_m_s2 = -r[module].accel_m_s2;
+    ASSERT_EQ(dut.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    const bool q = (dut.quarantine_bits(module) & kMissingAccel) != 0;
+    if (q && latched_at < 0) latched_at = k;
+    if (!q && latched_at >= 0 && released_at < 0) released_at = k;
+    // While quarantined the sensor is missing to Algorithm 1: never flagged.
+    if (k > latched_at && latched_at >= 0 && released_at < 0) {
+      EXPECT_EQ(dut.outlier_flags(module) & 1, 0) << k;
+    }
+  }
+  // Flagged on updates 0 and 1 (2 of 4) -> latched after update 1. Its reading is 2 g off until
+  // update 9, so the first consistent update is 10 and the sixth is 15.
+  EXPECT_EQ(latched_at, 1);
+  EXPECT_EQ(released_at, 15);
+  EXPECT_GE(dut.quarantine_releases(), 1);
 }
 
 // Missing data: removing the rows and the thesis's R = 1e6 with zero innovation are the same
@@ -879,6 +972,10 @@ TEST(PoseFilterTest, StepDoesNotAllocate) {
         o.noise.state_based_adjustment = true;
         o.missing_data = mode;
         o.ekf_iterations = o.sigma_iterations = iterations;
+        // The quarantine latches the outlier below at once and tests it for release next update.
+        o.quarantine.enabled = iterations == 1;
+        o.quarantine.flags = 1;
+        o.quarantine.release_updates = 1;
         Simulator sim(o, 13);
         PoseFilter dut(o);
         ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
@@ -933,6 +1030,27 @@ TEST(PoseFilterTest, RejectsBadOptions) {
   o = Options(PoseFilterKind::kEkf, 8);
   o.iteration_tolerance = -1;
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  // The quarantine's counts, each named in the message.
+  auto quarantine_error = [](auto mutate) {
+    PoseFilterOptions q = Options(PoseFilterKind::kSsukf, 8);
+    mutate(&q.quarantine);
+    try {
+      PoseFilter f(q);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->window = 33; }).find("quarantine.window = 33"),
+            std::string::npos);
+  EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->flags = 11; }).find("quarantine.flags = 11"),
+            std::string::npos);
+  EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->release_threshold = 0; })
+                .find("quarantine.release_threshold"),
+            std::string::npos);
+  EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->release_updates = 0; })
+                .find("quarantine.release_updates = 0"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -40,7 +40,9 @@ struct PoseFilterOptions;
 /// (PoseNoiseOptions::command_rate_sigma_rad_s = 0.5 rad/s), the central gyro difference (the
 /// spec's "allowed refinement" of A4) and nearby shapes 10 ms apart (A5's delta, 0.01 s instead of
 /// the filter's dt: the thesis's backward difference over dt = 50 ms predicts the internal rate
-/// half a step late, which biased the joints during sidewinding). Everything else is kept.
+/// half a step late, which biased the joints during sidewinding), and the sensor quarantine
+/// (SensorQuarantineOptions, its defaults: persistent gross outliers such as sign-flipped IMUs
+/// stay out). Everything else is kept.
 PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o);
 
 /// Missing data (spec 4.9).
@@ -118,6 +120,35 @@ struct PoseNoiseOptions {
   double command_rate_sigma_rad_s = 0;
 };
 
+/// Sensor quarantine: a latch on Algorithm 1's flags (not in the thesis; off by default, which
+/// keeps Algorithm 1 as printed; RefinedPoseFilter turns it on). Algorithm 1 judges every update
+/// afresh, so a persistent fault competes with the detector on every update: four sign-flipped
+/// IMUs mask one another, and an unflagged flipped gyro corrupts the state until the detector
+/// stops flagging anything (spec 7.5 OD-3 / EST-6; estimators/README.md, "Outlier detection").
+/// With the quarantine on, a sensor flagged on `flags` of its last `window` tested updates, each
+/// time with a gross error, is treated as missing from the next update on. It is re-admitted
+/// once its own innovation against the prior, e^T (H P- H^T + R)_ss^-1 e over its 3 rows, has
+/// stayed below `release_threshold` on `release_updates` consecutive updates. The defaults are
+/// those measured on the accuracy benchmark (estimators/README.md).
+struct SensorQuarantineOptions {
+  bool enabled = false;
+  int window = 10;  // 1..32 updates
+  /// 1..window. 1: the first gross flag latches. Measured (refined profile, 3 seeds): 1 and 2
+  /// give the same roll and pitch with flipped IMUs, and 1 stops the flipped gyros sooner (yaw
+  /// 26 against 41 deg); neither latches a clean sensor on the clean data.
+  int flags = 1;
+  /// A flag counts toward the latch only if the sensor's own innovation distance (as above)
+  /// also exceeds this: a gross error, not merely one that stands out from the other sensors.
+  /// Without it, sensors flagged because they stand out near removed modules or without
+  /// encoders (where P is wide) were latched out, and those estimates diverged (Table 4.4 row:
+  /// roll 20 deg). 100 is far beyond chi-square(3)'s 0.999 quantile (16.27); a flipped
+  /// accelerometer is 2 g off, a flipped moving gyro tens of sigma.
+  double latch_threshold = 100;
+  /// chi-square, 3 degrees of freedom: 16.27 is its 0.999 quantile.
+  double release_threshold = 16.27;
+  int release_updates = 20;  // 1..100000; 1 s at 20 Hz
+};
+
 struct PoseFilterOptions {
   PoseFilterKind kind = PoseFilterKind::kSsukf;
   PoseModelOptions model;
@@ -133,6 +164,7 @@ struct PoseFilterOptions {
   /// spec's Algorithm 1 and it raises the false flags on clean data. Why it exists (the
   /// sign-flip case, spec 7.5 OD-3 / EST-6): estimators/README.md, "Outlier detection".
   int outlier_passes = 1;
+  SensorQuarantineOptions quarantine;
   // UKF: the scaled unscented transform (spec 4.7, A16: alpha = 1, beta = 0, kappa = 0: spread sqrt(n)).
   double ukf_alpha = 1;
   double ukf_beta = 0;
@@ -258,6 +290,12 @@ class PoseFilter {
   /// Per-module outlier flags of the last update (bit 0 accelerometer, bit 1 gyro).
   uint8_t outlier_flags(int module) const { return outlier_flags_[static_cast<size_t>(module)]; }
   int last_outlier_count() const { return last_outliers_; }
+  /// Per-module quarantine bits (kMissingAccel, kMissingGyro) in force at the last update, the
+  /// number of sensors quarantined now, and the quarantines and releases so far.
+  uint8_t quarantine_bits(int module) const { return quarantine_bits_[static_cast<size_t>(module)]; }
+  int quarantined_sensors() const { return quarantined_now_; }
+  long quarantines() const { return quarantines_total_; }
+  long quarantine_releases() const { return releases_total_; }
   /// Normalised innovation squared and its dimension of the last update (consistency checks).
   double last_nis() const { return last_nis_; }
   /// Linearisations of h in the last update (1 unless ekf_iterations or sigma_iterations > 1).
@@ -297,6 +335,10 @@ class PoseFilter {
   bool EvaluateSigmaMeasurements();
   void MaterialiseCovariance();
   void SigmaDeviations();
+  void TestQuarantinedSensors(std::span<const ModuleReading> readings);
+  double OwnDistance(int row) const;
+  void UpdateQuarantine();
+  void ClearQuarantine();
   // The sigma point x + deviation (deviation in the permuted order of sigma_prior_'s columns).
   void SigmaPoint(int column, Eigen::Ref<Eigen::VectorXd> out) const;
   // The iterated update's re-linearisations (ekf_iterations, sigma_iterations > 1), after the
@@ -341,6 +383,14 @@ class PoseFilter {
   std::array<uint8_t, kMaxSensors> sensor_group_{}, sensor_valid_{}, sensor_flag_{}, sensor_removed_{};
   std::array<uint8_t, kMaxModules> outlier_flags_{};
   std::array<uint8_t, kMaxModules> missing_{};
+  // Quarantine state: per sensor (accelerometers 0..m-1, gyros m..2m-1) the flags of its last
+  // tested updates (bit 0 the latest) and its consecutive consistent updates while quarantined.
+  std::array<uint32_t, kMaxSensors> flag_history_{};
+  std::array<int, kMaxSensors> consistent_updates_{};
+  std::array<uint8_t, kMaxModules> quarantine_bits_{};
+  int quarantined_now_ = 0;
+  long quarantines_total_ = 0;
+  long releases_total_ = 0;
   int last_outliers_ = 0;
   double last_nis_ = 0;
   std::array<long, kPoseFilterStatusCount> counts_{};
