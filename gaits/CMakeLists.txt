@@ -2,6 +2,6 @@
 # crawling with the bending mode), helix geometry conversions, smooth transitions and joint
 # limits. Depends on common only (the gait function is shared with estimators through common).
 snake_add_library(NAME gaits
-  SOURCES src/gait_parameters.cc src/helix_geometry.cc src/gait_generator.cc
-    src/parameter_control.cc
+  SOURCES src/gait_parameters.cc src/helix_geometry.cc src/joint_limits.cc src/gait_generator.cc
+    src/parameter_control.cc src/compliant_controller.cc
   DEPS snake::common)

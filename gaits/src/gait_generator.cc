@@ -37,16 +37,8 @@ void CheckOptions(const GaitGeneratorOptions& o) {
       o.parameter_time_constant_s > 60) {
     BadOption("parameter_time_constant_s", o.parameter_time_constant_s, "[0, 60] s");
   }
-  if (!std::isfinite(o.min_joint_angle_rad) || o.min_joint_angle_rad < -kPi) {
-    BadOption("min_joint_angle_rad", o.min_joint_angle_rad, "[-pi, max_joint_angle_rad) rad");
-  }
-  if (!std::isfinite(o.max_joint_angle_rad) || o.max_joint_angle_rad > kPi ||
-      o.max_joint_angle_rad <= o.min_joint_angle_rad) {
-    BadOption("max_joint_angle_rad", o.max_joint_angle_rad, "(min_joint_angle_rad, pi] rad");
-  }
-  if (std::isnan(o.max_joint_velocity_rad_s) || o.max_joint_velocity_rad_s <= 0) {
-    BadOption("max_joint_velocity_rad_s", o.max_joint_velocity_rad_s, "(0, inf] rad/s");
-  }
+  Validate(JointLimits{o.min_joint_angle_rad, o.max_joint_angle_rad, o.max_joint_velocity_rad_s},
+           "GaitGeneratorOptions::");
   if (!std::isfinite(o.max_time_step_s) || o.max_time_step_s <= 0 || o.max_time_step_s > 10) {
     BadOption("max_time_step_s", o.max_time_step_s, "(0, 10] s");
   }
@@ -282,29 +274,10 @@ GaitResult GaitGenerator::Evaluate(double dt_s, std::span<double> out) noexcept 
   r.blending = state_.blend_fraction < 1.0;
   r.blend_fraction = state_.blend_fraction;
 
-  // Limits last: the joint range, then the step the velocity limit allows from the last command
-  // (which is in range, so the result stays in range).
-  const double max_step = options_.max_joint_velocity_rad_s * dt_s;  // +inf stays +inf (dt > 0)
-  const bool velocity_limit = std::isfinite(options_.max_joint_velocity_rad_s);
-  for (std::size_t i = 0; i < m; ++i) {
-    uint8_t flags = kJointNotLimited;
-    double q = desired[i];
-    if (q < options_.min_joint_angle_rad || q > options_.max_joint_angle_rad) {
-      q = std::clamp(q, options_.min_joint_angle_rad, options_.max_joint_angle_rad);
-      flags |= kJointAngleLimited;
-      ++r.angle_limited_joints;
-    }
-    const double last = state_.last_command_rad[i];
-    if (velocity_limit && std::abs(q - last) > max_step) {
-      q = last + std::copysign(max_step, q - last);
-      flags |= kJointVelocityLimited;
-      ++r.velocity_limited_joints;
-    }
-    r.joint_flags[i] = flags;
-    out[i] = q;
-    state_.last_command_rad[i] = q;
-  }
-  r.status = r.angle_limited_joints + r.velocity_limited_joints > 0 ? GaitStatus::kLimited : GaitStatus::kOk;
+  // Limits last: the joint range, then the step the velocity limit allows from the last command.
+  ApplyJointLimits(limits(), dt_s, std::span<const double>(desired).first(m),
+                   std::span<double>(state_.last_command_rad).first(m), out, &r);
+  r.status = r.limited() ? GaitStatus::kLimited : GaitStatus::kOk;
   return r;
 }
 

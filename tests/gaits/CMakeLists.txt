@@ -7,3 +7,7 @@ snake_add_test(NAME gaits_helix_geometry_test SOURCES helix_geometry_test.cc
 snake_add_test(NAME gaits_gait_generator_test SOURCES gait_generator_test.cc
   DEPS snake::gaits snake::tests)
 snake_add_test(NAME gaits_parameter_control_test SOURCES parameter_control_test.cc DEPS snake::gaits)
+# The compliant controller: C1-C5 (C2 and C3 in the gait spec's lag model, closed through the
+# real gait-parameter EKF), operator transitions, limits, errors, no allocation.
+snake_add_test(NAME gaits_compliant_controller_test SOURCES compliant_controller_test.cc
+  DEPS snake::gaits snake::estimators snake::tests)

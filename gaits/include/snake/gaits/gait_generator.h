@@ -9,6 +9,7 @@
 
 #include "snake/common/gait_function.h"
 #include "snake/gaits/gait_parameters.h"
+#include "snake/gaits/joint_limits.h"
 
 // The gait generator: joint-angle commands of one gait at a time, with smooth transitions and
 // the joint limits applied last.
@@ -36,8 +37,6 @@
 //     belongs to the torque motions (issue 6 remainder), not here.
 namespace snake::gaits {
 
-inline constexpr int kMaxJoints = common::kMaxGaitJoints;
-
 struct GaitGeneratorOptions {
   int joint_count = 16;            // 2 ... kMaxJoints
   bool head_joint_lateral = true;  // joint n = 1 lateral (Fig. 2.3)
@@ -51,11 +50,10 @@ struct GaitGeneratorOptions {
   /// Low-pass time constant of parameter changes within a gait, [0, 60] s; 0: immediate.
   double parameter_time_constant_s = 0.5;
 
-  /// Joint range: +-90 deg (thesis 2.3.2, App. B; spec 1.1). min < max, within [-pi, pi].
-  double min_joint_angle_rad = -std::numbers::pi / 2;
-  double max_joint_angle_rad = std::numbers::pi / 2;
-  /// Joint speed: the SEA Snake's 33 RPM = 3.456 rad/s (App. B). > 0; +inf disables the limit.
-  double max_joint_velocity_rad_s = 33.0 * 2.0 * std::numbers::pi / 60.0;
+  /// Joint range and speed (JointLimits' defaults and meaning: +-90 deg, 3.456 rad/s).
+  double min_joint_angle_rad = JointLimits{}.min_joint_angle_rad;
+  double max_joint_angle_rad = JointLimits{}.max_joint_angle_rad;
+  double max_joint_velocity_rad_s = JointLimits{}.max_joint_velocity_rad_s;
   /// Longest accepted tick, (0, 10] s: a stalled loop must not move the chain in one step.
   double max_time_step_s = 0.5;
 };
@@ -69,21 +67,12 @@ enum class GaitStatus : uint8_t {
 };
 std::string_view ToString(GaitStatus status);
 
-/// Per-joint limit flags (bits).
-enum JointLimitFlag : uint8_t {
-  kJointNotLimited = 0,
-  kJointAngleLimited = 1,     // the gait's angle was outside [min, max]
-  kJointVelocityLimited = 2,  // the step to it was larger than max velocity x dt
-};
-
-struct GaitResult {
+/// The tick's status and gait, and what the joint limits did (JointLimitReport).
+struct GaitResult : JointLimitReport {
   GaitStatus status = GaitStatus::kOk;
   GaitKind kind = GaitKind::kSerpenoid;
   bool blending = false;        // a gait-switch blend is in progress (or starts next tick)
   double blend_fraction = 1.0;  // weight of the new gait, 0 ... 1
-  int angle_limited_joints = 0;
-  int velocity_limited_joints = 0;
-  std::array<uint8_t, kMaxJoints> joint_flags{};  // JointLimitFlag bits, joint_count entries used
 };
 
 /// The generator's state, apart from its configuration (inspectable, e.g. for telemetry).
@@ -110,6 +99,9 @@ class GaitGenerator {
   explicit GaitGenerator(const GaitGeneratorOptions& options = {}, const GaitParameters& initial = {});
 
   const GaitGeneratorOptions& options() const { return options_; }
+  JointLimits limits() const {
+    return {options_.min_joint_angle_rad, options_.max_joint_angle_rad, options_.max_joint_velocity_rad_s};
+  }
   const GaitGeneratorState& state() const { return state_; }
   int joint_count() const { return options_.joint_count; }
   GaitKind kind() const { return KindOf(state_.target); }
