@@ -11,3 +11,7 @@ snake_add_test(NAME gaits_parameter_control_test SOURCES parameter_control_test.
 # real gait-parameter EKF), operator transitions, limits, errors, no allocation.
 snake_add_test(NAME gaits_compliant_controller_test SOURCES compliant_controller_test.cc
   DEPS snake::gaits snake::estimators snake::tests)
+# The compliant controller in closed loop against vcan_sim's SEA chain: pole climbing across a
+# diameter change (ConstrainedWorld) and position compliance against a hand hold (HeldWorld).
+snake_add_test(NAME gaits_compliance_closed_loop_test SOURCES compliance_closed_loop_test.cc
+  DEPS snake::gaits snake::estimators snake::vcan_sim snake::tests)

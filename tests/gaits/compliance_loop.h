@@ -20,6 +20,9 @@ class ComplianceLoop {
     ekf_.Reset(t0_s, ctl_.command(), ctl_.commanded_rates_per_s());
   }
 
+  /// Restarts the EKF at t0_s from the controller's current command and rates.
+  void ResetEkf(double t0_s) { ekf_.Reset(t0_s, ctl_.command(), ctl_.commanded_rates_per_s()); }
+
   static estimators::GaitParameterEkfOptions EkfOptions(const CompliantControllerOptions& options) {
     estimators::GaitParameterEkfOptions e;
     e.gait = options.gait;  // one measurement model for commands and estimates
