@@ -88,6 +88,17 @@ void RunLag(ComplianceLoop* loop, LagModel* model, double duration_s,
   }
 }
 
+// The 7-parameter modified pipe gait (G6's A, nu, A_kappa; the bend at mu = 0.3), 16 joints,
+// every parameter manual and fixed.
+CompliantControllerOptions PipeBend(double phi_rad) {
+  CompliantControllerOptions o;
+  o.gait.model = common::GaitModel::kPipeCrawlBend;
+  o.gait.joint_count = 16;
+  o.operator_slew_per_s = DefaultOperatorSlew(o.gait.model);
+  o.initial_command = {0.0, 5.6, 1.75, 8.0, phi_rad, 0.3, 0.1};
+  return o;
+}
+
 double MaxStep(std::span<const double> a, std::span<const double> b) {
   double s = 0;
   for (std::size_t i = 0; i < a.size(); ++i) s = std::max(s, std::abs(a[i] - b[i]));
@@ -128,11 +139,7 @@ TEST(CompliantControllerTest, LawsAreExactC1) {
   }
   // Generic over the parameter vector: Table 5.1's rho = (1.5, 2.0, 0.05) for (A, A_kappa, mu) of
   // the 7-parameter pipe gait, gamma manual, the rest fixed.
-  CompliantControllerOptions o;
-  o.gait.model = common::GaitModel::kPipeCrawlBend;
-  o.gait.joint_count = 16;
-  o.operator_slew_per_s = DefaultOperatorSlew(o.gait.model);
-  o.initial_command = {0.0, 5.6, 1.75, 8.0, 0.0, 0.3, 0.1};
+  CompliantControllerOptions o = PipeBend(0.0);
   o.controls[common::kGamma_cycles] = {ParameterMode::kManual, 0, 0.3};
   o.controls[common::kAmplitude] = {ParameterMode::kCompliant, 1.5, 0};
   o.controls[common::kBendAmplitude_rad_per_SL] = {ParameterMode::kCompliant, 2.0, 0};
@@ -411,11 +418,7 @@ TEST(CompliantControllerTest, CommandedRatesAreUnwrapped) {
   helix.Update({est, {}, kDt}, q);
   EXPECT_NEAR(helix.commanded_rates_per_s()[kGamma_cycles], 0.2, 1e-12);
 
-  CompliantControllerOptions o;
-  o.gait.model = common::GaitModel::kPipeCrawlBend;
-  o.gait.joint_count = 16;
-  o.operator_slew_per_s = DefaultOperatorSlew(o.gait.model);
-  o.initial_command = {0.0, 5.6, 1.75, 8.0, 3.0, 0.3, 0.1};
+  CompliantControllerOptions o = PipeBend(3.0);
   o.controls[common::kBendDirection_rad] = {ParameterMode::kAutomatic, 0, 0};
   CompliantController pipe(o);
   std::vector<double> pest(o.initial_command.begin(), o.initial_command.begin() + 7);
