@@ -23,8 +23,12 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
 
 std::string Indexed(const char* name, std::size_t i) { return std::string(name) + "[" + std::to_string(i) + "]"; }
 
-// One slew step: from toward to by at most max_step (+inf: at once).
-double Toward(double from, double to, double max_step) { return from + std::clamp(to - from, -max_step, max_step); }
+// One slew step: from toward to by at most max_step (+inf: at once). The last step lands on
+// `to` exactly (not from + (to - from), which can miss it by an ulp and leave the slew unfinished).
+double Toward(double from, double to, double max_step) {
+  const double d = to - from;
+  return std::abs(d) <= max_step ? to : from + std::copysign(max_step, d);
+}
 
 }  // namespace
 

@@ -406,6 +406,13 @@ TEST(CompliantControllerTest, SlewsReachTheOperatorValueThenTheLawIsExact) {
   r = ctl.Update({est, {}, kDt}, q);
   EXPECT_FALSE(r.slewing);
   EXPECT_NEAR(ctl.command()[kNu], 0.02, 1e-15);
+  // A rho change whose steps do not add up to it exactly in floating point still ends on it:
+  // 0.1 -> 0.33 at 0.025 per tick, 10 ticks.
+  ctl.SetControl(kAmplitude, {ParameterMode::kCompliant, 0.33, 0});
+  for (int k = 0; k < 9; ++k) EXPECT_TRUE(ctl.Update({est, {}, kDt}, q).slewing) << k;
+  r = ctl.Update({est, {}, kDt}, q);
+  EXPECT_FALSE(r.slewing);
+  EXPECT_EQ(ctl.command()[kAmplitude], est[kAmplitude] + 0.33);
 }
 
 // The commanded rates for the EKF's mixing: from the last two commands, a manual gamma's is
