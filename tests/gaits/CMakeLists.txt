@@ -7,3 +7,6 @@ snake_add_test(NAME gaits_helix_geometry_test SOURCES helix_geometry_test.cc
 snake_add_test(NAME gaits_gait_generator_test SOURCES gait_generator_test.cc
   DEPS snake::gaits snake::tests)
 snake_add_test(NAME gaits_parameter_control_test SOURCES parameter_control_test.cc DEPS snake::gaits)
+# The Ch. 9 low-impedance motions: T32-T39, option errors, no allocation; then in closed loop
+# against vcan_sim's chain (torque tracking, rolling in shape, curvature propagation, playback).
+snake_add_test(NAME gaits_low_impedance_test SOURCES low_impedance_test.cc DEPS snake::gaits snake::tests)
