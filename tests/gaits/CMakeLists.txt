@@ -10,3 +10,5 @@ snake_add_test(NAME gaits_parameter_control_test SOURCES parameter_control_test.
 # The Ch. 9 low-impedance motions: T32-T39, option errors, no allocation; then in closed loop
 # against vcan_sim's chain (torque tracking, rolling in shape, curvature propagation, playback).
 snake_add_test(NAME gaits_low_impedance_test SOURCES low_impedance_test.cc DEPS snake::gaits snake::tests)
+snake_add_test(NAME gaits_low_impedance_closed_loop_test SOURCES low_impedance_closed_loop_test.cc
+  DEPS snake::gaits snake::vcan_sim)
