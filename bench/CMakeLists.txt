@@ -23,6 +23,9 @@ target_link_libraries(snake_estimators_attitude_bench PRIVATE snake::estimators 
 add_executable(snake_gaits_bench gaits_bench.cc)
 target_link_libraries(snake_gaits_bench PRIVATE snake::gaits benchmark::benchmark_main snake_warnings)
 
+add_executable(snake_low_impedance_bench low_impedance_bench.cc)
+target_link_libraries(snake_low_impedance_bench PRIVATE snake::gaits benchmark::benchmark_main snake_warnings)
+
 # End-to-end: the drivers' UDP discovery and group cycle against snake-sim in another process
 # (bench/udp_e2e.sh runs both).
 add_executable(snake-udp-bench udp_group_e2e.cc)

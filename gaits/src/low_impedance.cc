@@ -231,12 +231,16 @@ void SmoothZeroLag(std::span<const double> x, const SmoothingOptions& o, std::sp
   const int h = o.span_samples / 2;
   const auto xs = [&](int k) { return x[static_cast<size_t>(k)]; };
   if (o.ends == SmoothingEnds::kCircular) {
-    // Running sum over the wrapped window [k - h, k + h].
+    // Running sum over the wrapped window [k - h, k + h] (h < n: span <= n).
     double sum = 0;
-    for (int d = -h; d <= h; ++d) sum += xs(((d % n) + n) % n);
+    for (int d = -h; d <= h; ++d) sum += xs(d < 0 ? d + n : d % n);
+    int in = h + 1 < n ? h + 1 : h + 1 - n, out = n - h;  // the samples entering and leaving next
+    if (out == n) out = 0;
     for (int k = 0; k < n; ++k) {
       y[static_cast<size_t>(k)] = sum / o.span_samples;
-      sum += xs((k + h + 1) % n) - xs(((k - h) % n + n) % n);
+      sum += xs(in) - xs(out);
+      if (++in == n) in = 0;
+      if (++out == n) out = 0;
     }
     return;
   }

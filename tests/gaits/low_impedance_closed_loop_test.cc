@@ -356,7 +356,9 @@ TEST(LowImpedanceClosedLoopTest, SlidingTorquesPeakAtInflectionsAndPropagateByLa
     const double head_rad = tracking * 1.0 / (kGroundDamping * kPi);
     EXPECT_NEAR(r->head_angle_quadrature, head_rad, 0.2 * head_rad);
     EXPECT_LT(std::abs(r->head_angle_amplitude_rad), 0.3 * head_rad);
-    EXPECT_NEAR(r->head_torque_amplitude_Nm, 1.0 * PredictedTracking(Config().module, kSmallVelocityGain).of_reference, 0.2);
+    // The head's measured torque: the drive's 1 N*m times the torque loop's predicted fraction.
+    const double head_Nm = 1.0 * PredictedTracking(Config().module, kSmallVelocityGain).of_reference;
+    EXPECT_NEAR(r->head_torque_amplitude_Nm, head_Nm, 0.2);
   }
   // Propagation: lambda > 0 carries the wave toward the head (its spatial phase grows), lambda <
   // 0 toward the tail, as much as the damped-joint model predicts within 25 % (torque lag).
@@ -365,6 +367,172 @@ TEST(LowImpedanceClosedLoopTest, SlidingTorquesPeakAtInflectionsAndPropagateByLa
   for (const SlideRun* r : {&head, &tail}) {
     EXPECT_NEAR(r->phase_shift_rad, r->ideal_phase_shift_rad, 0.25 * std::abs(r->ideal_phase_shift_rad));
   }
+}
+
+// ---- empirical gaits ----
+
+// Slithering (gait spec: a lateral travelling wave) with a 4 s period: 400 samples at 100 Hz.
+constexpr double kGaitPeriod_s = 4.0;
+constexpr double kNormalPositionGain = 5.0;  // the firmware's default position gain
+
+// Step 2 of spec 10.3: the position gait on the nominal (free) world with the normal gains,
+// recorded after one settling cycle, two cycles long.
+GaitRecording RecordSlithering() {
+  vcan_sim::Chain chain(Config(), std::make_unique<vcan_sim::FixedWorld>());
+  SetGains(chain, ModuleGains{kNormalPositionGain, 0.5});
+  GaitGeneratorOptions go;
+  go.joint_count = kJoints;
+  GaitGenerator gait(go, SlitheringParameters{.amplitude_rad = 0.6, .spatial_frequency_rad_per_module = 0.5,
+                                              .temporal_frequency_rad_s = 2 * kPi / kGaitPeriod_s});
+  GaitRecorder recorder(GaitRecorderOptions{.joint_count = kJoints, .sample_rate_Hz = 100,
+                                            .cycle_period_s = kGaitPeriod_s, .cycles = 2,
+                                            .settle_s = kGaitPeriod_s});
+  std::vector<double> q(kJoints);
+  Feedback f;
+  while (!recorder.complete()) {
+    Read(chain, &f);
+    recorder.Record(f.angle_rad, f.velocity_rad_s, f.torque_Nm);
+    gait.Evaluate(kHostPeriod_s, q);
+    for (int i = 0; i < kJoints; ++i) {
+      vcan_sim::CommandUpdate u;
+      u.has_position = true;
+      u.position_rad = q[static_cast<size_t>(i)];
+      chain.module(i).SubmitCommand(u);
+    }
+    chain.RunUntil(chain.time_s() + kHostPeriod_s);
+  }
+  return recorder.recording();
+}
+
+struct PlaybackRun {
+  double rms_error_rad = 0;            // all joints, the whole playback
+  double held_max_error_rad = 0;       // held joints, during the hold
+  double held_max_torque_Nm = 0;       // held joints' measured |tau|, during the hold
+  double held_corrective_max_Nm = 0;   // held joints' max |tau_meas - tau_smooth|, during the hold
+  double held_after_rms_error_rad = 0; // held joints, 1-4 s after the release
+  double held_late_rms_error_rad = 0;  // held joints, the last cycle (4-7 s after the release)
+};
+
+constexpr double kHoldStart_s = 2.0, kHoldDuration_s = 3.0;  // playback time
+const std::vector<int> kHeldJoints{6, 7, 8, 9};
+
+// Plays the recording for three cycles (12 s) from its first pose, optionally with a hold.
+PlaybackRun Play(const EmpiricalGaitPlayer& player, bool hold) {
+  const double setup_s = 3.0;
+  std::unique_ptr<vcan_sim::World> world = std::make_unique<vcan_sim::FixedWorld>();
+  if (hold) {
+    world = std::make_unique<vcan_sim::HeldWorld>(
+        std::move(world), vcan_sim::HoldOptions{.start_s = setup_s + kHoldStart_s, .duration_s = kHoldDuration_s,
+                                                .joints = kHeldJoints});
+  }
+  vcan_sim::Chain chain(Config(), std::move(world));
+  std::vector<JointSetpoint> out(kJoints);
+  player.Update(0, out);
+  std::vector<double> first(kJoints);
+  for (size_t j = 0; j < first.size(); ++j) first[j] = out[j].position_rad;
+  HoldShape(chain, first, setup_s);
+  SetGains(chain, player.module_gains());
+  Feedback f;
+  PlaybackRun r;
+  double all2 = 0, late2 = 0, after2 = 0;
+  int all_n = 0, late_n = 0, after_n = 0;
+  const double t0 = chain.time_s();
+  while (chain.time_s() < t0 + 3 * kGaitPeriod_s - 1e-9) {
+    const double t = chain.time_s() - t0;
+    Read(chain, &f);
+    EXPECT_EQ(player.Update(t, out), LowImpedanceStatus::kOk);
+    for (int i = 0; i < kJoints; ++i) {
+      const size_t j = static_cast<size_t>(i);
+      const double e = f.angle_rad[j] - out[j].position_rad;
+      all2 += e * e;
+      ++all_n;
+      const bool held = std::find(kHeldJoints.begin(), kHeldJoints.end(), i) != kHeldJoints.end();
+      if (!held) continue;
+      if (t >= kHoldStart_s && t < kHoldStart_s + kHoldDuration_s) {
+        r.held_max_error_rad = std::max(r.held_max_error_rad, std::abs(e));
+        r.held_max_torque_Nm = std::max(r.held_max_torque_Nm, std::abs(f.torque_Nm[j]));
+        r.held_corrective_max_Nm = std::max(r.held_corrective_max_Nm, std::abs(f.torque_Nm[j] - out[j].torque_Nm));
+      }
+      if (t >= kHoldStart_s + kHoldDuration_s + 1 && t < 2 * kGaitPeriod_s) {
+        after2 += e * e;
+        ++after_n;
+      }
+      if (t >= 2 * kGaitPeriod_s) {
+        late2 += e * e;
+        ++late_n;
+      }
+    }
+    Send(chain, out);
+    chain.RunUntil(chain.time_s() + kHostPeriod_s);
+  }
+  r.rms_error_rad = std::sqrt(all2 / all_n);
+  r.held_late_rms_error_rad = std::sqrt(late2 / late_n);
+  r.held_after_rms_error_rad = std::sqrt(after2 / after_n);
+  return r;
+}
+
+double Rms(const std::vector<double>& x) {
+  double s = 0;
+  for (double v : x) s += v * v;
+  return std::sqrt(s / static_cast<double>(x.size()));
+}
+
+TEST(LowImpedanceClosedLoopTest, EmpiricalGaitFollowsOnNominalGroundAndYieldsToAHold) {
+  const GaitRecording recording = RecordSlithering();
+  ASSERT_EQ(recording.samples, 800);
+  EmpiricalPlaybackOptions low;  // K_theta = 1 (0.2 x normal), K_v = 0.5, span 5, circular
+  EmpiricalPlaybackOptions stiff = low;
+  stiff.module_gains.position_Nm_rad = kNormalPositionGain;
+  // The same low gains without the recorded feed-forward (omega and tau zeroed): what the
+  // recorded torques and velocities contribute.
+  GaitRecording positions_only = recording;
+  std::fill(positions_only.velocity_rad_s.begin(), positions_only.velocity_rad_s.end(), 0.0);
+  std::fill(positions_only.torque_Nm.begin(), positions_only.torque_Nm.end(), 0.0);
+  const EmpiricalGaitPlayer low_player(recording, low), stiff_player(recording, stiff),
+      no_ff_player(positions_only, low);
+  const PlaybackRun nominal = Play(low_player, false);
+  const PlaybackRun no_ff = Play(no_ff_player, false);
+  const PlaybackRun held = Play(low_player, true);
+  const PlaybackRun held_stiff = Play(stiff_player, true);
+  std::printf("recorded: angle rms %.3f rad, torque rms %.3f N*m\n", Rms(recording.angle_rad),
+              Rms(recording.torque_Nm));
+  for (const PlaybackRun* r : {&nominal, &no_ff, &held, &held_stiff}) {
+    std::printf("playback: rms error %.4f rad; held: max error %.3f rad, max |tau| %.3f N*m, corrective %.3f N*m, "
+                "rms error after %.4f, late %.4f rad\n",
+                r->rms_error_rad, r->held_max_error_rad, r->held_max_torque_Nm, r->held_corrective_max_Nm,
+                r->held_after_rms_error_rad, r->held_late_rms_error_rad);
+  }
+  // Nominal ground: the recorded torques and velocities reproduce the recorded motion with the
+  // low position gain. Measured 0.046 rad (2.6 deg, 18 % of the 0.26 rad signal; the torque
+  // loop's 15 % shortfall is what the position and velocity terms make up). Bound 0.06 rad, well
+  // inside the thesis's ~10 deg low-gain errors, and without the feed-forward the same gains
+  // barely move the joints (error ~ the signal itself).
+  EXPECT_LT(nominal.rms_error_rad, 0.06);
+  EXPECT_GT(no_ff.rms_error_rad, 3 * nominal.rms_error_rad);
+  // The hold (3 s on joints 7-10): the held joints deviate far more than on nominal ground
+  // (0.72 vs 0.12 rad) ...
+  EXPECT_GT(held.held_max_error_rad, 0.5);
+  EXPECT_GT(held.held_max_error_rad, 4 * nominal.held_max_error_rad);
+  // ... without large corrective torques: |tau_meas - tau_smooth| is bounded by the playback
+  // law K_theta |e| + K_v |omega_s| (+ 0.3 N*m for the torque loop's error), and is well below
+  // what the normal position gain applies under the same hold (measured 1.09 vs 3.98 N*m).
+  double max_omega = 0;
+  for (int i : kHeldJoints) {
+    for (int k = 0; k < recording.samples; ++k) {
+      max_omega = std::max(max_omega, std::abs(low_player.smoothed().at(low_player.smoothed().velocity_rad_s, i, k)));
+    }
+  }
+  const ModuleGains& g = low_player.module_gains();
+  EXPECT_LT(held.held_corrective_max_Nm,
+            g.position_Nm_rad * held.held_max_error_rad + g.velocity_Nms_rad * max_omega + 0.3);
+  EXPECT_LT(held.held_corrective_max_Nm, 0.4 * held_stiff.held_corrective_max_Nm);
+  // ... and return afterwards (Fig. 9.6-9.7: gradually): the error falls from the hold's 0.72 rad
+  // to 0.15 rad 1-4 s after the release and 0.08 rad 4-7 s after, within 2x the nominal
+  // error of the same joints (0.045 rad) by then. The return is slow by design: its time constant is
+  // about (b + K_v) / K_theta = 2.5 s.
+  EXPECT_LT(held.held_after_rms_error_rad, 0.3 * held.held_max_error_rad);
+  EXPECT_LT(held.held_late_rms_error_rad, held.held_after_rms_error_rad);
+  EXPECT_LT(held.held_late_rms_error_rad, 2 * nominal.held_late_rms_error_rad);
 }
 
 }  // namespace

@@ -240,6 +240,25 @@ TEST(SmoothZeroLagTest, T38CircularSinusoidHasZeroPhase) {
   }
 }
 
+TEST(SmoothZeroLagTest, CircularMatchesTheWrappedMeanForEverySpan) {
+  // Against the definition y_k = mean(x_{(k + d) mod n}, |d| <= h), every odd span up to n.
+  std::mt19937 rng(38);
+  std::uniform_real_distribution<double> u(-2, 2);
+  for (int n = 1; n <= 9; ++n) {
+    std::vector<double> x(static_cast<size_t>(n)), y(x.size());
+    for (double& v : x) v = u(rng);
+    for (int span = 1; span <= n; span += 2) {
+      SmoothZeroLag(x, {span, SmoothingEnds::kCircular}, y);
+      const int h = span / 2;
+      for (int k = 0; k < n; ++k) {
+        double sum = 0;
+        for (int d = -h; d <= h; ++d) sum += x[static_cast<size_t>(((k + d) % n + n) % n)];
+        EXPECT_NEAR(y[static_cast<size_t>(k)], sum / span, 1e-12) << "n " << n << " span " << span << " k " << k;
+      }
+    }
+  }
+}
+
 TEST(SmoothZeroLagTest, BadOptions) {
   std::vector<double> x(4, 1.0), y(4);
   try {
