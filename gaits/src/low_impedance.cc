@@ -93,16 +93,22 @@ std::string_view ToString(LowImpedanceStatus status) {
 
 // ---- roll-in-shape ----
 
-RollInShape::RollInShape(const RollInShapeOptions& o) : options_(o) {
+TorqueJointLayout::TorqueJointLayout(std::string_view who, int joint_count, bool head_joint_lateral,
+                                     const TaperOptions& taper)
+    : joint_count_(joint_count), head_joint_lateral_(head_joint_lateral) {
+  CheckJointCount(who, joint_count, 2);
+  CheckTaper(who, taper);
+  FillWeights(taper, joint_count, &weights_);
+}
+
+RollInShape::RollInShape(const RollInShapeOptions& o)
+    : TorqueJointLayout("RollInShapeOptions", o.joint_count, o.head_joint_lateral, o.taper), options_(o) {
   constexpr std::string_view kWho = "RollInShapeOptions";
-  CheckJointCount(kWho, o.joint_count, 2);
   if (!std::isfinite(o.nu_Nm_rad) || o.nu_Nm_rad == 0) {
     BadOption(kWho, "nu_Nm_rad", o.nu_Nm_rad, "finite and non-zero N*m/rad (its sign is the rolling direction)");
   }
-  CheckTaper(kWho, o.taper);
   CheckMaxTorque(kWho, o.max_torque_Nm);
   CheckGains(kWho, o.module_gains);
-  FillWeights(o.taper, o.joint_count, &weights_);
 }
 
 LowImpedanceStatus RollInShape::Update(std::span<const double> angles_rad,
@@ -137,9 +143,9 @@ LowImpedanceStatus RollInShape::Update(std::span<const double> angles_rad,
 
 // ---- sliding ----
 
-Sliding::Sliding(const SlidingOptions& o) : options_(o) {
+Sliding::Sliding(const SlidingOptions& o)
+    : TorqueJointLayout("SlidingOptions", o.joint_count, o.head_joint_lateral, o.taper), options_(o) {
   constexpr std::string_view kWho = "SlidingOptions";
-  CheckJointCount(kWho, o.joint_count, 2);
   if (!std::isfinite(o.lambda) || o.lambda == 0) {
     BadOption(kWho, "lambda", o.lambda, "finite and non-zero (its sign is the propagation direction)");
   }
@@ -159,10 +165,8 @@ Sliding::Sliding(const SlidingOptions& o) : options_(o) {
   if (!std::isfinite(o.head_frequency_rad_s)) {
     BadOption(kWho, "head_frequency_rad_s", o.head_frequency_rad_s, "finite rad/s");
   }
-  CheckTaper(kWho, o.taper);
   CheckGains(kWho, o.module_gains);
   ds_ = o.unit == BackboneUnit::kMetre ? o.module_length_m : 1.0;
-  FillWeights(o.taper, o.joint_count, &weights_);
 }
 
 double Sliding::Derivative(std::span<const double> a, int i) const noexcept {

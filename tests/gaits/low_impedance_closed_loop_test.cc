@@ -148,9 +148,21 @@ struct RollRun {
   double max_cos_commanded = 0, max_cos_measured = 0;
 };
 
-RollRun Roll(double nu, double duration_s) {
+// A helix of the same amplitude: the clocking angle advances by twist_rad per joint (joint i at
+// phi + i twist), so the orthogonal angle (9.5), the mean of the neighbours at +-twist, is
+// cos(twist) of the helix's value there.
+std::vector<double> Helix(double amplitude_rad, double phi_rad, double twist_rad) {
+  std::vector<double> q(kJoints);
+  for (int i = 0; i < kJoints; ++i) {
+    const double psi = phi_rad + twist_rad * i;
+    q[static_cast<size_t>(i)] = amplitude_rad * (i % 2 == 0 ? std::cos(psi) : std::sin(psi));
+  }
+  return q;
+}
+
+RollRun Roll(double nu, double duration_s, const std::vector<double>& shape, double twist_rad) {
   vcan_sim::Chain chain(Config(), std::make_unique<vcan_sim::FixedWorld>());
-  HoldShape(chain, Arc(0.5, 0.3), 3.0);
+  HoldShape(chain, shape, 3.0);
   RollInShapeOptions o;
   o.joint_count = kJoints;
   o.nu_Nm_rad = nu;
@@ -166,8 +178,10 @@ RollRun Roll(double nu, double duration_s) {
   while (chain.time_s() < t0 + duration_s) {
     Read(chain, &f);
     EXPECT_EQ(dut.Update(f.angle_rad, out), LowImpedanceStatus::kOk);
-    // The middle 2-DOF equivalent: x-joint 7 (0-based 6) and y-joint 8 (0-based 7).
-    const double ax = f.angle_rad[6], ay = f.angle_rad[7];
+    // The middle 2-DOF equivalent at y-joint 8 (0-based 7): theta_y its own angle, theta_x the
+    // (9.5) mean of x-joints 7 and 9, with the mean's cos(twist) shrinkage of a helix undone (1
+    // for the arc), so an unchanged helix has a constant magnitude. Its torque likewise.
+    const double ax = 0.5 * (f.angle_rad[6] + f.angle_rad[8]) / std::cos(twist_rad), ay = f.angle_rad[7];
     const double now_phi = std::atan2(ay, ax);
     phi = k == 0 ? now_phi : Unwrap(phi, now_phi);
     if (k == 0) r.phi_start_rad = phi;
@@ -183,9 +197,9 @@ RollRun Roll(double nu, double duration_s) {
         mf += f.torque_Nm[j] * out[j].torque_Nm;
         ff2 += out[j].torque_Nm * out[j].torque_Nm;
       }
-      const double cx = out[6].torque_Nm, cy = out[7].torque_Nm;
+      const double cx = 0.5 * (out[6].torque_Nm + out[8].torque_Nm) / std::cos(twist_rad), cy = out[7].torque_Nm;
       r.max_cos_commanded = std::max(r.max_cos_commanded, std::abs(cx * ax + cy * ay) / (std::hypot(cx, cy) * mag));
-      const double mx = f.torque_Nm[6], my = f.torque_Nm[7];
+      const double mx = 0.5 * (f.torque_Nm[6] + f.torque_Nm[8]) / std::cos(twist_rad), my = f.torque_Nm[7];
       r.max_cos_measured = std::max(r.max_cos_measured, std::abs(mx * ax + my * ay) / (std::hypot(mx, my) * mag));
     }
     Send(chain, out);
@@ -201,7 +215,7 @@ RollRun Roll(double nu, double duration_s) {
 
 TEST(LowImpedanceClosedLoopTest, RollInShapeRollsTheArcWithOrthogonalTrackedTorques) {
   const double duration_s = 4.0, nu = 2.0;
-  const RollRun pos = Roll(nu, duration_s), neg = Roll(-nu, duration_s);
+  const RollRun pos = Roll(nu, duration_s, Arc(0.5, 0.3), 0), neg = Roll(-nu, duration_s, Arc(0.5, 0.3), 0);
   const TorqueTracking tracking = PredictedTracking(Config().module, kSmallVelocityGain);
   // For the arc the joints turn at omega = |tau_meas| / b = slope nu |theta| / b, so the
   // clocking angle sweeps at slope nu / b.
@@ -232,8 +246,38 @@ TEST(LowImpedanceClosedLoopTest, RollInShapeRollsTheArcWithOrthogonalTrackedTorq
     EXPECT_LT(r->torque_error_rms, 0.2);
     // Against the host's command: the predicted fraction within 0.05 (lag, inertia).
     EXPECT_NEAR(r->ff_slope, tracking.of_feedforward, 0.05);
-    // Orthogonal to the curvature: commanded exactly for the arc's uniform shape (the middle
-    // pair's neighbours are equal), measured within 0.2 (78-102 deg).
+    // Orthogonal to the curvature: commanded exactly for the arc's uniform shape (the
+    // neighbours are equal), measured within 0.2 (78-102 deg).
+    EXPECT_LT(r->max_cos_commanded, 0.05);
+    EXPECT_LT(r->max_cos_measured, 0.2);
+  }
+}
+
+TEST(LowImpedanceClosedLoopTest, RollInShapeRollsAHelixInShape) {
+  // A helix twisting 0.3 rad per joint (a pitch of about 21 modules). Each joint's torque is
+  // cos(0.3) = 0.955 of the arc's for the same magnitude, so the sweep is cos(twist) times the
+  // arc's prediction. The helix's phase at the measured joint is phi + 7 twist, which only
+  // offsets phi.
+  const double duration_s = 4.0, nu = 2.0, twist = 0.3;
+  const std::vector<double> helix = Helix(0.5, 0.3, twist);
+  const RollRun pos = Roll(nu, duration_s, helix, twist), neg = Roll(-nu, duration_s, helix, twist);
+  const TorqueTracking tracking = PredictedTracking(Config().module, kSmallVelocityGain);
+  const double sweep_rad = std::cos(twist) * tracking.of_feedforward * nu / kGroundDamping * duration_s;
+  for (const RollRun* r : {&pos, &neg}) {
+    std::printf("helix roll: phi %.3f -> %.3f rad (predicted sweep %.3f), |theta| [%.3f, %.3f], torque error %.3f, "
+                "slope %.3f, max |cos| commanded %.3f measured %.3f\n",
+                r->phi_start_rad, r->phi_end_rad, sweep_rad, r->min_magnitude_rad, r->max_magnitude_rad,
+                r->torque_error_rms, r->ff_slope, r->max_cos_commanded, r->max_cos_measured);
+  }
+  // Tolerances as for the arc. For the ideal helix the measured joint's 2-DOF curvature and
+  // torque (both built the same way) are exactly orthogonal, as for the arc.
+  EXPECT_NEAR(pos.phi_end_rad - pos.phi_start_rad, sweep_rad, 0.15 * sweep_rad);
+  EXPECT_NEAR(neg.phi_end_rad - neg.phi_start_rad, -sweep_rad, 0.15 * sweep_rad);
+  for (const RollRun* r : {&pos, &neg}) {
+    EXPECT_GT(r->min_magnitude_rad, 0.45);
+    EXPECT_LT(r->max_magnitude_rad, 0.5 * std::exp(0.1 * std::abs(r->phi_end_rad - r->phi_start_rad)));
+    EXPECT_LT(r->torque_error_rms, 0.2);
+    EXPECT_NEAR(r->ff_slope, tracking.of_feedforward, 0.05);
     EXPECT_LT(r->max_cos_commanded, 0.05);
     EXPECT_LT(r->max_cos_measured, 0.2);
   }

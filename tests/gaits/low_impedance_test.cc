@@ -384,14 +384,18 @@ void ExpectNamed(const std::function<void()>& make, const std::string& needle) {
   }
 }
 
-TEST(LowImpedanceOptionsTest, BadOptionsAreNamed) {
-  const auto roll = [](auto change) {
-    return [change] {
-      RollInShapeOptions o;
-      change(o);
-      RollInShape dut(o);
-    };
+// Constructs a Dut from default Options after `change`.
+template <typename Dut, typename Options, typename Change>
+std::function<void()> Constructs(Change change) {
+  return [change] {
+    Options o;
+    change(o);
+    const Dut dut(o);
   };
+}
+
+TEST(LowImpedanceOptionsTest, BadOptionsAreNamed) {
+  const auto roll = [](auto change) { return Constructs<RollInShape, RollInShapeOptions>(change); };
   ExpectNamed(roll([](RollInShapeOptions& o) { o.joint_count = 1; }), "RollInShapeOptions::joint_count = 1");
   ExpectNamed(roll([](RollInShapeOptions& o) { o.joint_count = 65; }), "joint_count = 65");
   ExpectNamed(roll([](RollInShapeOptions& o) { o.nu_Nm_rad = 0; }), "nu_Nm_rad = 0");
@@ -405,13 +409,7 @@ TEST(LowImpedanceOptionsTest, BadOptionsAreNamed) {
   ExpectNamed(roll([](RollInShapeOptions& o) { o.module_gains.position_Nm_rad = kNaN; }),
               "module_gains.position_Nm_rad");
 
-  const auto slide = [](auto change) {
-    return [change] {
-      SlidingOptions o;
-      change(o);
-      Sliding dut(o);
-    };
-  };
+  const auto slide = [](auto change) { return Constructs<Sliding, SlidingOptions>(change); };
   ExpectNamed(slide([](SlidingOptions& o) { o.lambda = 0; }), "SlidingOptions::lambda = 0");
   ExpectNamed(slide([](SlidingOptions& o) { o.joint_count = 0; }), "SlidingOptions::joint_count = 0");
   ExpectNamed(slide([](SlidingOptions& o) { o.law = static_cast<SlidingLaw>(5); }), "law = 5");
@@ -425,13 +423,7 @@ TEST(LowImpedanceOptionsTest, BadOptionsAreNamed) {
               "head_frequency_rad_s = inf");
   ExpectNamed(slide([](SlidingOptions& o) { o.taper.end_weight = -0.1; }), "taper.end_weight = -0.1");
 
-  const auto rec = [](auto change) {
-    return [change] {
-      GaitRecorderOptions o;
-      change(o);
-      GaitRecorder dut(o);
-    };
-  };
+  const auto rec = [](auto change) { return Constructs<GaitRecorder, GaitRecorderOptions>(change); };
   ExpectNamed(rec([](GaitRecorderOptions& o) { o.joint_count = 0; }), "GaitRecorderOptions::joint_count = 0");
   ExpectNamed(rec([](GaitRecorderOptions& o) { o.sample_rate_Hz = 0; }), "sample_rate_Hz = 0");
   ExpectNamed(rec([](GaitRecorderOptions& o) { o.cycle_period_s = 1.234; }),

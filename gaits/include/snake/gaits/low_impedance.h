@@ -92,24 +92,36 @@ struct RollInShapeOptions {
   ModuleGains module_gains{0.0, 0.1};
 };
 
+/// The joint types and taper weights the torque motions share.
+class TorqueJointLayout {
+ public:
+  /// @throws std::invalid_argument naming `who`'s joint_count or taper when bad.
+  TorqueJointLayout(std::string_view who, int joint_count, bool head_joint_lateral, const TaperOptions& taper);
+  int joint_count() const noexcept { return joint_count_; }
+  /// Whether joint i is an x (lateral) joint.
+  bool IsLateral(int i) const noexcept { return ((i % 2) == 0) == head_joint_lateral_; }
+  /// The taper weight of joint i.
+  double Weight(int i) const noexcept { return weights_[static_cast<size_t>(i)]; }
+
+ private:
+  int joint_count_;
+  bool head_joint_lateral_;
+  std::array<double, kMaxJoints> weights_{};
+};
+
 /// Compliant roll-in-shape (9.1). Stateless: each Update maps the measured angles to torques.
-class RollInShape {
+class RollInShape : public TorqueJointLayout {
  public:
   /// @throws std::invalid_argument naming a bad option.
   explicit RollInShape(const RollInShapeOptions& options);
   const RollInShapeOptions& options() const { return options_; }
   const ModuleGains& module_gains() const { return options_.module_gains; }
-  /// Whether joint i is an x (lateral) joint.
-  bool IsLateral(int i) const noexcept { return ((i % 2) == 0) == options_.head_joint_lateral; }
-  /// The taper weight of joint i.
-  double Weight(int i) const noexcept { return weights_[static_cast<size_t>(i)]; }
 
   /// angles_rad and out have joint_count entries. Real-time safe.
   LowImpedanceStatus Update(std::span<const double> angles_rad, std::span<JointSetpoint> out) const noexcept;
 
  private:
   RollInShapeOptions options_;
-  std::array<double, kMaxJoints> weights_{};
 };
 
 enum class SlidingLaw : uint8_t {
@@ -139,14 +151,12 @@ struct SlidingOptions {
 
 /// Low-impedance sliding (9.2). Stateless apart from the options; the head drive's time is an
 /// input.
-class Sliding {
+class Sliding : public TorqueJointLayout {
  public:
   /// @throws std::invalid_argument naming a bad option.
   explicit Sliding(const SlidingOptions& options);
   const SlidingOptions& options() const { return options_; }
   const ModuleGains& module_gains() const { return options_.module_gains; }
-  bool IsLateral(int i) const noexcept { return ((i % 2) == 0) == options_.head_joint_lateral; }
-  double Weight(int i) const noexcept { return weights_[static_cast<size_t>(i)]; }
 
   /// theta'(i) from the same-type joints (spec 10.2's discretization): interior
   /// (theta(i+2) - theta(i-2)) / 4, one-sided (.. ) / 2 at the ends, 0 with one same-type joint;
@@ -164,7 +174,6 @@ class Sliding {
  private:
   SlidingOptions options_;
   double ds_ = 1.0;
-  std::array<double, kMaxJoints> weights_{};
 };
 
 // ---------------------------------------------------------------------------------------------
