@@ -213,25 +213,26 @@ RollRun Roll(double nu, double duration_s, const std::vector<double>& shape, dou
   return r;
 }
 
-TEST(LowImpedanceClosedLoopTest, RollInShapeRollsTheArcWithOrthogonalTrackedTorques) {
+// Rolls `shape` both ways for 4 s at |nu| = 2 and checks it against the damped-joint model:
+// for the arc the joints turn at omega = |tau_meas| / b = slope nu |theta| / b, so the clocking
+// angle sweeps at slope nu / b; a helix's (9.5) mean shrinks its torques by cos(twist).
+void ExpectRollsInShape(const char* label, const std::vector<double>& shape, double twist_rad) {
   const double duration_s = 4.0, nu = 2.0;
-  const RollRun pos = Roll(nu, duration_s, Arc(0.5, 0.3), 0), neg = Roll(-nu, duration_s, Arc(0.5, 0.3), 0);
+  const RollRun pos = Roll(nu, duration_s, shape, twist_rad), neg = Roll(-nu, duration_s, shape, twist_rad);
   const TorqueTracking tracking = PredictedTracking(Config().module, kSmallVelocityGain);
-  // For the arc the joints turn at omega = |tau_meas| / b = slope nu |theta| / b, so the
-  // clocking angle sweeps at slope nu / b.
-  const double sweep_rad = tracking.of_feedforward * nu / kGroundDamping * duration_s;
-  std::printf("predicted: tau_meas / tau_ref %.3f, / tau_ff %.3f, sweep %.3f rad\n", tracking.of_reference,
+  const double sweep_rad = std::cos(twist_rad) * tracking.of_feedforward * nu / kGroundDamping * duration_s;
+  std::printf("%s: predicted tau_meas / tau_ref %.3f, / tau_ff %.3f, sweep %.3f rad\n", label, tracking.of_reference,
               tracking.of_feedforward, sweep_rad);
   for (const RollRun* r : {&pos, &neg}) {
-    std::printf("roll: phi %.3f -> %.3f rad, |theta| [%.3f, %.3f], torque error %.3f of rms, slope %.3f, "
+    std::printf("%s: phi %.3f -> %.3f rad, |theta| [%.3f, %.3f], torque error %.3f of rms, slope %.3f, "
                 "max |cos| commanded %.3f measured %.3f\n",
-                r->phi_start_rad, r->phi_end_rad, r->min_magnitude_rad, r->max_magnitude_rad, r->torque_error_rms,
-                r->ff_slope, r->max_cos_commanded, r->max_cos_measured);
+                label, r->phi_start_rad, r->phi_end_rad, r->min_magnitude_rad, r->max_magnitude_rad,
+                r->torque_error_rms, r->ff_slope, r->max_cos_commanded, r->max_cos_measured);
   }
   // The sweep within 15 % (the torque loop's start-up and lag, and the load's inertia, which the
   // prediction neglects), and in the direction of nu's sign.
-  EXPECT_NEAR(pos.phi_end_rad - pos.phi_start_rad, sweep_rad, 0.15 * sweep_rad) << "nu > 0 turns phi positive";
-  EXPECT_NEAR(neg.phi_end_rad - neg.phi_start_rad, -sweep_rad, 0.15 * sweep_rad) << "nu < 0 turns it negative";
+  EXPECT_NEAR(pos.phi_end_rad - pos.phi_start_rad, sweep_rad, 0.15 * sweep_rad) << label << ": nu > 0, phi up";
+  EXPECT_NEAR(neg.phi_end_rad - neg.phi_start_rad, -sweep_rad, 0.15 * sweep_rad) << label << ": nu < 0, phi down";
   for (const RollRun* r : {&pos, &neg}) {
     // Rolling in shape: the middle curvature keeps its 0.5 rad magnitude, apart from a slow
     // outward spiral. The joints realize the torque a lag T after it is commanded (host period,
@@ -239,48 +240,29 @@ TEST(LowImpedanceClosedLoopTest, RollInShapeRollsTheArcWithOrthogonalTrackedTorq
     // leans outward by delta = Omega T and the magnitude grows as exp(delta phi). Measured:
     // about 25 % over the 3.2 rad sweep (delta ~ 0.07 rad, T ~ 90 ms). Bounds: delta < 0.1
     // rad (6 deg) of lag, and no shrinking beyond 10 %.
-    EXPECT_GT(r->min_magnitude_rad, 0.45);
-    EXPECT_LT(r->max_magnitude_rad, 0.5 * std::exp(0.1 * std::abs(r->phi_end_rad - r->phi_start_rad)));
+    EXPECT_GT(r->min_magnitude_rad, 0.45) << label;
+    EXPECT_LT(r->max_magnitude_rad, 0.5 * std::exp(0.1 * std::abs(r->phi_end_rad - r->phi_start_rad))) << label;
     // The thesis's ~20 % torque accuracy: measured vs the torque loop's reference (predicted
     // error 1 - of_reference, about 15 %).
-    EXPECT_LT(r->torque_error_rms, 0.2);
+    EXPECT_LT(r->torque_error_rms, 0.2) << label;
     // Against the host's command: the predicted fraction within 0.05 (lag, inertia).
-    EXPECT_NEAR(r->ff_slope, tracking.of_feedforward, 0.05);
-    // Orthogonal to the curvature: commanded exactly for the arc's uniform shape (the
-    // neighbours are equal), measured within 0.2 (78-102 deg).
-    EXPECT_LT(r->max_cos_commanded, 0.05);
-    EXPECT_LT(r->max_cos_measured, 0.2);
+    EXPECT_NEAR(r->ff_slope, tracking.of_feedforward, 0.05) << label;
+    // Orthogonal to the curvature: commanded exactly for the ideal arc and helix (the 2-DOF
+    // curvature and torque are built the same way), measured within 0.2 (78-102 deg).
+    EXPECT_LT(r->max_cos_commanded, 0.05) << label;
+    EXPECT_LT(r->max_cos_measured, 0.2) << label;
   }
+}
+
+TEST(LowImpedanceClosedLoopTest, RollInShapeRollsTheArcWithOrthogonalTrackedTorques) {
+  ExpectRollsInShape("arc", Arc(0.5, 0.3), 0);
 }
 
 TEST(LowImpedanceClosedLoopTest, RollInShapeRollsAHelixInShape) {
   // A helix twisting 0.3 rad per joint (a pitch of about 21 modules). Each joint's torque is
-  // cos(0.3) = 0.955 of the arc's for the same magnitude, so the sweep is cos(twist) times the
-  // arc's prediction. The helix's phase at the measured joint is phi + 7 twist, which only
-  // offsets phi.
-  const double duration_s = 4.0, nu = 2.0, twist = 0.3;
-  const std::vector<double> helix = Helix(0.5, 0.3, twist);
-  const RollRun pos = Roll(nu, duration_s, helix, twist), neg = Roll(-nu, duration_s, helix, twist);
-  const TorqueTracking tracking = PredictedTracking(Config().module, kSmallVelocityGain);
-  const double sweep_rad = std::cos(twist) * tracking.of_feedforward * nu / kGroundDamping * duration_s;
-  for (const RollRun* r : {&pos, &neg}) {
-    std::printf("helix roll: phi %.3f -> %.3f rad (predicted sweep %.3f), |theta| [%.3f, %.3f], torque error %.3f, "
-                "slope %.3f, max |cos| commanded %.3f measured %.3f\n",
-                r->phi_start_rad, r->phi_end_rad, sweep_rad, r->min_magnitude_rad, r->max_magnitude_rad,
-                r->torque_error_rms, r->ff_slope, r->max_cos_commanded, r->max_cos_measured);
-  }
-  // Tolerances as for the arc. For the ideal helix the measured joint's 2-DOF curvature and
-  // torque (both built the same way) are exactly orthogonal, as for the arc.
-  EXPECT_NEAR(pos.phi_end_rad - pos.phi_start_rad, sweep_rad, 0.15 * sweep_rad);
-  EXPECT_NEAR(neg.phi_end_rad - neg.phi_start_rad, -sweep_rad, 0.15 * sweep_rad);
-  for (const RollRun* r : {&pos, &neg}) {
-    EXPECT_GT(r->min_magnitude_rad, 0.45);
-    EXPECT_LT(r->max_magnitude_rad, 0.5 * std::exp(0.1 * std::abs(r->phi_end_rad - r->phi_start_rad)));
-    EXPECT_LT(r->torque_error_rms, 0.2);
-    EXPECT_NEAR(r->ff_slope, tracking.of_feedforward, 0.05);
-    EXPECT_LT(r->max_cos_commanded, 0.05);
-    EXPECT_LT(r->max_cos_measured, 0.2);
-  }
+  // cos(0.3) = 0.955 of the arc's for the same magnitude. The helix's phase at the measured joint
+  // is phi + 7 twist, which only offsets phi.
+  ExpectRollsInShape("helix", Helix(0.5, 0.3, 0.3), 0.3);
 }
 
 // ---- sliding ----
