@@ -38,7 +38,9 @@ namespace snake::gaits {
 struct JointSetpoint {
   double torque_Nm = 0;       // feed-forward torque tau_ff
   double velocity_rad_s = 0;  // velocity setpoint; 0 = damping toward rest
-  bool has_position = false;  // false: no position field is sent (the position loop is off)
+  /// false: the position loop is off. On a firmware that holds setpoints until replaced (spec
+  /// 5.3, vcan_sim) send a present NaN position, not an absent field.
+  bool has_position = false;
   double position_rad = 0;    // used only when has_position
 };
 
@@ -135,7 +137,8 @@ struct SlidingOptions {
   /// lambda, finite and non-zero, N*m/sqrt(rad/unit) for the square-root law (N*m/(rad/unit) for
   /// the linear one). Its sign is the propagation direction. With the module's damping the
   /// joints move as d theta/dt ~ lambda g(theta'), an advection: lambda > 0 carries a curvature
-  /// pattern toward the head (decreasing index), lambda < 0 toward the tail.
+  /// pattern toward the head (decreasing index), lambda < 0 toward the tail. Default -1:
+  /// tailward, the direction the thesis's sliding propagates curvature (9.2.1); no thesis value.
   double lambda = -1.0;
   SlidingLaw law = SlidingLaw::kSquareRoot;
   BackboneUnit unit = BackboneUnit::kModule;
