@@ -27,6 +27,8 @@ target_link_libraries(snake_gaits_bench PRIVATE snake::gaits benchmark::benchmar
 add_executable(snake_compliance_bench compliance_bench.cc)
 target_link_libraries(snake_compliance_bench PRIVATE snake::gaits snake::estimators benchmark::benchmark_main
   snake_warnings)
+add_executable(snake_low_impedance_bench low_impedance_bench.cc)
+target_link_libraries(snake_low_impedance_bench PRIVATE snake::gaits benchmark::benchmark_main snake_warnings)
 
 # End-to-end: the drivers' UDP discovery and group cycle against snake-sim in another process
 # (bench/udp_e2e.sh runs both).

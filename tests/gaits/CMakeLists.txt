@@ -15,3 +15,8 @@ snake_add_test(NAME gaits_compliant_controller_test SOURCES compliant_controller
 # diameter change (ConstrainedWorld) and position compliance against a hand hold (HeldWorld).
 snake_add_test(NAME gaits_compliance_closed_loop_test SOURCES compliance_closed_loop_test.cc
   DEPS snake::gaits snake::estimators snake::vcan_sim snake::tests)
+# The Ch. 9 low-impedance motions: T32-T39, option errors, no allocation; then in closed loop
+# against vcan_sim's chain (torque tracking, rolling in shape, curvature propagation, playback).
+snake_add_test(NAME gaits_low_impedance_test SOURCES low_impedance_test.cc DEPS snake::gaits snake::tests)
+snake_add_test(NAME gaits_low_impedance_closed_loop_test SOURCES low_impedance_closed_loop_test.cc
+  DEPS snake::gaits snake::vcan_sim)
