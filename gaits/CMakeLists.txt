@@ -3,5 +3,5 @@
 # limits. Depends on common only (the gait function is shared with estimators through common).
 snake_add_library(NAME gaits
   SOURCES src/gait_parameters.cc src/helix_geometry.cc src/gait_generator.cc
-    src/parameter_control.cc
+    src/parameter_control.cc src/pipe_navigation.cc
   DEPS snake::common)

@@ -25,7 +25,9 @@ constexpr double kPi = std::numbers::pi;
   throw std::invalid_argument(buf);
 }
 
-void CheckOptions(const GaitGeneratorOptions& o) {
+}  // namespace
+
+void Validate(const GaitGeneratorOptions& o) {
   if (o.joint_count < 2 || o.joint_count > kMaxJoints) {
     BadOption("joint_count", o.joint_count, "[2, 64]");
   }
@@ -51,6 +53,8 @@ void CheckOptions(const GaitGeneratorOptions& o) {
     BadOption("max_time_step_s", o.max_time_step_s, "(0, 10] s");
   }
 }
+
+namespace {
 
 GaitFunction MakeFunction(const GaitGeneratorOptions& o, GaitModel model) {
   GaitFunctionOptions f;
@@ -106,7 +110,7 @@ std::string_view ToString(GaitStatus status) {
 }
 
 GaitGenerator::GaitGenerator(const GaitGeneratorOptions& options, const GaitParameters& initial)
-    : options_((CheckOptions(options), options)),
+    : options_((Validate(options), options)),
       serpenoid_(MakeFunction(options, GaitModel::kSerpenoid)),
       helix_(MakeFunction(options, GaitModel::kHelix)),
       pipe_(MakeFunction(options, GaitModel::kPipeCrawl)),
@@ -227,6 +231,35 @@ void GaitGenerator::EvaluateGait(std::span<double> angles) const noexcept {
       state_.current);
 }
 
+void ApplyJointLimits(const GaitGeneratorOptions& limits, double dt_s, std::span<const double> desired,
+                      std::span<double> last_command, std::span<double> out, GaitResult* r) noexcept {
+  // The joint range, then the step the velocity limit allows from the last command (which is in
+  // range, so the result stays in range).
+  const double max_step = limits.max_joint_velocity_rad_s * dt_s;  // +inf stays +inf (dt > 0)
+  const bool velocity_limit = std::isfinite(limits.max_joint_velocity_rad_s);
+  r->angle_limited_joints = 0;
+  r->velocity_limited_joints = 0;
+  for (std::size_t i = 0; i < desired.size(); ++i) {
+    uint8_t flags = kJointNotLimited;
+    double q = desired[i];
+    if (q < limits.min_joint_angle_rad || q > limits.max_joint_angle_rad) {
+      q = std::clamp(q, limits.min_joint_angle_rad, limits.max_joint_angle_rad);
+      flags |= kJointAngleLimited;
+      ++r->angle_limited_joints;
+    }
+    const double last = last_command[i];
+    if (velocity_limit && std::abs(q - last) > max_step) {
+      q = last + std::copysign(max_step, q - last);
+      flags |= kJointVelocityLimited;
+      ++r->velocity_limited_joints;
+    }
+    r->joint_flags[i] = flags;
+    out[i] = q;
+    last_command[i] = q;
+  }
+  r->status = r->angle_limited_joints + r->velocity_limited_joints > 0 ? GaitStatus::kLimited : GaitStatus::kOk;
+}
+
 GaitResult GaitGenerator::Evaluate(double dt_s, std::span<double> out) noexcept {
   GaitResult r;
   r.kind = KindOf(state_.target);
@@ -282,29 +315,8 @@ GaitResult GaitGenerator::Evaluate(double dt_s, std::span<double> out) noexcept 
   r.blending = state_.blend_fraction < 1.0;
   r.blend_fraction = state_.blend_fraction;
 
-  // Limits last: the joint range, then the step the velocity limit allows from the last command
-  // (which is in range, so the result stays in range).
-  const double max_step = options_.max_joint_velocity_rad_s * dt_s;  // +inf stays +inf (dt > 0)
-  const bool velocity_limit = std::isfinite(options_.max_joint_velocity_rad_s);
-  for (std::size_t i = 0; i < m; ++i) {
-    uint8_t flags = kJointNotLimited;
-    double q = desired[i];
-    if (q < options_.min_joint_angle_rad || q > options_.max_joint_angle_rad) {
-      q = std::clamp(q, options_.min_joint_angle_rad, options_.max_joint_angle_rad);
-      flags |= kJointAngleLimited;
-      ++r.angle_limited_joints;
-    }
-    const double last = state_.last_command_rad[i];
-    if (velocity_limit && std::abs(q - last) > max_step) {
-      q = last + std::copysign(max_step, q - last);
-      flags |= kJointVelocityLimited;
-      ++r.velocity_limited_joints;
-    }
-    r.joint_flags[i] = flags;
-    out[i] = q;
-    state_.last_command_rad[i] = q;
-  }
-  r.status = r.angle_limited_joints + r.velocity_limited_joints > 0 ? GaitStatus::kLimited : GaitStatus::kOk;
+  ApplyJointLimits(options_, dt_s, std::span<const double>(desired).first(m),
+                   std::span<double>(state_.last_command_rad).first(m), out, &r);
   return r;
 }
 

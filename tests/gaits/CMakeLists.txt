@@ -7,3 +7,11 @@ snake_add_test(NAME gaits_helix_geometry_test SOURCES helix_geometry_test.cc
 snake_add_test(NAME gaits_gait_generator_test SOURCES gait_generator_test.cc
   DEPS snake::gaits snake::tests)
 snake_add_test(NAME gaits_parameter_control_test SOURCES parameter_control_test.cc DEPS snake::gaits)
+# Pipe navigation: P1-P5 (P2 on vcan_sim's forward kinematics, P4 with the real EKF on a
+# lagging plant), the laws, the junction state machine, bad input, no allocation.
+snake_add_test(NAME gaits_pipe_navigation_test SOURCES pipe_navigation_test.cc
+  DEPS snake::gaits snake::estimators snake::vcan_sim snake::tests)
+# Pipe navigation in closed loop against vcan_sim's lagging SEA chain in a rolling pipe, with the
+# gait-parameter EKF and the pose filter in the loop.
+snake_add_test(NAME gaits_pipe_navigation_closed_loop_test SOURCES pipe_navigation_closed_loop_test.cc
+  DEPS snake::gaits snake::estimators snake::vcan_sim snake::tests)

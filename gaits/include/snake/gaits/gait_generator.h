@@ -86,6 +86,18 @@ struct GaitResult {
   std::array<uint8_t, kMaxJoints> joint_flags{};  // JointLimitFlag bits, joint_count entries used
 };
 
+/// @throws std::invalid_argument naming the first bad option, its value and its valid range.
+void Validate(const GaitGeneratorOptions& options);
+
+/// The limits, applied last: each desired angle is clamped to [min_joint_angle_rad,
+/// max_joint_angle_rad], then its step from last_command to max_joint_velocity_rad_s dt. Writes
+/// out and last_command (desired.size() entries each, at most kMaxJoints), and r's flags,
+/// counts and status (kOk or kLimited). Shared by the generator and the controllers that form
+/// joint commands themselves (pipe navigation). dt_s >= 0 (0 holds the last command when the
+/// velocity is limited). Real-time safe.
+void ApplyJointLimits(const GaitGeneratorOptions& limits, double dt_s, std::span<const double> desired,
+                      std::span<double> last_command, std::span<double> out, GaitResult* r) noexcept;
+
 /// The generator's state, apart from its configuration (inspectable, e.g. for telemetry).
 struct GaitGeneratorState {
   GaitParameters target{};   // as last commanded
