@@ -38,3 +38,8 @@ target_link_libraries(snake-can-bench PRIVATE snake::drivers snake::vcan_sim sna
 # its --quick mode.
 add_executable(snake-estimators-accuracy estimators_accuracy.cc)
 target_link_libraries(snake-estimators-accuracy PRIVATE snake::estimators snake::vcan_sim snake_warnings)
+
+# Pipe navigation per cycle (navigator, the 7-parameter gait EKF, both), 16 and 32 joints.
+add_executable(snake_pipe_navigation_bench pipe_navigation_bench.cc)
+target_link_libraries(snake_pipe_navigation_bench PRIVATE snake::gaits snake::estimators benchmark::benchmark_main
+  snake_warnings)

@@ -27,6 +27,18 @@ constexpr double kPi = std::numbers::pi;
 
 }  // namespace
 
+GaitFunctionOptions GaitFunctionOptionsFor(const GaitGeneratorOptions& o, GaitModel model) {
+  GaitFunctionOptions f;
+  f.model = model;
+  f.joint_count = o.joint_count;
+  f.head_joint_lateral = o.head_joint_lateral;
+  f.helix_phase_in_cycles = true;  // reading 2 of spec 6: xi = 2 pi (gamma + nu n)
+  f.discretization = o.discretization;
+  f.joint_length_SL = o.joint_length_SL;
+  f.gaussian = o.gaussian;
+  return f;
+}
+
 void Validate(const GaitGeneratorOptions& o) {
   if (o.joint_count < 2 || o.joint_count > kMaxJoints) {
     BadOption("joint_count", o.joint_count, "[2, 64]");
@@ -57,15 +69,7 @@ void Validate(const GaitGeneratorOptions& o) {
 namespace {
 
 GaitFunction MakeFunction(const GaitGeneratorOptions& o, GaitModel model) {
-  GaitFunctionOptions f;
-  f.model = model;
-  f.joint_count = o.joint_count;
-  f.head_joint_lateral = o.head_joint_lateral;
-  f.helix_phase_in_cycles = true;  // reading 2 of spec 6: xi = 2 pi (gamma + nu n)
-  f.discretization = o.discretization;
-  f.joint_length_SL = o.joint_length_SL;
-  f.gaussian = o.gaussian;
-  return GaitFunction(f);
+  return GaitFunction(GaitFunctionOptionsFor(o, model));
 }
 
 // The phase rates of a gait: the lateral (or only) wave's, and kSerpenoid's dorsal one.

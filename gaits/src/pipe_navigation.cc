@@ -13,10 +13,7 @@
 namespace snake::gaits {
 namespace {
 
-using common::GaitFunction;
-using common::GaitFunctionOptions;
 using common::GaitModel;
-using common::PipeParameter;
 
 constexpr double kPi = std::numbers::pi;
 constexpr std::size_t kA = common::kAmplitude;
@@ -37,17 +34,6 @@ constexpr const char* kNames[kPipeParameterCount] = {"gamma", "A", "nu", "A_kapp
 
 void CheckRange(const std::string& name, double v, double lo, double hi, const char* valid) {
   if (!std::isfinite(v) || v < lo || v > hi) Bad(name, v, valid);
-}
-
-GaitFunction MakeFunction(const GaitGeneratorOptions& o, GaitModel model) {
-  GaitFunctionOptions f;
-  f.model = model;
-  f.joint_count = o.joint_count;
-  f.head_joint_lateral = o.head_joint_lateral;
-  f.discretization = o.discretization;
-  f.joint_length_SL = o.joint_length_SL;
-  f.gaussian = o.gaussian;
-  return GaitFunction(f);
 }
 
 double Wrap(double a) { return std::remainder(a, 2 * kPi); }
@@ -155,8 +141,8 @@ void Validate(const PipeNavigatorOptions& o) {
 
 PipeNavigator::PipeNavigator(const PipeNavigatorOptions& options)
     : options_((Validate(options), options)),
-      base_(MakeFunction(options.gait, GaitModel::kPipeCrawl)),
-      bend_(MakeFunction(options.gait, GaitModel::kPipeCrawlBend)) {
+      base_(GaitFunctionOptionsFor(options.gait, GaitModel::kPipeCrawl)),
+      bend_(GaitFunctionOptionsFor(options.gait, GaitModel::kPipeCrawlBend)) {
   min_.fill(-std::numeric_limits<double>::infinity());
   max_.fill(std::numeric_limits<double>::infinity());
   for (const ParameterRange& r : Ranges(GaitKind::kPipeCrawlBend)) {

@@ -89,6 +89,10 @@ struct GaitResult {
 /// @throws std::invalid_argument naming the first bad option, its value and its valid range.
 void Validate(const GaitGeneratorOptions& options);
 
+/// The shared gait function's options for `model` with these options' chain (joint count, head
+/// joint, discretization, Gaussian; the helix phase in cycles, reading 2).
+common::GaitFunctionOptions GaitFunctionOptionsFor(const GaitGeneratorOptions& options, common::GaitModel model);
+
 /// The limits, applied last: each desired angle is clamped to [min_joint_angle_rad,
 /// max_joint_angle_rad], then its step from last_command to max_joint_velocity_rad_s dt. Writes
 /// out and last_command (desired.size() entries each, at most kMaxJoints), and r's flags,

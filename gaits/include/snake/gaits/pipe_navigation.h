@@ -30,7 +30,8 @@
 //   kStraight      bending mode off: the joints follow eq. 5.1 exactly (ambiguity 13). The bend
 //                  entries of the command are parked: A_kappa = 0, mu = parked_bend_location_SL
 //                  (off the body), so a 7-parameter EKF's model equals eq. 5.1 to within the
-//                  taper there (exp(-(1 + 1)^2 / (8 0.1^2)) ~ 1e-22 of A at the default -1 SL).
+//                  taper's reach (at the default -1 SL: exp(-1 / (8 0.1^2)) ~ 4e-6 of A at the
+//                  head joint, less further back).
 //   RequestTurn(d) -> kBendInitialising: the bend is placed at the head (mu = initial location,
 //                  A_kappa = initial amplitude) and held there, manual, for initialise_time_s,
 //                  so the lagging joints form it and the EKF locks onto it. The caller reseeds
@@ -42,7 +43,7 @@
 //                  amplitude complying to the junction), phi from the roll.
 //   -> kStraight   once the estimated mu > 1 + bend_off_sigmas sigma (reading of 5.5 step 5;
 //                  default 5: 1.5 SL at sigma = 0.1, where the tail's 2 sigma taper is 4%).
-//   CancelTurn()   from either bend state straight to kStraight (an operator abort).
+//   CancelTurn()   from a pending request or either bend state to kStraight (an operator abort).
 // Switching the bend on or off jumps the desired joint angles; the velocity limit (applied last,
 // reported) spreads the jump over a few ticks. The jumped parameters' command rates are 0 on
 // that tick (not a 1/dt spike into the EKF's mixing).
