@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <numbers>
 #include <random>
@@ -283,6 +284,7 @@ TEST(PipeNavigationTest, P4MuPassesTailwardAndSwitchesOff) {
   }
   // rho3 / T = 0.2 SL/s: from 0 to 1.5 SL in ~7.5 s (less where the EKF's mu leads).
   ASSERT_GT(t_off, 0) << "the bend never switched off";
+  std::printf("P4: bend off %.2f s after the request, mu^ %.3f SL\n", t_off, ekf.params()[kBendLocation_SL]);
   EXPECT_LT(t_off, 15.0);
   EXPECT_GT(t_off, 3.0);
   EXPECT_EQ(nav.telemetry().turns_completed, 1u);
