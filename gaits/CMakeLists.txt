@@ -4,5 +4,5 @@
 # function is shared with estimators through common).
 snake_add_library(NAME gaits
   SOURCES src/gait_parameters.cc src/helix_geometry.cc src/joint_limits.cc src/gait_generator.cc
-    src/parameter_control.cc src/compliant_controller.cc src/low_impedance.cc
+    src/parameter_control.cc src/compliant_controller.cc src/low_impedance.cc src/pipe_navigation.cc
   DEPS snake::common)

@@ -25,7 +25,21 @@ constexpr double kPi = std::numbers::pi;
   throw std::invalid_argument(buf);
 }
 
-void CheckOptions(const GaitGeneratorOptions& o) {
+}  // namespace
+
+GaitFunctionOptions GaitFunctionOptionsFor(const GaitGeneratorOptions& o, GaitModel model) {
+  GaitFunctionOptions f;
+  f.model = model;
+  f.joint_count = o.joint_count;
+  f.head_joint_lateral = o.head_joint_lateral;
+  f.helix_phase_in_cycles = true;  // reading 2 of spec 6: xi = 2 pi (gamma + nu n)
+  f.discretization = o.discretization;
+  f.joint_length_SL = o.joint_length_SL;
+  f.gaussian = o.gaussian;
+  return f;
+}
+
+void Validate(const GaitGeneratorOptions& o) {
   if (o.joint_count < 2 || o.joint_count > kMaxJoints) {
     BadOption("joint_count", o.joint_count, "[2, 64]");
   }
@@ -44,16 +58,10 @@ void CheckOptions(const GaitGeneratorOptions& o) {
   }
 }
 
+namespace {
+
 GaitFunction MakeFunction(const GaitGeneratorOptions& o, GaitModel model) {
-  GaitFunctionOptions f;
-  f.model = model;
-  f.joint_count = o.joint_count;
-  f.head_joint_lateral = o.head_joint_lateral;
-  f.helix_phase_in_cycles = true;  // reading 2 of spec 6: xi = 2 pi (gamma + nu n)
-  f.discretization = o.discretization;
-  f.joint_length_SL = o.joint_length_SL;
-  f.gaussian = o.gaussian;
-  return GaitFunction(f);
+  return GaitFunction(GaitFunctionOptionsFor(o, model));
 }
 
 // The phase rates of a gait: the lateral (or only) wave's, and kSerpenoid's dorsal one.
@@ -98,7 +106,7 @@ std::string_view ToString(GaitStatus status) {
 }
 
 GaitGenerator::GaitGenerator(const GaitGeneratorOptions& options, const GaitParameters& initial)
-    : options_((CheckOptions(options), options)),
+    : options_((Validate(options), options)),
       serpenoid_(MakeFunction(options, GaitModel::kSerpenoid)),
       helix_(MakeFunction(options, GaitModel::kHelix)),
       pipe_(MakeFunction(options, GaitModel::kPipeCrawl)),

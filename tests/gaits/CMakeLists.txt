@@ -20,3 +20,11 @@ snake_add_test(NAME gaits_compliance_closed_loop_test SOURCES compliance_closed_
 snake_add_test(NAME gaits_low_impedance_test SOURCES low_impedance_test.cc DEPS snake::gaits snake::tests)
 snake_add_test(NAME gaits_low_impedance_closed_loop_test SOURCES low_impedance_closed_loop_test.cc
   DEPS snake::gaits snake::vcan_sim)
+# Pipe navigation: P1-P5 (P2 on vcan_sim's forward kinematics, P4 with the real EKF on a
+# lagging plant), the laws, the junction state machine, bad input, no allocation.
+snake_add_test(NAME gaits_pipe_navigation_test SOURCES pipe_navigation_test.cc
+  DEPS snake::gaits snake::estimators snake::vcan_sim snake::tests)
+# Pipe navigation in closed loop against vcan_sim's lagging SEA chain in a rolling pipe, with the
+# gait-parameter EKF and the pose filter in the loop.
+snake_add_test(NAME gaits_pipe_navigation_closed_loop_test SOURCES pipe_navigation_closed_loop_test.cc
+  DEPS snake::gaits snake::estimators snake::vcan_sim snake::tests)

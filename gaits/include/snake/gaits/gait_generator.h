@@ -75,6 +75,19 @@ struct GaitResult : JointLimitReport {
   double blend_fraction = 1.0;  // weight of the new gait, 0 ... 1
 };
 
+/// @throws std::invalid_argument naming the first bad option, its value and its valid range.
+void Validate(const GaitGeneratorOptions& options);
+
+/// The shared gait function's options for `model` with these options' chain (joint count, head
+/// joint, discretization, Gaussian; the helix phase in cycles, reading 2).
+common::GaitFunctionOptions GaitFunctionOptionsFor(const GaitGeneratorOptions& options, common::GaitModel model);
+
+/// The joint limits of these options (the generator's, and those of the controllers that form
+/// joint commands themselves, such as pipe navigation).
+inline JointLimits LimitsOf(const GaitGeneratorOptions& o) {
+  return {o.min_joint_angle_rad, o.max_joint_angle_rad, o.max_joint_velocity_rad_s};
+}
+
 /// The generator's state, apart from its configuration (inspectable, e.g. for telemetry).
 struct GaitGeneratorState {
   GaitParameters target{};   // as last commanded
@@ -99,9 +112,7 @@ class GaitGenerator {
   explicit GaitGenerator(const GaitGeneratorOptions& options = {}, const GaitParameters& initial = {});
 
   const GaitGeneratorOptions& options() const { return options_; }
-  JointLimits limits() const {
-    return {options_.min_joint_angle_rad, options_.max_joint_angle_rad, options_.max_joint_velocity_rad_s};
-  }
+  JointLimits limits() const { return LimitsOf(options_); }
   const GaitGeneratorState& state() const { return state_; }
   int joint_count() const { return options_.joint_count; }
   GaitKind kind() const { return KindOf(state_.target); }
