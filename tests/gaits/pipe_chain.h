@@ -10,6 +10,7 @@
 #include <Eigen/Geometry>
 
 #include "snake/gaits/pipe_navigation.h"
+#include "snake/vcan_sim/world.h"
 
 namespace snake::gaits::testing {
 
@@ -25,18 +26,9 @@ inline void ToChain(std::span<const double> gait_rad, std::span<double> chain_ra
   for (std::size_t i = 0; i < gait_rad.size(); ++i) chain_rad[i] = BellowsSign(i) * gait_rad[i];
 }
 
-// The world angle of a bend between modules `head_side` and `tail_side` (module frames: +z runs
-// to the tail), in HeadRoll_rad()'s convention: 0 when travelling head-ward turns to the world's
-// left, pi/2 down, pi right, -pi/2 up, all about the tail side's forward direction.
-inline double BendWorldAngle_rad(const Eigen::Matrix3d& world_from_head_side,
-                                 const Eigen::Matrix3d& world_from_tail_side) {
-  const Eigen::Vector3d f_tail = -world_from_tail_side.col(2);
-  const Eigen::Vector3d f_head = -world_from_head_side.col(2);
-  const Eigen::Vector3d turn = f_head - f_head.dot(f_tail) * f_tail;
-  const Eigen::Vector3d left = Eigen::Vector3d::UnitZ().cross(f_tail).normalized();
-  const Eigen::Vector3d down = left.cross(f_tail);
-  return std::atan2(turn.dot(down), turn.dot(left));
-}
+// The world angle of a bend between two module frames: vcan_sim's BendWorldAngle_rad (the
+// navigator's convention: 0 left, pi/2 down, pi right, -pi/2 up).
+using vcan_sim::BendWorldAngle_rad;
 
 // The angle through which the body turns across the bend (rad).
 inline double BendAngle_rad(const Eigen::Matrix3d& world_from_head_side, const Eigen::Matrix3d& world_from_tail_side) {

@@ -45,12 +45,17 @@ struct NavigationRun {
   double max_bend_amplitude_hat = 0;  // A_kappa^ (it winds up while the bend leaves the tail)
   double t_request_s = 0, t_passing_s = -1, t_off_s = -1;
   double max_mu_hat = -10;
+  double max_bend_rad = 0;         // the largest true bend across the joint nearest mu^ (on the body)
+  double max_bend_amplitude_on_body = 0;  // A_kappa^ over the same samples
   uint64_t transitions = 0;
 };
 
 // follow_roll false freezes the roll given to the navigator at its value when the turn is
-// requested: the control run, where the bend must not stay aligned.
-NavigationRun Navigate(BendDirection direction, bool follow_roll) {
+// requested: the control run, where the bend must not stay aligned. With a junction, the pipe
+// has a branch in that world direction (vcan_sim::JunctionWorld), from the request on, its
+// centre passing from the head tail-ward at junction_travel_SL_per_s.
+NavigationRun Navigate(BendDirection direction, bool follow_roll, const BendDirection* junction = nullptr,
+                       double junction_travel_SL_per_s = 0.15) {
   vcan_sim::ChainConfig config;
   config.num_modules = kModules;
   config.seed = 21;
@@ -64,8 +69,20 @@ NavigationRun Navigate(BendDirection direction, bool follow_roll) {
   // The wall allows 0.42 rad per joint pair: A = 6.7 rad/SL at d_l = 1/16, so the compliant A
   // (rho1 = 1.5) and A_kappa (rho2 = 2) push on it instead of growing without bound.
   pipe.schedule = {vcan_sim::ContactPhase{0.0, 0.42}};
-  vcan_sim::Chain chain(config, std::make_unique<vcan_sim::ConstrainedWorld>(
-                                    std::make_unique<vcan_sim::PrescribedWorld>(motion), pipe));
+  constexpr double kRequest_s = 4.0;  // the straight pipe first: A settles on the wall, the filters converge
+  std::unique_ptr<vcan_sim::World> world;
+  if (junction != nullptr) {
+    vcan_sim::JunctionOptions branch;
+    branch.start_s = kRequest_s;
+    branch.start_location_SL = 0;
+    branch.travel_SL_per_s = junction_travel_SL_per_s;
+    branch.branch_angle_rad = WorldAngle_rad(*junction);
+    world = std::make_unique<vcan_sim::JunctionWorld>(std::make_unique<vcan_sim::PrescribedWorld>(motion), pipe,
+                                                      branch);
+  } else {
+    world = std::make_unique<vcan_sim::ConstrainedWorld>(std::make_unique<vcan_sim::PrescribedWorld>(motion), pipe);
+  }
+  vcan_sim::Chain chain(config, std::move(world));
 
   PipeNavigatorOptions nav_options;
   PipeNavigator nav(nav_options);
@@ -82,7 +99,7 @@ NavigationRun Navigate(BendDirection direction, bool follow_roll) {
   std::vector<double> seed_p(7), seed_r(7);
   ekf.Reset(0.0, nav.command(), nav.command_rates_per_s());
   NavigationRun r;
-  r.t_request_s = 4.0;  // the straight pipe first: A settles on the wall, the filters converge
+  r.t_request_s = kRequest_s;
   double frozen_roll = 0, last_roll = 0, sum_sq = 0, roll_sum_sq = 0;
   int roll_samples = 0;
   bool requested = false;
@@ -144,6 +161,8 @@ NavigationRun Navigate(BendDirection direction, bool follow_roll) {
     r.body_roll_rad += std::abs(WrapAngle(roll_true - (r.samples == 0 ? roll_true : last_roll)));
     last_roll = roll_true;
     r.max_error_rad = std::max(r.max_error_rad, std::abs(error));
+    r.max_bend_rad = std::max(r.max_bend_rad, testing::BendAngle_rad(head_side, tail_side));
+    r.max_bend_amplitude_on_body = std::max(r.max_bend_amplitude_on_body, ekf.params()[common::kBendAmplitude_rad_per_SL]);
     sum_sq += error * error;
     ++r.samples;
     if (r.samples % 10 == 1) {
@@ -161,15 +180,15 @@ NavigationRun Navigate(BendDirection direction, bool follow_roll) {
 void Report(const char* what, const NavigationRun& r) {
   std::printf("%s: passing at %.2f s, off at %.2f s (request %.2f s), mu^ up to %.2f, %d samples on the body, "
               "body rolled %.0f deg: bend direction error max %.1f deg, rms %.1f deg; head roll error max %.1f deg, "
-              "rms %.1f deg; A_kappa^ up to %.1f rad/SL\n",
+              "rms %.1f deg; A_kappa^ up to %.1f rad/SL; bend up to %.2f rad\n",
               what, r.t_passing_s, r.t_off_s, r.t_request_s, r.max_mu_hat, r.samples, r.body_roll_rad / kDeg,
               r.max_error_rad / kDeg, r.rms_error_rad / kDeg, r.max_roll_error_rad / kDeg,
-              r.rms_roll_error_rad / kDeg, r.max_bend_amplitude_hat);
+              r.rms_roll_error_rad / kDeg, r.max_bend_amplitude_hat, r.max_bend_rad);
 }
 
 class PipeNavigationClosedLoopTest : public ::testing::TestWithParam<BendDirection> {};
 
-TEST_P(PipeNavigationClosedLoopTest, BendFollowsTheJunctionWhileTheBodyRollsAndPassesOff) {
+TEST_P(PipeNavigationClosedLoopTest, BendHoldsItsWorldDirectionWhileTheBodyRollsAndPassesOff) {
   const NavigationRun r = Navigate(GetParam(), true);
   Report(std::string(ToString(GetParam())).c_str(), r);
   // The junction procedure ran to its end: bend on, passed tail-ward, off.
@@ -203,6 +222,34 @@ TEST(PipeNavigationClosedLoopControlTest, WithoutTheRollTheBendTurnsWithTheBody)
   Report("right, roll frozen", r);
   ASSERT_GT(r.samples, 10);
   EXPECT_GT(r.max_error_rad, 60 * kDeg);  // measured 180 deg: half a turn of the body
+}
+
+// A pipe with a junction (vcan_sim::JunctionWorld): the wall opens toward the branch only. Asked
+// for the branch's direction, the navigator's bend forms through the opening, aligned with it,
+// and its compliant amplitude grows into it; asked for the opposite direction, the bend meets the
+// wall and stays as small as in the plain pipe: the bend converges on the junction's direction.
+// The kinematic world does not translate, so the junction is moved along the body at 0.3 SL/s,
+// about the rate at which the compliant mu passes the bend (mu^ from 0 to 1.5 SL in ~4 s).
+// Measured: into the branch, the bend reaches 2.12 rad with A_kappa^ 21.9 rad/SL and a
+// direction error of 7.6 deg rms; against it 0.85 rad and 8.3 rad/SL (the plain pipe: 0.84-0.86
+// rad). A junction passing at 0.15 or 0.45 SL/s leaves the bend behind or ahead of the opening
+// within a second, and the bend reaches only 0.90 / 1.00 rad: the test needs the rates matched.
+TEST(PipeNavigationJunctionTest, TheBendFormsTowardTheBranchAndNotAgainstTheWall) {
+  const BendDirection branch = BendDirection::kRight;
+  const NavigationRun into = Navigate(BendDirection::kRight, true, &branch, 0.3);
+  Report("junction right, turn right", into);
+  const NavigationRun against = Navigate(BendDirection::kLeft, true, &branch, 0.3);
+  Report("junction right, turn left", against);
+  std::printf("on the body: bend %.2f vs %.2f rad, A_kappa^ %.1f vs %.1f rad/SL\n", into.max_bend_rad,
+              against.max_bend_rad, into.max_bend_amplitude_on_body, against.max_bend_amplitude_on_body);
+  ASSERT_GT(into.samples, 10);
+  ASSERT_GT(against.samples, 10);
+  EXPECT_LT(into.rms_error_rad, 15 * kDeg);
+  // Through the opening the bend turns the body by more than the wall lets any bend do (the
+  // plain pipe's 0.86 rad); against the wall it does not.
+  EXPECT_GT(into.max_bend_rad, 1.5);
+  EXPECT_LT(against.max_bend_rad, 1.0);
+  EXPECT_GT(into.max_bend_amplitude_on_body, 1.5 * against.max_bend_amplitude_on_body);
 }
 
 }  // namespace

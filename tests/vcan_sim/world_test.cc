@@ -1,5 +1,7 @@
 #include "snake/vcan_sim/world.h"
 
+#include "snake/vcan_sim/kinematics.h"
+
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -150,6 +152,99 @@ TEST(WorldTest, HoldOfChosenJointsAndBadOptions) {
   o.joints = {5};
   const HeldWorld beyond(std::make_unique<FixedWorld>(), o);
   EXPECT_THROW(beyond.JointTorques(0.0, {angle, rate}, tau), std::invalid_argument);
+}
+
+// The junction opens the pipe's wall toward its branch only, inside its window. Poses from
+// vcan_sim's forward kinematics, turned so the backbone is level (the head's +z, toward the
+// tail, along world -x): pair (0, 1) of {1.2, 0.5, 0, 0, 0} is 1.3 rad, 0.2 beyond the 1.1 wall.
+TEST(WorldTest, JunctionOpensTheWallTowardItsBranchOnly) {
+  const std::vector<double> angle = {1.2, 0.5, 0.0, 0.0, 0.0};
+  std::vector<Eigen::Isometry3d> poses(angle.size());
+  ForwardKinematics(ChainGeometry{}, angle, poses);
+  Eigen::Matrix3d level;
+  level.col(0) = Eigen::Vector3d::UnitY();
+  level.col(1) = -Eigen::Vector3d::UnitZ();
+  level.col(2) = -Eigen::Vector3d::UnitX();
+  for (auto& p : poses) p = Eigen::Isometry3d(level) * p;
+  const double direction = BendWorldAngle_rad(poses[0].linear(), poses[2].linear());
+  EnvironmentConstraint pipe;
+  pipe.kind = "pipe";
+  pipe.schedule = {{0.0, 1.1}};
+  pipe.stiffness_Nm_rad = 50;
+  pipe.damping_Nms_rad = 0;
+  JunctionOptions o;
+  o.start_s = 1;
+  o.start_location_SL = 0.5;
+  o.travel_SL_per_s = 0.1;
+  o.window_SL = 10;  // the whole body
+  o.branch_amplitude_rad = 1.5;
+  std::vector<double> rate(angle.size(), 0.0), tau(angle.size(), 0.0);
+  const double wall_push0 = -0.5 * 50 * 0.2 * 1.2 / 1.3, wall_push1 = -0.5 * 50 * 0.2 * 0.5 / 1.3;
+  {
+    o.branch_angle_rad = direction;  // the bend points into the branch: no push
+    const JunctionWorld w(std::make_unique<FixedWorld>(), pipe, o);
+    EXPECT_TRUE(w.PairOpen(2, 0, poses));
+    w.JointTorques(2, {angle, rate, poses}, tau);
+    for (double t : tau) EXPECT_EQ(t, 0.0);
+    // Before the junction's start, and with the junction elsewhere on the body: the wall.
+    w.JointTorques(0.5, {angle, rate, poses}, tau);
+    EXPECT_NEAR(tau[0], wall_push0, 1e-12);
+    EXPECT_NEAR(tau[1], wall_push1, 1e-9);
+    EXPECT_TRUE(std::isnan(w.Location_SL(0.5)));
+    EXPECT_NEAR(w.Location_SL(3), 0.5 + 0.2, 1e-12);
+    JunctionOptions far = o;
+    far.window_SL = 0.2;
+    far.start_location_SL = 5;
+    const JunctionWorld elsewhere(std::make_unique<FixedWorld>(), pipe, far);
+    elsewhere.JointTorques(2, {angle, rate, poses}, tau);
+    EXPECT_NEAR(tau[0], wall_push0, 1e-12);
+    // Without the module poses it cannot tell where the bend points: an error, not the wall.
+    EXPECT_THROW(w.JointTorques(2, {angle, rate}, tau), std::invalid_argument);
+  }
+  {
+    o.branch_angle_rad = direction + kPi;  // the bend points away from the branch: the wall
+    const JunctionWorld w(std::make_unique<FixedWorld>(), pipe, o);
+    EXPECT_FALSE(w.PairOpen(2, 0, poses));
+    w.JointTorques(2, {angle, rate, poses}, tau);
+    EXPECT_NEAR(tau[0], wall_push0, 1e-12);
+    EXPECT_NEAR(tau[1], wall_push1, 1e-9);
+    EXPECT_EQ(tau[2], 0.0);
+  }
+  auto error = [&](auto mutate) {
+    JunctionOptions bad = o;
+    mutate(&bad);
+    try {
+      JunctionWorld w(std::make_unique<FixedWorld>(), pipe, bad);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(error([](JunctionOptions* b) { b->window_SL = 0; }).find("window_SL"), std::string::npos);
+  EXPECT_NE(error([](JunctionOptions* b) { b->half_width_rad = 4; }).find("half_width_rad"), std::string::npos);
+  EXPECT_NE(error([](JunctionOptions* b) { b->branch_amplitude_rad = 1.0; }).find("branch_amplitude_rad = 1"),
+            std::string::npos);
+  EXPECT_NE(error([](JunctionOptions* b) { b->start_s = -1; }).find("start_s"), std::string::npos);
+}
+
+// The bend direction's convention (the pipe navigator's): travelling head-ward along world +x,
+// a turn toward +y is left (0), toward -z down (pi/2), toward -y right (pi), +z up (-pi/2).
+TEST(WorldTest, BendWorldAngleConvention) {
+  Eigen::Matrix3d tail;  // +z (toward the tail) along world -x
+  tail.col(0) = Eigen::Vector3d::UnitY();
+  tail.col(1) = -Eigen::Vector3d::UnitZ();
+  tail.col(2) = -Eigen::Vector3d::UnitX();
+  const struct {
+    Eigen::Vector3d toward;
+    double angle;
+  } cases[] = {{Eigen::Vector3d::UnitY(), 0.0}, {-Eigen::Vector3d::UnitZ(), kPi / 2}, {-Eigen::Vector3d::UnitY(), kPi},
+               {Eigen::Vector3d::UnitZ(), -kPi / 2}};
+  for (const auto& c : cases) {
+    // The head side turned by 0.5 rad toward c.toward: its forward axis (-z) tilts that way.
+    const Eigen::Vector3d axis = Eigen::Vector3d::UnitX().cross(c.toward).normalized();
+    const Eigen::Matrix3d head = Eigen::AngleAxisd(0.5, axis).toRotationMatrix() * tail;
+    EXPECT_NEAR(std::remainder(BendWorldAngle_rad(head, tail) - c.angle, 2 * kPi), 0.0, 1e-12) << c.angle;
+  }
 }
 
 }  // namespace

@@ -40,6 +40,7 @@ Chain::Chain(const ChainConfig& config, std::unique_ptr<World> world)
   IndexWiring();
   port_busy_until_.assign(2 * n, 0.0);
   angles_.assign(n, 0.0);
+  module_world_pose_.assign(n, Eigen::Isometry3d::Identity());
   rates_.assign(n, 0.0);
   torques_.assign(n, 0.0);
   projected_.assign(n, 0.0);
@@ -254,7 +255,8 @@ void Chain::Step() {
   }
   ServiceSerial(t);
   for (size_t i = 0; i < n; ++i) modules_[i]->Tick(t, dt, imu_[i]);
-  world_->JointTorques(t, JointState{angles_, rates_}, torques_);
+  for (size_t i = 0; i < n; ++i) module_world_pose_[i] = truth_.modules[i].world_pose;
+  world_->JointTorques(t, JointState{angles_, rates_, module_world_pose_}, torques_);
   for (size_t i = 0; i < n; ++i) {
     modules_[i]->StepPhysics(torques_[i], dt, t);
     modules_[i]->ExpireNeighbors(t);

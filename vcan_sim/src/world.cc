@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <stdexcept>
 #include <string>
 
@@ -100,11 +101,11 @@ double ConstrainedWorld::ContactAmplitude(double t_s) const {
   return a;
 }
 
-void ConstrainedWorld::JointTorques(double t_s, const JointState& j, std::span<double> torque_Nm) const {
-  inner_->JointTorques(t_s, j, torque_Nm);
-  const double limit = ContactAmplitude(t_s);
+template <class Limit>
+void ConstrainedWorld::PushPairs(const JointState& j, Limit limit_rad, std::span<double> torque_Nm) const {
   const size_t n = j.angle_rad.size();
   for (size_t i = 0; i + 1 < n; ++i) {
+    const double limit = limit_rad(static_cast<int>(i));
     const double a = j.angle_rad[i], b = j.angle_rad[i + 1];
     const double r = std::hypot(a, b);
     if (r <= limit || r == 0) continue;
@@ -116,6 +117,71 @@ void ConstrainedWorld::JointTorques(double t_s, const JointState& j, std::span<d
     torque_Nm[i] -= 0.5 * push * ua;
     torque_Nm[i + 1] -= 0.5 * push * ub;
   }
+}
+
+void ConstrainedWorld::JointTorques(double t_s, const JointState& j, std::span<double> torque_Nm) const {
+  inner_->JointTorques(t_s, j, torque_Nm);
+  const double limit = ContactAmplitude(t_s);
+  PushPairs(j, [limit](int) { return limit; }, torque_Nm);
+}
+
+double BendWorldAngle_rad(const Eigen::Matrix3d& world_from_head_side, const Eigen::Matrix3d& world_from_tail_side) {
+  const Eigen::Vector3d f_tail = -world_from_tail_side.col(2);
+  const Eigen::Vector3d f_head = -world_from_head_side.col(2);
+  const Eigen::Vector3d turn = f_head - f_head.dot(f_tail) * f_tail;
+  const Eigen::Vector3d left = Eigen::Vector3d::UnitZ().cross(f_tail).normalized();
+  const Eigen::Vector3d down = left.cross(f_tail);
+  return std::atan2(turn.dot(down), turn.dot(left));
+}
+
+JunctionWorld::JunctionWorld(std::unique_ptr<World> inner, EnvironmentConstraint pipe, JunctionOptions junction)
+    : ConstrainedWorld(std::move(inner), std::move(pipe)), j_(junction) {
+  auto need = [](bool ok, const std::string& what) {
+    if (!ok) throw std::invalid_argument("JunctionOptions::" + what);
+  };
+  need(std::isfinite(j_.start_s) && j_.start_s >= 0, "start_s must be finite and >= 0, not " + std::to_string(j_.start_s));
+  need(std::isfinite(j_.start_location_SL), "start_location_SL must be finite");
+  need(std::isfinite(j_.travel_SL_per_s), "travel_SL_per_s must be finite");
+  need(std::isfinite(j_.window_SL) && j_.window_SL > 0, "window_SL must be > 0, not " + std::to_string(j_.window_SL));
+  need(std::isfinite(j_.branch_angle_rad), "branch_angle_rad must be finite");
+  need(std::isfinite(j_.half_width_rad) && j_.half_width_rad > 0 && j_.half_width_rad <= std::numbers::pi,
+       "half_width_rad must be in (0, pi], not " + std::to_string(j_.half_width_rad));
+  double widest = 0;
+  for (const ContactPhase& p : c_.schedule) widest = std::max(widest, p.contact_amplitude_rad);
+  need(std::isfinite(j_.branch_amplitude_rad) && j_.branch_amplitude_rad >= widest,
+       "branch_amplitude_rad = " + std::to_string(j_.branch_amplitude_rad) +
+           " must be >= the pipe's largest contact amplitude " + std::to_string(widest) +
+           " (the branch opens the wall)");
+}
+
+double JunctionWorld::Location_SL(double t_s) const {
+  if (t_s < j_.start_s) return std::nan("");
+  return j_.start_location_SL + j_.travel_SL_per_s * (t_s - j_.start_s);
+}
+
+bool JunctionWorld::PairOpen(double t_s, int i, std::span<const Eigen::Isometry3d> poses) const {
+  const int m = static_cast<int>(poses.size());
+  if (m < 3 || i < 0 || i + 1 >= m) return false;
+  const double location = Location_SL(t_s);
+  if (!(std::abs((i + 0.5) / (m - 1) - location) <= 0.5 * j_.window_SL)) return false;  // NaN: closed
+  // The pair's bend: from module i's frame (before joint i) to the frame after joint i + 1,
+  // module i + 2's (the last pair has none: module i + 1's, after joint i only).
+  const int tail = std::min(i + 2, m - 1);
+  const double direction = BendWorldAngle_rad(poses[static_cast<size_t>(i)].linear(),
+                                              poses[static_cast<size_t>(tail)].linear());
+  return std::abs(std::remainder(direction - j_.branch_angle_rad, 2 * std::numbers::pi)) <= j_.half_width_rad;
+}
+
+void JunctionWorld::JointTorques(double t_s, const JointState& j, std::span<double> torque_Nm) const {
+  if (j.module_world_pose.size() != j.angle_rad.size()) {
+    throw std::invalid_argument("JunctionWorld::JointTorques needs one module pose per joint (" +
+                                std::to_string(j.angle_rad.size()) + "), got " +
+                                std::to_string(j.module_world_pose.size()));
+  }
+  inner_->JointTorques(t_s, j, torque_Nm);
+  const double wall = ContactAmplitude(t_s);
+  PushPairs(
+      j, [&](int i) { return PairOpen(t_s, i, j.module_world_pose) ? j_.branch_amplitude_rad : wall; }, torque_Nm);
 }
 
 HeldWorld::HeldWorld(std::unique_ptr<World> inner, HoldOptions hold) : inner_(std::move(inner)), h_(std::move(hold)) {

@@ -177,6 +177,7 @@ class Chain {
   double host_busy_until_ = 0;
   // Scratch, sized once.
   std::vector<double> angles_, rates_, torques_, projected_;
+  std::vector<Eigen::Isometry3d> module_world_pose_;  // truth_.modules' poses, for the world
   std::vector<Eigen::Isometry3d> fk_[3];
   std::vector<ImuTruth> imu_;
 };

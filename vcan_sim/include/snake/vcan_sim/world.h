@@ -18,6 +18,10 @@ namespace snake::vcan_sim {
 struct JointState {
   std::span<const double> angle_rad;
   std::span<const double> rate_rad_s;
+  /// Every module's (IMU) frame in the world at this tick, chain order; the chain always passes
+  /// them (empty only where a caller has none). Worlds whose contact depends on where the body
+  /// is, not only on its joint angles (a pipe junction), read them.
+  std::span<const Eigen::Isometry3d> module_world_pose = {};
 };
 
 class World {
@@ -122,9 +126,57 @@ class ConstrainedWorld : public World {
   void JointTorques(double t_s, const JointState& joints, std::span<double> torque_Nm) const override;
   double ContactAmplitude(double t_s) const;
 
- private:
+ protected:
+  /// The wall's push on every joint pair (i, i+1) whose curvature magnitude exceeds
+  /// limit_rad(i) (added to torque_Nm; the inner world's torques are not included).
+  template <class Limit>
+  void PushPairs(const JointState& joints, Limit limit_rad, std::span<double> torque_Nm) const;
+
   std::unique_ptr<World> inner_;
   EnvironmentConstraint c_;
+};
+
+/// The world direction of a bend between two module frames (+z of a module frame runs toward
+/// the tail): the direction, about the tail side's forward axis, in which the head side is
+/// turned. 0 when, travelling head-ward, the body turns to the world's left (z up); pi/2 down,
+/// pi right, -pi/2 up. The pipe navigator's convention (gaits/pipe_navigation.h).
+double BendWorldAngle_rad(const Eigen::Matrix3d& world_from_head_side, const Eigen::Matrix3d& world_from_tail_side);
+
+/// A junction of a pipe (thesis 5.1, Fig. 5.5: a T or a 45/90 deg bend into a lateral) for
+/// ConstrainedWorld's joint-space pipe. The body does not translate in a kinematic world, so
+/// the junction moves along the body instead, tail-ward, as the robot would crawl past it:
+/// its centre is at location_SL(t) = start_location_SL + travel_SL_per_s (t - start_s) (0 the
+/// head joint, 1 the tail joint), and it covers window_SL. Inside it, the wall is open toward
+/// the branch: a joint pair whose bend points within half_width_rad of branch_angle_rad (the
+/// world direction of BendWorldAngle_rad, from the pair's module frames) may bend to
+/// branch_amplitude_rad; any other bend there, and every bend elsewhere, meets the pipe's wall
+/// at its contact amplitude. Before start_s there is no junction.
+struct JunctionOptions {
+  double start_s = 0;
+  double start_location_SL = 0;
+  double travel_SL_per_s = 0.15;
+  double window_SL = 0.3;
+  double branch_angle_rad = 3.14159265358979323846;  // right
+  double half_width_rad = 0.7853981633974483;        // 45 deg
+  double branch_amplitude_rad = 1.5;
+};
+
+class JunctionWorld : public ConstrainedWorld {
+ public:
+  /// @throws std::invalid_argument naming a bad option (non-finite values, start_s < 0, a
+  /// window <= 0, a half width outside (0, pi], a branch amplitude below the pipe's).
+  JunctionWorld(std::unique_ptr<World> inner, EnvironmentConstraint pipe, JunctionOptions junction);
+  std::string name() const override { return ConstrainedWorld::name() + "+junction"; }
+  /// @throws std::invalid_argument if joints.module_world_pose is not one pose per joint.
+  void JointTorques(double t_s, const JointState& joints, std::span<double> torque_Nm) const override;
+  /// The junction's centre along the body at t (SL); NaN before start_s.
+  double Location_SL(double t_s) const;
+  /// Whether joint pair (i, i+1) of m joints is open toward the branch at t with these poses.
+  bool PairOpen(double t_s, int i, std::span<const Eigen::Isometry3d> module_world_pose) const;
+  const JunctionOptions& junction() const { return j_; }
+
+ private:
+  JunctionOptions j_;
 };
 
 /// A hand holding the chain (thesis Fig. 3.6: the snake is held for 3 s; under position
