@@ -34,7 +34,7 @@
 //   - Limits, applied last, in this order: joint angle (clamp to [min, max]), then joint
 //     velocity (the step from the last command is at most max_joint_velocity_rad_s dt). Every
 //     clamp is reported per joint in the result. These are position commands: a torque limit
-//     belongs to the torque motions (issue 6 remainder), not here.
+//     belongs to the torque motions (low_impedance.h), not here.
 namespace snake::gaits {
 
 struct GaitGeneratorOptions {
