@@ -68,6 +68,21 @@ void TransportQuaternionRows(const Eigen::Matrix4d& transport, Eigen::MatrixXd* 
   t->middleRows<4>(kQuaternionState) = rows;
 }
 
+// Sensor s of Algorithm 1 and the quarantine (accelerometers 0..m-1, gyros m..2m-1): its
+// module, its first measurement row, its ReadingMissing bit and its outlier_flags() bit.
+struct SensorIndex {
+  size_t module;
+  int row;
+  uint8_t missing_bit;
+  uint8_t flag_bit;
+};
+SensorIndex Sensor(int m, int s) {
+  const int module = s % m;
+  const bool accel = s < m;
+  return {static_cast<size_t>(module), accel ? AccelRow(m, module) : GyroRow(m, module),
+          accel ? kMissingAccel : kMissingGyro, static_cast<uint8_t>(accel ? 1 : 2)};
+}
+
 }  // namespace
 
 PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o) {
@@ -377,15 +392,14 @@ void PoseFilter::TestQuarantinedSensors(std::span<const ModuleReading> readings)
   const int m = m_;
   const auto& qo = options_.quarantine;
   for (int s = 0; s < 2 * m; ++s) {
-    const int module = s % m;
-    const uint8_t bit = s < m ? kMissingAccel : kMissingGyro;
-    if ((quarantine_bits_[static_cast<size_t>(module)] & bit) == 0) continue;
-    if ((readings[static_cast<size_t>(module)].missing & bit) != 0) continue;  // nothing to test: unchanged
-    const bool consistent = OwnDistance(s < m ? AccelRow(m, module) : GyroRow(m, module)) < qo.release_threshold;
+    const SensorIndex si = Sensor(m, s);
+    if ((quarantine_bits_[si.module] & si.missing_bit) == 0) continue;
+    if ((readings[si.module].missing & si.missing_bit) != 0) continue;  // nothing to test: unchanged
+    const bool consistent = OwnDistance(si.row) < qo.release_threshold;
     int& run = consistent_updates_[static_cast<size_t>(s)];
     run = consistent ? run + 1 : 0;
     if (run >= qo.release_updates) {
-      quarantine_bits_[static_cast<size_t>(module)] &= static_cast<uint8_t>(~bit);
+      quarantine_bits_[si.module] &= static_cast<uint8_t>(~si.missing_bit);
       flag_history_[static_cast<size_t>(s)] = 0;
       run = 0;
       --quarantined_now_;
@@ -401,21 +415,19 @@ void PoseFilter::UpdateQuarantine() {
   const auto& qo = options_.quarantine;
   const uint32_t mask = qo.window >= 32 ? ~uint32_t{0} : (uint32_t{1} << qo.window) - 1;
   for (int s = 0; s < 2 * m; ++s) {
-    const int module = s % m;
-    const uint8_t bit = s < m ? kMissingAccel : kMissingGyro;
-    if ((missing_[static_cast<size_t>(module)] & bit) != 0) continue;  // missing or quarantined: not tested
+    const SensorIndex si = Sensor(m, s);
+    if ((missing_[si.module] & si.missing_bit) != 0) continue;  // missing or quarantined: not tested
     // A flag counts only for a gross error: a sensor that Algorithm 1 flags because it stands out
     // from the others but is within its own predicted spread (near missing modules, or without
     // encoders, where P is wide) is not latched out (losing it there costs observability).
     // Nor without the module's encoder: the IMUs then carry the shape, and a gross error more
     // likely means the joint estimate is off (e.g. a whole turn, unobservable) than the sensor.
-    const bool flagged = (outlier_flags_[static_cast<size_t>(module)] & (s < m ? 1 : 2)) != 0 &&
-                         (missing_[static_cast<size_t>(module)] & kMissingEncoder) == 0 &&
-                         OwnDistance(s < m ? AccelRow(m, module) : GyroRow(m, module)) > qo.latch_threshold;
+    const bool flagged = (outlier_flags_[si.module] & si.flag_bit) != 0 &&
+                         (missing_[si.module] & kMissingEncoder) == 0 && OwnDistance(si.row) > qo.latch_threshold;
     uint32_t& h = flag_history_[static_cast<size_t>(s)];
     h = ((h << 1) | (flagged ? 1u : 0u)) & mask;
     if (std::popcount(h) >= qo.flags) {
-      quarantine_bits_[static_cast<size_t>(module)] |= bit;
+      quarantine_bits_[si.module] |= si.missing_bit;
       consistent_updates_[static_cast<size_t>(s)] = 0;
       ++quarantined_now_;
       ++quarantines_total_;
@@ -802,11 +814,9 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     std::fill(pos.begin(), pos.begin() + nz_, -1);
     for (int k = 0; k < na; ++k) pos[static_cast<size_t>(active_[static_cast<size_t>(k)])] = k;
     for (int s = 0; s < 2 * m; ++s) {
-      const int module = s % m;
-      const int row = s < m ? AccelRow(m, module) : GyroRow(m, module);
-      const uint8_t bit = s < m ? kMissingAccel : kMissingGyro;
-      const int k = pos[static_cast<size_t>(row)];
-      const bool valid = (missing_[static_cast<size_t>(module)] & bit) == 0 && k >= 0 &&
+      const SensorIndex si = Sensor(m, s);
+      const int k = pos[static_cast<size_t>(si.row)];
+      const bool valid = (missing_[si.module] & si.missing_bit) == 0 && k >= 0 &&
                          sensor_removed_[static_cast<size_t>(s)] == 0;
       sensor_valid_[static_cast<size_t>(s)] = valid ? 1 : 0;
       d_loo_[static_cast<size_t>(s)] = 0;
@@ -825,8 +835,9 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       for (int s = 0; s < 2 * m; ++s) {
         if (sensor_flag_[static_cast<size_t>(s)] == 0) continue;
         sensor_removed_[static_cast<size_t>(s)] = 1;
-        outlier_flags_[static_cast<size_t>(s % m)] |= static_cast<uint8_t>(s < m ? 1 : 2);
-        const int k = pos[static_cast<size_t>(s < m ? AccelRow(m, s % m) : GyroRow(m, s % m))];
+        const SensorIndex si = Sensor(m, s);
+        outlier_flags_[si.module] |= si.flag_bit;
+        const int k = pos[static_cast<size_t>(si.row)];
         if (remove) {
           for (int a = 0; a < 3; ++a) active_[static_cast<size_t>(k + a)] = -1;
         } else {
