@@ -1,4 +1,6 @@
-# snake_daemon: snaked and snakectl. Not built yet (issue 8). Links everything.
+# snake_daemon: snaked and snakectl (issue 8; only the mission schema so far). Links everything.
 snake_add_library(NAME daemon
+  SOURCES
+    src/mission_schema.cc
   DEPS snake::vcan_sim snake::drivers snake::protocol snake::estimators snake::gaits
        snake::scripting snake::common)

@@ -1,2 +1,10 @@
-# snake_scripting: the mission language. Not built yet (issue 7). Depends on common only.
-snake_add_library(NAME scripting DEPS snake::common)
+# snake_scripting: the mission language (LANGUAGE.md): lexer, parser, checker/compiler and the
+# interpreter that the daemon ticks. Depends on common only.
+snake_add_library(NAME scripting
+  SOURCES
+    src/diagnostics.cc
+    src/units.cc
+    src/compiler.cc
+    src/program.cc
+    src/interpreter.cc
+  DEPS snake::common)

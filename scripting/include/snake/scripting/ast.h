@@ -170,6 +170,9 @@ struct Procedure {
   SourceLocation location;  // of the name
   std::vector<std::string_view> params;
   std::vector<SourceLocation> param_locations;
+  /// Per parameter: its type as written after ':' ("rad", "Nm/rad", "bool", "string"), or an
+  /// empty view for a dimensionless number (`proc f(n, angle: rad)`).
+  std::vector<std::string_view> param_types;
   Block body;
 };
 
