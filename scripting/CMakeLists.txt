@@ -1,2 +1,7 @@
-# snake_scripting: the mission language. Not built yet (issue 7). Depends on common only.
-snake_add_library(NAME scripting DEPS snake::common)
+# snake_scripting: the mission language (LANGUAGE.md). Depends on common only.
+snake_add_library(NAME scripting
+  SOURCES
+    src/diagnostics.cc
+    src/lexer.cc
+    src/parser.cc
+  DEPS snake::common)

@@ -18,11 +18,23 @@ class Lexer {
   Token Next();
 
  private:
+  Token Scan();
+  Token ScanNumber(std::size_t start, SourceLocation at);
+  Token ScanString(std::size_t start, SourceLocation at);
+  Token ScanWord(std::size_t start, SourceLocation at);
+  void SkipBlanks(bool across_newlines);
+  [[nodiscard]] char Peek(std::size_t ahead = 0) const;
+  void Advance();
+  [[nodiscard]] Token Make(TokenKind kind, std::size_t start, SourceLocation at) const;
+  [[nodiscard]] Token MakeError(std::string_view message, std::size_t start,
+                                SourceLocation at) const;
+
   std::string_view source_;
   std::size_t pos_ = 0;
   int line_ = 1;
   int column_ = 1;
   int nesting_ = 0;  // ( and [ depth: newlines inside do not end statements
+  TokenKind previous_kind_ = TokenKind::kNewline;  // `off` is a keyword only after `compliance`
 };
 
 struct ParseResult {

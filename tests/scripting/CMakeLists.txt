@@ -1,0 +1,9 @@
+# The mission language: lexer (token kinds, numbers and units, strings, errors, positions,
+# truncated input), parser (the LANGUAGE.md example's tree, every syntax error's message and
+# place, recovery without cascades, the nesting limit) and the diagnostics' formatting.
+snake_add_test(NAME scripting_lexer_test SOURCES lexer_test.cc DEPS snake::scripting)
+snake_add_test(NAME scripting_parser_test SOURCES parser_test.cc DEPS snake::scripting)
+# The parser test also parses the example at the top of LANGUAGE.md, so the two cannot drift.
+target_compile_definitions(scripting_parser_test PRIVATE
+  SNAKE_LANGUAGE_MD="${PROJECT_SOURCE_DIR}/scripting/LANGUAGE.md")
+snake_add_test(NAME scripting_diagnostics_test SOURCES diagnostics_test.cc DEPS snake::scripting)
