@@ -4,6 +4,8 @@ snake_add_library(NAME scripting
   SOURCES
     src/diagnostics.cc
     src/units.cc
+    src/lexer.cc
+    src/parser.cc
     src/compiler.cc
     src/program.cc
     src/interpreter.cc
