@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <algorithm>
 #include <functional>
 #include <limits>
 #include <optional>
@@ -70,6 +71,7 @@ bool SameType(const StaticType& a, const StaticType& b) {
 
 struct Variable {
   std::string_view name;
+  SourceLocation location;
   bool global = false;
   int slot = 0;
   StaticType type;
@@ -231,6 +233,49 @@ class Compiler {
     }
     if (!found) Error(at, std::string(what) + ": no gait has a parameter '" + std::string(name) + "'");
     return found;
+  }
+
+  /// Compiles `value` for gait parameter `name` (set, compliance rho): against the gait in force,
+  /// or, where the flow does not know the gait, against every gait that has the parameter: the
+  /// value must then be in one of their units, and the command carries its unit so that the
+  /// sink checks it against the gait actually running. Returns the value's unit.
+  std::optional<Dim> CompileGaitValue(std::string_view name, const SourceLocation& at, const std::string& what,
+                                      const Expr& value, bool rho) {
+    if (flow_gait_known_ && flow_gait_ >= 0) {
+      const auto spec = GaitParameter(name, at, what);
+      if (!spec) {
+        CompileExpr(value);
+        return std::nullopt;
+      }
+      const StaticType t = Expect(value, spec->dim, what);
+      if (!rho) CheckRange(t, *spec, value.location, what);
+      return spec->dim;
+    }
+    std::vector<Dim> candidates;
+    std::string units;
+    for (const auto& gait : schema_.gaits) {
+      const auto* spec = FindParameter(gait.parameters, name);
+      if (spec == nullptr) continue;
+      if (std::find(candidates.begin(), candidates.end(), spec->dim) != candidates.end()) continue;
+      candidates.push_back(spec->dim);
+      units += (units.empty() ? "" : " or ") + ToString(spec->dim);
+    }
+    if (candidates.empty()) {
+      Error(at, what + ": no gait has a parameter '" + std::string(name) + "'");
+      CompileExpr(value);
+      return std::nullopt;
+    }
+    if (candidates.size() == 1) {
+      Expect(value, candidates[0], what);
+      return candidates[0];
+    }
+    const StaticType t = CompileExpr(value);
+    if (!t.valid) return std::nullopt;
+    if (t.type != ValueType::kNumber || std::find(candidates.begin(), candidates.end(), t.dim) == candidates.end()) {
+      Error(value.location, what + " needs a number in " + units + " (it depends on the gait), got " + Describe(t));
+      return std::nullopt;
+    }
+    return t.dim;
   }
 
   // --- expressions ---------------------------------------------------------------------------
@@ -737,6 +782,7 @@ void Compiler::CompileNamedArgs(const std::vector<ast::NamedArg>& args, CommandT
     const StaticType t = Expect(*arg.value, spec->dim, std::string(what) + " " + std::string(arg.name));
     CheckRange(t, *spec, arg.value->location, std::string(what) + " " + std::string(arg.name));
     tmpl.arg_names.push_back(p_.Intern(arg.name));
+    tmpl.arg_dims.push_back(spec->dim);
   }
 }
 
@@ -840,14 +886,17 @@ bool Compiler::CompileStmt(const Stmt& s) {
         if constexpr (std::is_same_v<T, ast::Let>) {
           const StaticType t = CompileExpr(*node.value);
           for (const auto& v : scopes_.back())
-            if (v.name == node.name) Error(at, "'" + std::string(node.name) + "' is already declared in this block");
+            if (v.name == node.name)
+              Error(at, "'" + std::string(node.name) + "' is already declared in this block, at " + Where(v.location));
           if (procedures_.count(node.name) != 0) Error(at, "'" + std::string(node.name) + "' is a procedure's name");
           Variable v;
           v.name = node.name;
+          v.location = at;
           v.type = t;
           if (AtGlobalScope()) {
             for (const auto& g : globals_)
-              if (g.name == node.name) Error(at, "'" + std::string(node.name) + "' is already declared");
+              if (g.name == node.name)
+                Error(at, "'" + std::string(node.name) + "' is already declared in this block, at " + Where(g.location));
             v.global = true;
             v.slot = static_cast<int>(globals_.size());
             globals_.push_back(v);
@@ -1014,13 +1063,9 @@ bool Compiler::CompileStmt(const Stmt& s) {
           tmpl.kind = CommandKind::kSet;
           tmpl.name = p_.Intern(node.parameter);
           tmpl.has_value = true;
-          const auto spec = GaitParameter(node.parameter, node.parameter_location, "set " + std::string(node.parameter));
-          if (spec) {
-            const StaticType t = Expect(*node.value, spec->dim, "set " + std::string(node.parameter));
-            CheckRange(t, *spec, node.value->location, "set " + std::string(node.parameter));
-          } else {
-            CompileExpr(*node.value);
-          }
+          const auto dim = CompileGaitValue(node.parameter, node.parameter_location, "set " + std::string(node.parameter),
+                                            *node.value, false);
+          if (dim) tmpl.value_dim = *dim;
           int pushed = 1;
           if (node.over) {
             const StaticType d = Expect(*node.over, dims::kTime, "'over'");
@@ -1033,12 +1078,15 @@ bool Compiler::CompileStmt(const Stmt& s) {
         } else if constexpr (std::is_same_v<T, ast::Compliance>) {
           CommandTemplate tmpl;
           tmpl.kind = node.on ? CommandKind::kComplianceOn : CommandKind::kComplianceOff;
-          CompileNamedArgs(node.rho, tmpl, [&](const ast::NamedArg& arg) {
-            auto spec = GaitParameter(arg.name, arg.location, "compliance rho " + std::string(arg.name));
-            if (spec) spec->min = 0.0;  // rho is a magnitude; its upper bound is the host's
-            if (spec) spec->max = std::numeric_limits<double>::infinity();
-            return spec;
-          }, "compliance rho");
+          // rho has its parameter's unit; its bounds are the host's (it checks them when it runs).
+          for (std::size_t i = 0; i < node.rho.size(); ++i) {
+            const auto& arg = node.rho[i];
+            for (std::size_t j = 0; j < i; ++j)
+              if (node.rho[j].name == arg.name) Error(arg.location, "compliance rho: '" + std::string(arg.name) + "' is given twice");
+            const auto dim = CompileGaitValue(arg.name, arg.location, "compliance rho " + std::string(arg.name), *arg.value, true);
+            tmpl.arg_names.push_back(p_.Intern(arg.name));
+            tmpl.arg_dims.push_back(dim.value_or(Dim{}));
+          }
           const int n = static_cast<int>(tmpl.arg_names.size());
           EmitCommand(std::move(tmpl), n, at);
           return false;

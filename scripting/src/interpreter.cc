@@ -555,7 +555,8 @@ Interpreter::RunResult Interpreter::Run(Context& c, double now_s, int& budget) {
         if (t.has_over) cmd.over_s = pop().number;
         if (t.has_value) cmd.value = pop().number;
         const std::size_t n = t.arg_names.size();
-        for (std::size_t i = n; i-- > 0;) args_[i] = CommandArg{t.arg_names[i], pop().number};
+        for (std::size_t i = n; i-- > 0;) args_[i] = CommandArg{t.arg_names[i], pop().number, t.arg_dims[i]};
+        cmd.value_dim = t.value_dim;
         cmd.args = std::span<const CommandArg>(args_.data(), n);
         if (cmd.kind == CommandKind::kSet && cmd.over_s < 0) {
           --frame->pc;

@@ -210,6 +210,7 @@ Token Lexer::Scan() {
       nesting_ = 0;
       return Make(c == '{' ? TokenKind::kLeftBrace : TokenKind::kRightBrace, start, at);
     case ',': return Make(TokenKind::kComma, start, at);
+    case ':': return Make(TokenKind::kColon, start, at);
     case '.': return Make(TokenKind::kDot, start, at);
     case ';': return Make(TokenKind::kSemicolon, start, at);
     case '+': return Make(TokenKind::kPlus, start, at);
@@ -339,6 +340,7 @@ std::string_view ToString(TokenKind kind) {
     case TokenKind::kLeftBracket: return "[";
     case TokenKind::kRightBracket: return "]";
     case TokenKind::kComma: return ",";
+    case TokenKind::kColon: return ":";
     case TokenKind::kDot: return ".";
     case TokenKind::kSemicolon: return ";";
     case TokenKind::kPlus: return "+";

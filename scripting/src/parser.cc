@@ -385,6 +385,28 @@ void Parser::ParseProcedure(bool misplaced) {
         }
         proc.params.push_back(param.lexeme);
         proc.param_locations.push_back(param.location);
+        // An optional type: `name: rad`, `name: Nm/rad`, `name: bool` (the checker resolves it).
+        std::string_view type;
+        if (Match(TokenKind::kColon)) {
+          const Token type_start = current_;
+          if (!ExpectName("a unit, 'bool', 'string' or 'number' after ':'")) {
+            header_ok = false;
+            break;
+          }
+          Token last = type_start;
+          while (Check(TokenKind::kStar) || Check(TokenKind::kSlash)) {
+            Advance();
+            last = current_;
+            if (!ExpectName("a unit name after '*' or '/'")) {
+              header_ok = false;
+              break;
+            }
+          }
+          if (!header_ok) break;
+          type = std::string_view(type_start.lexeme.data(),
+                                  static_cast<std::size_t>(last.lexeme.data() + last.lexeme.size() - type_start.lexeme.data()));
+        }
+        proc.param_types.push_back(type);
         if (Match(TokenKind::kComma)) continue;
         header_ok = Expect(TokenKind::kRightParen,
                            "',' or ')' after parameter '" + std::string(param.lexeme) + "'");
@@ -992,8 +1014,14 @@ Parsed Parser::ParsePrimary() {
       }
       return inner;
     }
+    case TokenKind::kMax:
     case TokenKind::kName: {
       Advance();
+      // `max` is the while loop's cap keyword and also the built-in max(a, b).
+      if (first.kind == TokenKind::kMax && !Check(TokenKind::kLeftParen)) {
+        ErrorAt(first, "expected an expression, found the keyword 'max'; the function is max(a, b)");
+        return {};
+      }
       if (!Check(TokenKind::kLeftParen)) return ParsePath(first);
       const NestingGuard guard(*this);
       if (!guard.ok()) return {};

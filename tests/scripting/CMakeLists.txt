@@ -7,3 +7,8 @@ snake_add_test(NAME scripting_parser_test SOURCES parser_test.cc DEPS snake::scr
 target_compile_definitions(scripting_parser_test PRIVATE
   SNAKE_LANGUAGE_MD="${PROJECT_SOURCE_DIR}/scripting/LANGUAGE.md")
 snake_add_test(NAME scripting_diagnostics_test SOURCES diagnostics_test.cc DEPS snake::scripting)
+# The golden missions (tests/scripting/cases/**.mission, expectations inline): compiled against
+# the daemon's real mission schema, run against a fake robot in simulated time.
+snake_add_test(NAME scripting_mission_golden_test SOURCES mission_golden_test.cc
+  DEPS snake::scripting snake::daemon)
+target_compile_definitions(scripting_mission_golden_test PRIVATE SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

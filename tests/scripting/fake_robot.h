@@ -86,6 +86,14 @@ class FakeRobot : public CommandSink, public TelemetryView {
           times_.pop_back();
           return {false, reason_};
         }
+        if (const auto* spec = Parameter(c.name); spec != nullptr && !(spec->dim == c.value_dim)) {
+          reason_ = std::string(c.name) + " of " + schema_.gaits[static_cast<std::size_t>(current_gait_)].name + " is in " +
+                    ToString(spec->dim) + ", not " + ToString(c.value_dim);
+          lines_.pop_back();
+          commands_.pop_back();
+          times_.pop_back();
+          return {false, reason_};
+        }
         const double from = it->second.At(now_s_);
         it->second = Ramp{from, c.value, now_s_, now_s_ + c.over_s};
         break;
@@ -110,8 +118,7 @@ class FakeRobot : public CommandSink, public TelemetryView {
     const auto& g = schema_.telemetry[static_cast<std::size_t>(group)];
     const auto& f = g.fields[static_cast<std::size_t>(field)];
     if (g.indexed && (index < 1 || index > Count(group))) {
-      r.reason = "there is no " + g.name + "[" + std::to_string(index) + "]";
-      reason_storage_ = std::string(r.reason);
+      reason_storage_ = "there is no " + g.name + "[" + std::to_string(index) + "]";
       r.reason = reason_storage_;
       return r;
     }
@@ -185,6 +192,13 @@ class FakeRobot : public CommandSink, public TelemetryView {
       return from + (to - from) * (t - t0) / (t1 - t0);
     }
   };
+
+  const ParameterSpec* Parameter(std::string_view name) const {
+    if (current_gait_ < 0) return nullptr;
+    for (const auto& p : schema_.gaits[static_cast<std::size_t>(current_gait_)].parameters)
+      if (p.name == name) return &p;
+    return nullptr;
+  }
 
   std::optional<std::pair<int, int>> Find(std::string_view group, std::string_view field) const {
     for (std::size_t g = 0; g < schema_.telemetry.size(); ++g) {

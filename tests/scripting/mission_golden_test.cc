@@ -32,6 +32,7 @@ namespace snake::scripting {
 namespace {
 
 namespace fs = std::filesystem;
+using testing::FakeRobot;
 
 fs::path CasesDir() { return fs::path(SNAKE_SOURCE_DIR) / "tests" / "scripting" / "cases"; }
 
@@ -196,11 +197,15 @@ TEST_P(MissionGoldenTest, Runs) {
   if (c.expected_runtime) {
     ASSERT_TRUE(interpreter.error().has_value());
     EXPECT_EQ(interpreter.error()->diagnostic.message, c.expected_runtime->second);
-    if (c.expected_runtime->first != 0) EXPECT_EQ(interpreter.error()->diagnostic.location.line, c.expected_runtime->first);
+    if (c.expected_runtime->first != 0) {
+      EXPECT_EQ(interpreter.error()->diagnostic.location.line, c.expected_runtime->first);
+    }
   } else if (interpreter.error()) {
     ADD_FAILURE() << FormatRuntimeError(file, interpreter.error()->diagnostic, interpreter.error()->stack);
   }
-  if (c.expected_reason) EXPECT_EQ(interpreter.abort_reason(), *c.expected_reason);
+  if (c.expected_reason) {
+    EXPECT_EQ(interpreter.abort_reason(), *c.expected_reason);
+  }
   EXPECT_EQ(interpreter.notes(), c.expected_notes);
 }
 

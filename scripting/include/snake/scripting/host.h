@@ -4,6 +4,7 @@
 #include <string_view>
 
 #include "snake/scripting/token.h"
+#include "snake/scripting/units.h"
 
 // How a running mission meets the daemon: commands leave only through a CommandSink, telemetry
 // is read through a TelemetryView, and time is whatever the host passes to Interpreter::Tick().
@@ -28,6 +29,7 @@ std::string_view ToString(CommandKind kind);
 struct CommandArg {
   std::string_view name;
   double value = 0.0;  // base units (rad, s, Nm, ...; LANGUAGE.md "Units")
+  Dim dim;             // the sink refuses a unit the running gait's parameter does not have
 };
 
 /// Views in a Command are valid only during CommandSink::Submit().
@@ -36,6 +38,7 @@ struct Command {
   std::string_view name;
   std::span<const CommandArg> args;
   double value = 0.0;
+  Dim value_dim;  // kSet: the value's unit (checked against the running gait by the sink)
   double over_s = 0.0;
   std::string_view text;
   SourceLocation location;  // the statement that sent it

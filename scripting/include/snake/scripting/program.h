@@ -75,6 +75,8 @@ struct CommandTemplate {
   CommandKind kind = CommandKind::kStop;
   std::string_view name;                   // program string
   std::vector<std::string_view> arg_names; // its arguments, pushed in this order
+  std::vector<Dim> arg_dims;               // and their units
+  Dim value_dim;                           // kSet: the value's unit
   bool has_value = false;                  // kSet, kLifetime: one value (after the args)
   bool has_over = false;                   // kSet ... over: the ramp time (last)
   bool has_text = false;                   // kLog, kMark: the text

@@ -15,7 +15,7 @@ struct SourceLocation {
 enum class TokenKind : uint8_t {
   // Single- and double-character punctuation.
   kLeftParen, kRightParen, kLeftBrace, kRightBrace, kLeftBracket, kRightBracket,
-  kComma, kDot, kSemicolon, kPlus, kMinus, kStar, kSlash, kPercent,
+  kComma, kDot, kSemicolon, kColon, kPlus, kMinus, kStar, kSlash, kPercent,
   kEqual, kEqualEqual, kBangEqual, kLess, kLessEqual, kGreater, kGreaterEqual,
   // Literals and names.
   kNumber,  // lexeme is the whole literal, unit included ("150ms")
