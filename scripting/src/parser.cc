@@ -177,7 +177,7 @@ class Parser {
   void ParseProcedure(bool misplaced);
   void ParseHandler(bool misplaced);
   void ParseStatementInto(std::vector<StmtPtr>& out, bool top_level);
-  StmtPtr ParseStatement(bool top_level, bool& handled_declaration);
+  StmtPtr ParseStatement(bool top_level);
   bool ExpectEnd(std::string_view after);
 
   enum class BodyResult : uint8_t { kOk, kRecovered, kFailed };
@@ -455,8 +455,7 @@ void Parser::ParseHandler(bool misplaced) {
 
 void Parser::ParseStatementInto(std::vector<StmtPtr>& out, bool top_level) {
   const Token before = current_;
-  bool handled_declaration = false;
-  StmtPtr statement = ParseStatement(top_level, handled_declaration);
+  StmtPtr statement = ParseStatement(top_level);
   if (statement) out.push_back(std::move(statement));
   if (panic_) Synchronize();
   // Every round must consume something, whatever the input.
@@ -466,19 +465,17 @@ void Parser::ParseStatementInto(std::vector<StmtPtr>& out, bool top_level) {
   }
 }
 
-StmtPtr Parser::ParseStatement(bool top_level, bool& handled_declaration) {
+StmtPtr Parser::ParseStatement(bool top_level) {
+  // proc, on and mission add to mission_ themselves (or report that they are misplaced).
   const Token first = current_;
   switch (first.kind) {
     case TokenKind::kProc:
-      handled_declaration = true;
       ParseProcedure(/*misplaced=*/!top_level);
       return nullptr;
     case TokenKind::kOn:
-      handled_declaration = true;
       ParseHandler(/*misplaced=*/!top_level);
       return nullptr;
     case TokenKind::kMission:
-      handled_declaration = true;
       ParseHeader(/*misplaced=*/true);
       return nullptr;
     case TokenKind::kElse:

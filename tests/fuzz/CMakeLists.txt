@@ -23,3 +23,13 @@ foreach(target sensor_log)
   target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
   target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
 endforeach()
+
+# Scripting: the mission language's lexer and parser.
+# fuzz_check.h includes the header-only snake/protocol/framing.h: its include folder is enough.
+foreach(target mission_parser)
+  add_executable(fuzz_${target} fuzz_${target}.cc)
+  target_link_libraries(fuzz_${target} PRIVATE snake::scripting snake_sanitizers)
+  target_include_directories(fuzz_${target} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
+  target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+endforeach()
