@@ -287,8 +287,10 @@ void Parser::Synchronize() {
       case TokenKind::kNewline:
       case TokenKind::kSemicolon:
         if (braces == 0) {
-          Advance();
+          // Panic ends before the next token is read: a bad character opening the next line is
+          // a new error, not an echo.
           panic_ = false;
+          Advance();
           return;
         }
         break;
@@ -328,8 +330,8 @@ ParseResult Parser::Run() {
     if (Check(TokenKind::kEof)) break;
     if (Check(TokenKind::kRightBrace)) {
       ErrorAtCurrent("unexpected '}' with no open block");
-      Advance();
       panic_ = false;
+      Advance();
       continue;
     }
     ParseStatementInto(mission_.body, /*top_level=*/true);
@@ -563,10 +565,10 @@ Parser::BodyResult Parser::ParseBody(bool header_ok, std::string_view expected_b
     // next one (a misplaced `{`) and parse it anyway.
     while (!Check(TokenKind::kLeftBrace) && !AtStatementBoundary()) Advance();
     if (Check(TokenKind::kNewline)) {
-      Advance();
       // Without a block the newline ended the broken statement: resume at the next one
       // (ExpectEnd accepts the consumed newline).
       panic_ = false;
+      Advance();
       if (!Check(TokenKind::kLeftBrace)) return BodyResult::kFailed;
     }
     if (!Check(TokenKind::kLeftBrace)) return BodyResult::kFailed;

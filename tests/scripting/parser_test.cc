@@ -639,6 +639,22 @@ TEST(ParserTest, LexerErrorsAreReportedOnceAtTheirPlace) {
   ExpectOneError("if a && b { stop }", 1, 6, "unexpected character '&' (use 'and')");
 }
 
+TEST(ParserTest, ALexerErrorOpeningTheLineAfterAnErrorIsReported) {
+  struct Case {
+    std::string_view source;
+    int second_error_line;
+  };
+  for (const Case& c : {Case{"let x = )\n@ stop\nhold\n", 2}, Case{"}@\nhold\n", 1},
+                        Case{"repeat 3\n@\nhold\n", 2}, Case{"let x = )\n\"\\q\"\n", 2}}) {
+    const ParseResult result = Parse(c.source);
+    ASSERT_EQ(result.errors.size(), 2U) << c.source << "\n" << ErrorsOf(result);
+    EXPECT_EQ(result.errors[1].location.line, c.second_error_line) << c.source;
+  }
+  // Another statement's error after it is found too.
+  const ParseResult result = Parse("}\nlet = 1\n");
+  ASSERT_EQ(result.errors.size(), 2U) << ErrorsOf(result);
+}
+
 TEST(ParserTest, ProcAndHandlersOnlyAtTopLevel) {
   const ParseResult result = Parse(R"(repeat 2 {
   proc inner() {
