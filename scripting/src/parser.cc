@@ -177,7 +177,7 @@ class Parser {
   void ParseProcedure(bool misplaced);
   void ParseHandler(bool misplaced);
   void ParseStatementInto(std::vector<StmtPtr>& out, bool top_level);
-  StmtPtr ParseStatement(bool top_level, bool& handled_declaration);
+  StmtPtr ParseStatement(bool top_level);
   bool ExpectEnd(std::string_view after);
 
   enum class BodyResult : uint8_t { kOk, kRecovered, kFailed };
@@ -287,8 +287,10 @@ void Parser::Synchronize() {
       case TokenKind::kNewline:
       case TokenKind::kSemicolon:
         if (braces == 0) {
-          Advance();
+          // Panic ends before the next token is read: a bad character opening the next line is
+          // a new error, not an echo.
           panic_ = false;
+          Advance();
           return;
         }
         break;
@@ -328,8 +330,8 @@ ParseResult Parser::Run() {
     if (Check(TokenKind::kEof)) break;
     if (Check(TokenKind::kRightBrace)) {
       ErrorAtCurrent("unexpected '}' with no open block");
-      Advance();
       panic_ = false;
+      Advance();
       continue;
     }
     ParseStatementInto(mission_.body, /*top_level=*/true);
@@ -477,8 +479,7 @@ void Parser::ParseHandler(bool misplaced) {
 
 void Parser::ParseStatementInto(std::vector<StmtPtr>& out, bool top_level) {
   const Token before = current_;
-  bool handled_declaration = false;
-  StmtPtr statement = ParseStatement(top_level, handled_declaration);
+  StmtPtr statement = ParseStatement(top_level);
   if (statement) out.push_back(std::move(statement));
   if (panic_) Synchronize();
   // Every round must consume something, whatever the input.
@@ -488,19 +489,17 @@ void Parser::ParseStatementInto(std::vector<StmtPtr>& out, bool top_level) {
   }
 }
 
-StmtPtr Parser::ParseStatement(bool top_level, bool& handled_declaration) {
+StmtPtr Parser::ParseStatement(bool top_level) {
+  // proc, on and mission add to mission_ themselves (or report that they are misplaced).
   const Token first = current_;
   switch (first.kind) {
     case TokenKind::kProc:
-      handled_declaration = true;
       ParseProcedure(/*misplaced=*/!top_level);
       return nullptr;
     case TokenKind::kOn:
-      handled_declaration = true;
       ParseHandler(/*misplaced=*/!top_level);
       return nullptr;
     case TokenKind::kMission:
-      handled_declaration = true;
       ParseHeader(/*misplaced=*/true);
       return nullptr;
     case TokenKind::kElse:
@@ -588,10 +587,10 @@ Parser::BodyResult Parser::ParseBody(bool header_ok, std::string_view expected_b
     // next one (a misplaced `{`) and parse it anyway.
     while (!Check(TokenKind::kLeftBrace) && !AtStatementBoundary()) Advance();
     if (Check(TokenKind::kNewline)) {
-      Advance();
       // Without a block the newline ended the broken statement: resume at the next one
       // (ExpectEnd accepts the consumed newline).
       panic_ = false;
+      Advance();
       if (!Check(TokenKind::kLeftBrace)) return BodyResult::kFailed;
     }
     if (!Check(TokenKind::kLeftBrace)) return BodyResult::kFailed;
