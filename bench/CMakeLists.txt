@@ -50,3 +50,7 @@ target_link_libraries(snake-estimators-accuracy PRIVATE snake::estimators snake:
 add_executable(snake_pipe_navigation_bench pipe_navigation_bench.cc)
 target_link_libraries(snake_pipe_navigation_bench PRIVATE snake::gaits snake::estimators benchmark::benchmark_main
   snake_warnings)
+
+# The mission language: parse + check of a 1,000-line mission, and the interpreter's tick cost.
+add_executable(snake_scripting_bench scripting_bench.cc)
+target_link_libraries(snake_scripting_bench PRIVATE snake::scripting snake::daemon benchmark::benchmark_main snake_warnings)

@@ -77,8 +77,24 @@ struct Variable {
   StaticType type;
 };
 
+/// What a run of statements does to the gait in force, for the checker's flow analysis: leaves it,
+/// sets a known one (-1: none, after stop/release), or leaves it unknown.
+struct GaitEffect {
+  enum Kind : uint8_t { kUnchanged, kKnown, kUnknown } kind = kUnchanged;
+  int gait = -1;
+  friend bool operator==(const GaitEffect&, const GaitEffect&) = default;
+};
+
+GaitEffect Then(const GaitEffect& first, const GaitEffect& second) {
+  return second.kind == GaitEffect::kUnchanged ? first : second;
+}
+GaitEffect Merge(const GaitEffect& a, const GaitEffect& b) {
+  return a == b ? a : GaitEffect{GaitEffect::kUnknown, -1};
+}
+
 struct ProcedureInfo {
   const ast::Procedure* node = nullptr;
+  GaitEffect effect;  // what calling it does to the gait in force
   int declaration = -1;  // index in ast::Mission::procedures
   int function = -1;
   std::vector<StaticType> params;
@@ -304,6 +320,10 @@ class Compiler {
   int CheckedCount(const StaticType& t, const SourceLocation& at, std::string_view what, int64_t minimum);
 
   void DeclareProcedures(const ast::Mission& mission);
+  /// The gait effect of calling `name` (memoised; recursion and `return` make it unknown).
+  GaitEffect ProcedureEffect(std::string_view name);
+  GaitEffect BlockEffect(const std::vector<ast::StmtPtr>& statements);
+  std::unordered_map<std::string_view, int> effect_state_;  // 1: in progress, 2: done
   void CompileProcedure(ProcedureInfo& info);
   void CompileHandlers(const ast::Mission& mission);
 
@@ -1000,7 +1020,14 @@ bool Compiler::CompileStmt(const Stmt& s) {
                                                 Describe(proc.params[i]) + ", got " + Describe(t));
           }
           call_sites_.push_back(Emit(Op::kCall, at, proc.declaration, static_cast<int32_t>(node.args.size())));
-          flow_gait_known_ = false;  // the procedure may select another gait
+          switch (proc.effect.kind) {
+            case GaitEffect::kUnchanged: break;
+            case GaitEffect::kKnown:
+              flow_gait_ = proc.effect.gait;
+              flow_gait_known_ = true;
+              break;
+            case GaitEffect::kUnknown: flow_gait_known_ = false; break;
+          }
           return false;
         } else if constexpr (std::is_same_v<T, ast::Return>) {
           if (context_ != Context::kProcedure) {
@@ -1210,6 +1237,58 @@ void Compiler::DeclareProcedures(const ast::Mission& mission) {
     }
     procedures_.emplace(proc.name, std::move(info));
   }
+  for (auto& [name, info] : procedures_) info.effect = ProcedureEffect(name);
+}
+
+GaitEffect Compiler::BlockEffect(const std::vector<ast::StmtPtr>& statements) {
+  GaitEffect effect;
+  const GaitEffect unknown{GaitEffect::kUnknown, -1};
+  for (const auto& s : statements) {
+    const GaitEffect step = std::visit(
+        [&](const auto& node) -> GaitEffect {
+          using T = std::decay_t<decltype(node)>;
+          if constexpr (std::is_same_v<T, ast::Gait>) {
+            const int g = FindGait(node.name);
+            return g < 0 ? unknown : GaitEffect{GaitEffect::kKnown, g};
+          } else if constexpr (std::is_same_v<T, ast::Motion>) {
+            return unknown;
+          } else if constexpr (std::is_same_v<T, ast::SimpleCommand>) {
+            return node.what == ast::Simple::kStop || node.what == ast::Simple::kRelease
+                       ? GaitEffect{GaitEffect::kKnown, -1} : GaitEffect{};
+          } else if constexpr (std::is_same_v<T, ast::CallStmt>) {
+            return ProcedureEffect(node.callee);
+          } else if constexpr (std::is_same_v<T, ast::Return>) {
+            return unknown;  // an early exit: the effect depends on the path taken
+          } else if constexpr (std::is_same_v<T, ast::If>) {
+            return Merge(BlockEffect(node.then_block.statements),
+                         node.else_block ? BlockEffect(node.else_block->statements) : GaitEffect{});
+          } else if constexpr (std::is_same_v<T, ast::Repeat> || std::is_same_v<T, ast::While>) {
+            return Merge(GaitEffect{}, BlockEffect(node.body.statements));  // zero or more times
+          } else if constexpr (std::is_same_v<T, ast::WaitUntil>) {
+            return node.else_block ? Merge(GaitEffect{}, BlockEffect(node.else_block->statements)) : GaitEffect{};
+          } else {
+            return GaitEffect{};
+          }
+        },
+        s->node);
+    effect = Then(effect, step);
+    if (effect.kind == GaitEffect::kUnknown && step.kind == GaitEffect::kUnknown) {
+      // Later statements may still set a known gait: keep going.
+    }
+  }
+  return effect;
+}
+
+GaitEffect Compiler::ProcedureEffect(std::string_view name) {
+  const auto it = procedures_.find(name);
+  if (it == procedures_.end()) return GaitEffect{GaitEffect::kUnknown, -1};
+  int& state = effect_state_[name];
+  if (state == 1) return GaitEffect{GaitEffect::kUnknown, -1};  // recursion
+  if (state == 2) return it->second.effect;
+  state = 1;
+  it->second.effect = BlockEffect(it->second.node->body.statements);
+  state = 2;
+  return it->second.effect;
 }
 
 void Compiler::CompileProcedure(ProcedureInfo& info) {
@@ -1339,8 +1418,10 @@ CompileResult Compile(const SourceFile& file, const Schema& schema, const Compil
   CompileResult result;
   ParseResult parsed = Parse(file.text);
   result.diagnostics = std::move(parsed.errors);
+  // The parser leaves out every statement with a syntax error, so checking the rest would report
+  // cascades (a `let` that did not parse makes its variable "unknown"): syntax errors first.
+  if (!result.diagnostics.empty()) return result;
   auto program = std::make_unique<Program>();
-  // A mission with syntax errors is still checked (its good parts), so one run reports both.
   Compiler compiler(schema, options, *program, result.diagnostics);
   compiler.CompileMission(parsed.mission);
   if (result.diagnostics.empty()) result.program = std::move(program);

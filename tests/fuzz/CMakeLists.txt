@@ -33,3 +33,11 @@ foreach(target mission_parser)
   target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
   target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
 endforeach()
+
+# Scripting: the whole pipeline (parse, check against the daemon's mission schema, run bounded).
+foreach(target mission_checker)
+  add_executable(fuzz_${target} fuzz_${target}.cc)
+  target_link_libraries(fuzz_${target} PRIVATE snake::scripting snake::daemon snake_sanitizers)
+  target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+endforeach()

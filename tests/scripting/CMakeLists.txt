@@ -12,3 +12,11 @@ snake_add_test(NAME scripting_diagnostics_test SOURCES diagnostics_test.cc DEPS 
 snake_add_test(NAME scripting_mission_golden_test SOURCES mission_golden_test.cc
   DEPS snake::scripting snake::daemon)
 target_compile_definitions(scripting_mission_golden_test PRIVATE SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# The interpreter in simulated time: timing, step budget, stack and depth limits, stop and fault
+# semantics, call stacks, no allocation in steady state, mutated scripts.
+snake_add_test(NAME scripting_interpreter_test SOURCES interpreter_test.cc
+  DEPS snake::scripting snake::daemon snake::tests)
+# The example missions (missions/*.mission, the README's demo among them) check clean and run.
+snake_add_test(NAME scripting_example_missions_test SOURCES example_missions_test.cc
+  DEPS snake::scripting snake::daemon)
+target_compile_definitions(scripting_example_missions_test PRIVATE SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -28,7 +28,7 @@ on abort {
   log "demo aborted:", event.reason
 }
 
-proc slither(amplitude, seconds) {
+proc slither(amplitude: rad, seconds: s) {
   gait slithering amplitude = amplitude, temporal_frequency = 0.5Hz
   wait seconds
 }
@@ -144,11 +144,12 @@ TEST(ParserTest, LanguageMdExampleIsThisOne) {
   std::stringstream text;
   text << file.rdbuf();
   const std::string doc = text.str();
-  const std::size_t start = doc.find("```\n");
+  const std::string fence = "```mission\n";
+  const std::size_t start = doc.find(fence);
   ASSERT_NE(start, std::string::npos);
-  const std::size_t end = doc.find("```", start + 4);
+  const std::size_t end = doc.find("```", start + fence.size());
   ASSERT_NE(end, std::string::npos);
-  EXPECT_EQ(doc.substr(start + 4, end - start - 4), kExample);
+  EXPECT_EQ(doc.substr(start + fence.size(), end - start - fence.size()), kExample);
 }
 
 TEST(ParserTest, ExampleMissionParsesWithoutErrors) {
@@ -231,7 +232,10 @@ TEST(ParserTest, ExampleMissionHandlerAndProcedure) {
   EXPECT_EQ(proc.params[1], "seconds");
   ASSERT_EQ(proc.param_locations.size(), 2U);
   ExpectLocation(proc.param_locations[0], 13, 14);
-  ExpectLocation(proc.param_locations[1], 13, 25);
+  ExpectLocation(proc.param_locations[1], 13, 30);
+  ASSERT_EQ(proc.param_types.size(), 2U);
+  EXPECT_EQ(proc.param_types[0], "rad");
+  EXPECT_EQ(proc.param_types[1], "s");
   ASSERT_EQ(proc.body.statements.size(), 2U);
   const auto& gait = std::get<ast::Gait>(proc.body.statements[0]->node);
   EXPECT_EQ(gait.name, "slithering");

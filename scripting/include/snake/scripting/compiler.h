@@ -18,7 +18,7 @@ struct CompileOptions {
 
 struct CompileResult {
   std::unique_ptr<Program> program;  // null when there is any error
-  std::vector<Diagnostic> diagnostics;  // syntax errors first, then the checker's
+  std::vector<Diagnostic> diagnostics;  // every syntax error; or, when there is none, the checker's
 };
 
 /// Parses, checks and compiles a mission (the static checker: unknown names, wrong units,
