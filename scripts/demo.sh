@@ -2,7 +2,8 @@
 # The README's main job, until snaked exists (issue 8): starts the module emulator with a
 # 16-module chain on UDP, TCP, a serial pty and the CAN hub, runs the protocol demo, a client
 # built from the protocol codecs alone, and the drivers (snake-chain: discovery, physical-order
-# numbering, the manifest gate and the cyclic group I/O) against it, and stops the emulator.
+# numbering, the manifest gate and the cyclic group I/O) against it, stops the emulator, replays
+# an emulated log through the estimators, and checks the example missions with snakectl.
 #   scripts/demo.sh BUILD_DIR
 set -euo pipefail
 build="${1:?usage: scripts/demo.sh BUILD_DIR}"
@@ -69,11 +70,24 @@ done
 echo "   (ZYX Euler angles of the head module's own frame, whose z runs along the backbone: they are not"
 echo "    the chain's tilt itself; the truth is the emulator's head frame at the same time)"
 echo
+echo "== 6. the mission language: snakectl check runs the parser and checker the daemon will run before"
+echo "==    anything moves, on the example missions and then on a mission with mistakes"
+"$build/daemon/snakectl" check "$here"/../missions/*.mission || status=$?
+cat > "$run/mistakes.mission" <<'MISSION'
+gait slithering amplitude = 2s
+wait 5
+set amplitude = 3rad over 1s
+MISSION
+if "$build/daemon/snakectl" check "$run/mistakes.mission"; then
+  echo "  snakectl check accepted a mission with mistakes"; status=1
+else
+  echo "  (exit status $? as documented: the mission has errors and nothing would move)"
+fi
+echo
 echo "snake-sim log (status lines): $run/snake-sim.log"
 tail -n 2 "$run/snake-sim.log"
 echo
 if [ "$status" = 0 ]; then echo "demo: OK"; else echo "demo: FAILED (status $status)"; fi
-echo "Not built yet: a pose filter that meets all its accuracy bands (issue 5; ./scripts/setup.sh accuracy), gaits (6),"
-echo "the mission language (7) and the daemon snaked (8). When snaked exists, this command starts it"
-echo "on the emulated chain with a demo mission."
+echo "Not built yet: a pose filter that meets all its accuracy bands (issue 5; ./scripts/setup.sh accuracy) and"
+echo "the daemon snaked (8), so the demo mission is checked here but not yet run on the emulated chain."
 exit "$status"
