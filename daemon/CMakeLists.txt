@@ -1,6 +1,7 @@
 # snake_daemon: snaked and snakectl (issue 8; only the mission schema so far). Links everything.
 snake_add_library(NAME daemon
   SOURCES
+    src/control_loop.cc
     src/mission_schema.cc
   DEPS snake::vcan_sim snake::drivers snake::protocol snake::estimators snake::gaits
        snake::scripting snake::common)
