@@ -82,7 +82,8 @@ std::string Disassemble(const Program& program) {
     }
     if (ins.op == Op::kCommand) {
       const auto& t = program.commands[static_cast<std::size_t>(ins.a)];
-      out += "  ; " + std::string(ToString(t.kind)) + (t.name.empty() ? "" : " " + std::string(t.name));
+      out.append("  ; ").append(ToString(t.kind));
+      if (!t.name.empty()) out.append(" ").append(t.name);
     }
     out += '\n';
   }

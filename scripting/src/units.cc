@@ -35,10 +35,12 @@ constexpr UnitName kUnits[] = {
 
 constexpr std::string_view kBaseNames[kBaseDimensionCount] = {"s", "rad", "m", "module", "SL", "degC", "Nm", "A"};
 
-std::string Power(std::string_view name, int power) {
-  std::string out(name);
-  if (power > 1) out += "^" + std::to_string(power);
-  return out;
+void AppendPower(std::string& out, std::string_view name, int power) {
+  out.append(name);
+  if (power > 1) {
+    out.push_back('^');
+    out.append(std::to_string(power));
+  }
 }
 
 }  // namespace
@@ -52,16 +54,24 @@ std::string ToString(const Dim& dim) {
   constexpr int kOrder[kBaseDimensionCount] = {kTorque, kCurrent, kTemperature, kAngle, kLength, kSnakeLength, kModule, kTime};
   for (int base : kOrder) {
     const int e = dim.exponent[static_cast<std::size_t>(base)];
-    if (e > 0) numerator += (numerator.empty() ? "" : "*") + Power(kBaseNames[base], e);
+    // Appending (not `a + b` temporaries) also sidesteps GCC 12's false -Wrestrict at -O3.
+    if (e > 0) {
+      if (!numerator.empty()) numerator.push_back('*');
+      AppendPower(numerator, kBaseNames[base], e);
+    }
     if (e < 0) {
-      denominator += (denominator.empty() ? "" : "*") + Power(kBaseNames[base], -e);
+      if (!denominator.empty()) denominator.push_back('*');
+      AppendPower(denominator, kBaseNames[base], -e);
       ++denominator_terms;
     }
   }
-  if (numerator.empty()) numerator = "1";
+  if (numerator.empty()) numerator.push_back('1');
   if (denominator.empty()) return numerator;
-  if (denominator_terms > 1) denominator = "(" + denominator + ")";
-  return numerator + "/" + denominator;
+  numerator.push_back('/');
+  if (denominator_terms > 1) numerator.push_back('(');
+  numerator.append(denominator);
+  if (denominator_terms > 1) numerator.push_back(')');
+  return numerator;
 }
 
 std::optional<Unit> ParseUnit(std::string_view text, std::string* error) {
@@ -101,7 +111,10 @@ std::string FormatQuantity(double value, const Dim& dim) {
   char buf[48];
   std::snprintf(buf, sizeof buf, "%.6g", value);
   std::string out = buf;
-  if (!dim.dimensionless()) out += " " + ToString(dim);
+  if (!dim.dimensionless()) {
+    out.push_back(' ');
+    out.append(ToString(dim));
+  }
   return out;
 }
 
