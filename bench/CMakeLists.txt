@@ -50,3 +50,8 @@ target_link_libraries(snake-estimators-accuracy PRIVATE snake::estimators snake:
 add_executable(snake_pipe_navigation_bench pipe_navigation_bench.cc)
 target_link_libraries(snake_pipe_navigation_bench PRIVATE snake::gaits snake::estimators benchmark::benchmark_main
   snake_warnings)
+
+# The sqlite3 telemetry log: sustained rows/s (WAL, batched) and a 1 kHz x 32-module run in wall
+# time with rows written and dropped.
+add_executable(snake_telemetry_log_bench telemetry_log_bench.cc)
+target_link_libraries(snake_telemetry_log_bench PRIVATE snake::daemon benchmark::benchmark_main snake_warnings)
