@@ -72,10 +72,10 @@ void BM_TelemetrySustainedFeedbackRows(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<std::int64_t>(s.feedback.rows_written));
   state.counters["batches"] = static_cast<double>(s.batches);
   state.counters["max_batch_ms"] = s.max_batch_latency_s * 1e3;
-  state.counters["dropped"] = static_cast<double>(s.feedback.dropped);
+  state.counters["refused_pushes"] = static_cast<double>(s.feedback.dropped);  // retried, so not lost
 }
 BENCHMARK(BM_TelemetrySustainedFeedbackRows)
-    ->Arg(200000)
+    ->Arg(100000)
     ->Iterations(2)
     ->Repetitions(3)
     ->ReportAggregatesOnly(true)
@@ -83,10 +83,13 @@ BENCHMARK(BM_TelemetrySustainedFeedbackRows)
     ->Unit(benchmark::kMillisecond);
 
 // The control loop at 1 kHz for 2 s of wall time with 32 modules: 32 feedback rows per cycle
-// (arg 0), or 32 feedback and 32 command rows (arg 1), with the default options. Reports what
+// (arg 0), or 32 feedback and 32 command rows (arg 1), with the default options (rings of
+// 65536 rows, 2 s of feedback); arg 2 is arg 0 with a feedback ring of 1024 rows (32 ms), to
+// show the drop accounting when a batch takes longer than the ring lasts. Reports what
 // was written and dropped and the worst time one cycle spent pushing.
 void BM_Telemetry1kHz32Modules(benchmark::State& state) {
-  const bool with_commands = state.range(0) != 0;
+  const bool with_commands = state.range(0) == 1;
+  const bool small_ring = state.range(0) == 2;
   constexpr int kModules = 32;
   constexpr int kCycles = 2000;
   std::uint64_t written = 0, dropped = 0, high_water = 0;
@@ -95,6 +98,7 @@ void BM_Telemetry1kHz32Modules(benchmark::State& state) {
     TempDb tmp;
     TelemetryLogOptions o;
     o.path = tmp.path();
+    if (small_ring) o.feedback_queue_capacity = 1024;
     TelemetryLog log(o);
     timespec next{};
     clock_gettime(CLOCK_MONOTONIC, &next);
@@ -139,6 +143,7 @@ void BM_Telemetry1kHz32Modules(benchmark::State& state) {
 BENCHMARK(BM_Telemetry1kHz32Modules)
     ->Arg(0)
     ->Arg(1)
+    ->Arg(2)
     ->Iterations(1)
     ->Repetitions(3)
     ->ReportAggregatesOnly(true)

@@ -152,5 +152,39 @@ TEST(CandumpLogTest, WriterAppendsLinesToAFile) {
   EXPECT_THROW(CandumpLogWriter(path, ""), std::invalid_argument);
 }
 
+// can-utils itself reads what the writer wrote: log2long parses a candump -l file with the same
+// lib.c parse_canframe() that canplayer uses (canplayer itself needs AF_CAN, which this kernel
+// lacks). Skipped when can-utils is not installed.
+TEST(CandumpLogTest, CanUtilsLog2longParsesTheWritersFile) {
+  if (::access("/usr/bin/log2long", X_OK) != 0) GTEST_SKIP() << "can-utils' log2long is not installed";
+  const std::string path = ::testing::TempDir() + "candump_log2long_" + std::to_string(::getpid()) + ".log";
+  std::remove(path.c_str());
+  {
+    CandumpLogWriter dut(path, "can0");
+    ASSERT_TRUE(dut.Write(Frame(1702900000123456, 0x123, {0xDE, 0xAD, 0xBE, 0xEF})));
+    ASSERT_TRUE(dut.Write(Frame(1702900000123457, 0x1ABCDEF0, {0x01, 0x0A}, true)));
+    CanLogFrame rtr = Frame(1702900000500000, 0x701, {});
+    rtr.rtr = true;
+    ASSERT_TRUE(dut.Write(rtr));
+    rtr.len = 8;
+    ASSERT_TRUE(dut.Write(rtr));
+    ASSERT_TRUE(dut.Write(Frame(1, 0x7FF, {})));
+  }
+  const std::string command = "/usr/bin/log2long < '" + path + "'";
+  std::FILE* pipe = ::popen(command.c_str(), "r");
+  ASSERT_NE(pipe, nullptr);
+  std::string output;
+  char buf[256];
+  while (std::fgets(buf, sizeof buf, pipe) != nullptr) output += buf;
+  EXPECT_EQ(::pclose(pipe), 0);
+  std::remove(path.c_str());
+  EXPECT_EQ(output,
+            "(1702900000.123456)  can0       123   [4]  DE AD BE EF               '....'\n"
+            "(1702900000.123457)  can0  1ABCDEF0   [2]  01 0A                     '..'\n"
+            "(1702900000.500000)  can0       701   [0]  remote request\n"
+            "(1702900000.500000)  can0       701   [8]  remote request\n"
+            "(0000000000.000001)  can0       7FF   [0]                            ''\n");
+}
+
 }  // namespace
 }  // namespace snake::daemon

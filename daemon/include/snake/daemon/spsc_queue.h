@@ -42,7 +42,8 @@ class SpscQueue {
     }
     buffer_[tail] = value;
     tail_.store(next, std::memory_order_release);
-    const std::size_t used = Distance(cached_head_, next);
+    // A fresh (relaxed) look at the consumer's index: the cached one can be a whole ring stale.
+    const std::size_t used = Distance(head_.load(std::memory_order_relaxed), next);
     if (used > high_water_.load(std::memory_order_relaxed)) high_water_.store(used, std::memory_order_relaxed);
     return true;
   }
@@ -66,8 +67,8 @@ class SpscQueue {
     return Distance(head_.load(std::memory_order_acquire), tail_.load(std::memory_order_acquire));
   }
   bool empty() const { return size() == 0; }
-  /// The largest fill level the producer has seen after a push. It is an upper bound: the
-  /// producer measures against the consumer position it last read, which may be stale.
+  /// The largest fill level the producer has seen right after a push (the consumer may have
+  /// popped meanwhile, so this can exceed the true peak by the values popped during the push).
   std::size_t high_water() const { return high_water_.load(std::memory_order_relaxed); }
 
  private:
