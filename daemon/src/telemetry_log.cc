@@ -652,9 +652,10 @@ bool RetentionStep(TelemetryLog::Impl* s, const RetentionOptions& r) {
           });
     }
     if (r.max_rows > 0) {
-      // The newest id to delete is the (max_rows + 1)-th newest.
-      run("DELETE FROM " + t + " WHERE id IN (SELECT id FROM " + t + " WHERE id <= (SELECT id FROM " + t +
-              " ORDER BY id DESC LIMIT 1 OFFSET ?1) ORDER BY id LIMIT ?2)",
+      // Ids grow by one per row and retention deletes from the oldest, so MAX(id) - max_rows is
+      // the newest id to delete: O(log n), where counting or OFFSET would scan max_rows rows.
+      run("DELETE FROM " + t + " WHERE id IN (SELECT id FROM " + t + " WHERE id <= (SELECT MAX(id) FROM " + t +
+              ") - ?1 ORDER BY id LIMIT ?2)",
           [&](sqlite3_stmt* st) {
             BindInt(st, 1, static_cast<std::int64_t>(r.max_rows));
             BindInt(st, 2, step);

@@ -214,6 +214,24 @@ TEST(TelemetryLogTest, BatchesRowsIntoTransactions) {
   EXPECT_EQ(db.Count("feedback"), 95);
 }
 
+TEST(TelemetryLogTest, CloseWritesEverythingAndIsIdempotent) {
+  TempDb tmp;
+  TelemetryLogOptions o = Options(tmp);
+  o.batch_period_s = 30.0;  // only Close() makes the writer write
+  o.batch_max_rows = 100;
+  TelemetryLog dut(o);
+  for (int i = 0; i < 1000; ++i) ASSERT_TRUE(dut.Push(Feedback(i, i % 32)));
+  dut.LogEvent(1.0, EventKind::kStateChange, kNoModule, "stopping");
+  dut.Close();
+  EXPECT_EQ(dut.stats().feedback.rows_written, 1000u);
+  EXPECT_EQ(dut.stats().events.rows_written, 1u);
+  dut.Close();
+  dut.Flush();  // returns at once: the writer is gone
+  Db db(tmp.path());
+  EXPECT_EQ(db.Count("feedback"), 1000);
+  EXPECT_EQ(db.Count("events"), 1);
+}
+
 // The writer is slowed and the rings are small: samples are dropped and counted exactly, while
 // every event of both paths is written.
 TEST(TelemetryLogTest, DropsAreCountedExactlyAndEventsAreNeverDropped) {

@@ -52,7 +52,9 @@
 //
 // Retention (sample tables only; events and the manifest are kept): rows older than
 // max_age_s before the newest row of the same table (the log's time axis is the daemon's
-// clock, which need not be wall time), and rows beyond the newest max_rows. The writer checks
+// clock, which need not be wall time), and rows whose id is max_rows or more below the newest
+// id (ids grow by one per row, so that keeps the newest max_rows rows; fewer if the age limit
+// has already made gaps). The writer checks
 // every check_period_s and deletes at most step_rows rows per table per step, in its own
 // transaction between batches, so a batch is never delayed by more than one step.
 namespace snake::daemon {
@@ -173,7 +175,7 @@ struct TableStats {
 struct TelemetryStats {
   TableStats feedback, commands, estimates, gait_parameters, loop_stats, events, can_frames;
   std::uint64_t batches{};
-  double last_batch_latency_s{};  ///< BEGIN to COMMIT of the last batch
+  double last_batch_latency_s{};  ///< the last batch, from draining the rings to COMMIT
   double max_batch_latency_s{};
   std::uint64_t retention_deleted{};
   bool events_overflowed{};           ///< latched: RtPushEvent() found its ring full
