@@ -106,7 +106,7 @@ case "$job" in
   fuzz)
     exec scripts/fuzz.sh "$build_dir" "$fuzz_seconds" ;;
   bench)
-    for b in snake_bench snake_sim_bench snake_estimators_bench snake_estimators_thermal_bench snake_estimators_gait_ekf_bench snake_estimators_attitude_bench snake_estimators_filter_bench snake_gaits_bench snake_compliance_bench snake_low_impedance_bench snake_pipe_navigation_bench; do
+    for b in snake_bench snake_sim_bench snake_estimators_bench snake_estimators_thermal_bench snake_estimators_gait_ekf_bench snake_estimators_attitude_bench snake_estimators_filter_bench snake_gaits_bench snake_compliance_bench snake_low_impedance_bench snake_pipe_navigation_bench snake_telemetry_log_bench; do
       "$build_dir/bench/$b" --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
     done
     "$build_dir/bench/snake-can-bench" --runs 5

@@ -155,13 +155,17 @@ struct TelemetryLog::Impl {
         rt_events(o.rt_event_queue_capacity),
         can_frames(o.can_frame_queue_capacity) {}
 
-  ~Impl() {
+  ~Impl() { CloseDb(); }
+
+  void CloseDb() {
+    std::lock_guard lock(db_mu);
     // Statements first: sqlite3_close refuses a handle with live statements.
     for (Statement* s : {&ins_feedback, &ins_command, &ins_estimate, &ins_gait, &ins_loop, &ins_event, &ins_manifest}) {
       sqlite3_finalize(s->stmt);
       s->stmt = nullptr;
     }
     sqlite3_close(db);
+    db = nullptr;
   }
 
   sqlite3* db{};
@@ -303,6 +307,7 @@ void TelemetryLog::Close() {
   impl_->wake.notify_all();
   writer_.join();
   if (impl_->candump) impl_->candump->Flush();
+  impl_->CloseDb();
 }
 
 bool TelemetryLog::Push(const FeedbackSample& sample) noexcept {

@@ -227,6 +227,7 @@ TEST(TelemetryLogTest, CloseWritesEverythingAndIsIdempotent) {
   EXPECT_EQ(dut.stats().events.rows_written, 1u);
   dut.Close();
   dut.Flush();  // returns at once: the writer is gone
+  EXPECT_THROW(dut.WriteManifest(2.0, {}), std::runtime_error);  // the database is closed
   Db db(tmp.path());
   EXPECT_EQ(db.Count("feedback"), 1000);
   EXPECT_EQ(db.Count("events"), 1);

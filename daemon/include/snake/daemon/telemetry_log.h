@@ -44,6 +44,9 @@
 //      to treat events_overflowed as a fault (logging has fallen seconds behind). Nothing is
 //      ever lost without the caller being told at the moment of the push.
 //  - WriteManifest() writes the whole chain manifest as one transaction, synchronously.
+//  - an sqlite failure in the writer (disk full, I/O error) loses that batch: its rows are
+//    counted as dropped, events included, and reported in stats().write_errors / last_error.
+//    This is the one way an accepted event can be lost, and it is counted, not silent.
 //
 // Durability: WAL with synchronous=NORMAL survives a crash of snaked (kill -9) with every
 // committed batch intact; what was still in the rings or in the open transaction is lost (at
@@ -215,7 +218,8 @@ class TelemetryLog {
   void LogEvent(double time_s, EventKind kind, std::int32_t module, std::string_view text);
 
   /// Any thread but the control thread: writes the chain manifest (a new version, the rows of
-  /// `entries` in order) as one transaction, synchronously. Throws std::runtime_error.
+  /// `entries` in order) as one transaction, synchronously. Throws std::runtime_error (also
+  /// after Close()).
   void WriteManifest(double time_s, const std::vector<ManifestEntry>& entries);
 
   /// Blocks until everything pushed or logged before the call is committed and any retention
