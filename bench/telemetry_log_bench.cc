@@ -1,6 +1,7 @@
 // The sqlite3 telemetry log: sustained rows per second (WAL, batched), and a 1 kHz x 32-module
 // run in wall time, reporting rows written, rows dropped and the control thread's push cost.
 // Each case runs 3 repetitions and reports aggregates (read the _median rows).
+#include <benchmark/benchmark.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -10,8 +11,6 @@
 #include <filesystem>
 #include <string>
 #include <thread>
-
-#include <benchmark/benchmark.h>
 
 #include "snake/daemon/telemetry_log.h"
 
@@ -25,8 +24,8 @@ using snake::daemon::TelemetryLogOptions;
 class TempDb {
  public:
   TempDb() {
-    path_ = (std::filesystem::temp_directory_path() / ("snake_tlog_bench_" + std::to_string(::getpid()) + ".db"))
-                .string();
+    path_ =
+        (std::filesystem::temp_directory_path() / ("snake_tlog_bench_" + std::to_string(::getpid()) + ".db")).string();
     Remove();
   }
   ~TempDb() { Remove(); }
@@ -120,7 +119,8 @@ void BM_Telemetry1kHz32Modules(benchmark::State& state) {
           benchmark::DoNotOptimize(log.Push(c));
         }
       }
-      max_push_us = std::max(max_push_us, std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
+      max_push_us = std::max(max_push_us,
+                             std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
       timespec now{};
       clock_gettime(CLOCK_MONOTONIC, &now);
       if (now.tv_sec > next.tv_sec || (now.tv_sec == next.tv_sec && now.tv_nsec > next.tv_nsec)) late_cycles += 1.0;

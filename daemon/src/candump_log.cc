@@ -170,11 +170,9 @@ CandumpParse ParseCandumpLine(std::string_view line) {
 
 CandumpLogWriter::CandumpLogWriter(const std::string& path, std::string interface)
     : path_(path), interface_(std::move(interface)) {
-  if (!ValidInterface(interface_))
-    throw std::invalid_argument("candump log: bad interface name '" + interface_ + "'");
+  if (!ValidInterface(interface_)) throw std::invalid_argument("candump log: bad interface name '" + interface_ + "'");
   file_ = std::fopen(path_.c_str(), "a");
-  if (file_ == nullptr)
-    throw std::runtime_error("candump log: cannot open '" + path_ + "': " + std::strerror(errno));
+  if (file_ == nullptr) throw std::runtime_error("candump log: cannot open '" + path_ + "': " + std::strerror(errno));
 }
 
 CandumpLogWriter::~CandumpLogWriter() {

@@ -18,9 +18,7 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-double SecondsSince(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
+double SecondsSince(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 // The schema. Every sample table has an INTEGER PRIMARY KEY (insertion order, which retention
 // and the CSV export use) and an index on time_s; per-module tables also on (module, time_s).
@@ -119,11 +117,16 @@ struct Counter {
 
 std::string_view EventKindName(EventKind kind) {
   switch (kind) {
-    case EventKind::kFault: return "fault";
-    case EventKind::kStateChange: return "state_change";
-    case EventKind::kCliCommand: return "cli_command";
-    case EventKind::kMissionLine: return "mission_line";
-    case EventKind::kTelemetry: return "telemetry";
+    case EventKind::kFault:
+      return "fault";
+    case EventKind::kStateChange:
+      return "state_change";
+    case EventKind::kCliCommand:
+      return "cli_command";
+    case EventKind::kMissionLine:
+      return "mission_line";
+    case EventKind::kTelemetry:
+      return "telemetry";
   }
   return "unknown";
 }
@@ -186,6 +189,7 @@ struct TelemetryLog::Impl {
   std::atomic<double> last_batch_latency_s{0.0};
   std::atomic<double> max_batch_latency_s{0.0};
   std::atomic<std::uint64_t> retention_deleted{0};
+  std::atomic<std::uint64_t> retention_steps{0};
   std::atomic<bool> events_overflowed{false};
   std::atomic<std::uint64_t> event_ring_full{0};
   std::uint64_t event_ring_full_reported{0};  // writer only
@@ -221,9 +225,9 @@ void ThrowIfBad(const TelemetryLogOptions& o) {
   if (!(o.batch_period_s > 0.0)) throw std::invalid_argument("telemetry log: batch_period_s must be positive");
   if (o.retention.max_age_s < 0.0) throw std::invalid_argument("telemetry log: retention max_age_s is negative");
   if (o.retention.step_rows == 0) throw std::invalid_argument("telemetry log: retention step_rows must be at least 1");
-  for (std::size_t c : {o.feedback_queue_capacity, o.command_queue_capacity, o.estimate_queue_capacity,
-                        o.gait_queue_capacity, o.loop_stats_queue_capacity, o.rt_event_queue_capacity,
-                        o.can_frame_queue_capacity})
+  for (std::size_t c :
+       {o.feedback_queue_capacity, o.command_queue_capacity, o.estimate_queue_capacity, o.gait_queue_capacity,
+        o.loop_stats_queue_capacity, o.rt_event_queue_capacity, o.can_frame_queue_capacity})
     if (c == 0) throw std::invalid_argument("telemetry log: queue capacities must be at least 1");
 }
 
@@ -410,6 +414,7 @@ TelemetryStats TelemetryLog::stats() const {
   t.last_batch_latency_s = s.last_batch_latency_s.load(std::memory_order_relaxed);
   t.max_batch_latency_s = s.max_batch_latency_s.load(std::memory_order_relaxed);
   t.retention_deleted = s.retention_deleted.load(std::memory_order_relaxed);
+  t.retention_steps = s.retention_steps.load(std::memory_order_relaxed);
   t.events_overflowed = s.events_overflowed.load(std::memory_order_relaxed);
   t.event_ring_full = s.event_ring_full.load(std::memory_order_relaxed);
   std::lock_guard lock(s.mu);
@@ -439,13 +444,15 @@ class BatchWriter {
     for (const PendingEvent& e : events) WriteEvent(e.time_s, e.kind, e.module, e.text);
     RtEvent rt;
     while (s_.rt_events.TryPop(&rt)) {
-      WriteEvent(rt.time_s, rt.kind, rt.module, std::string_view(rt.text.data(), strnlen(rt.text.data(), rt.text.size())));
+      WriteEvent(rt.time_s, rt.kind, rt.module,
+                 std::string_view(rt.text.data(), strnlen(rt.text.data(), rt.text.size())));
       s_.last_rt_event_time_s = rt.time_s;
     }
     const std::uint64_t refused = s_.event_ring_full.load(std::memory_order_relaxed);
     if (refused != s_.event_ring_full_reported) {
-      const std::string text = "control-thread event ring full: " + std::to_string(refused - s_.event_ring_full_reported) +
-                               " push(es) refused (events_overflowed latched)";
+      const std::string text =
+          "control-thread event ring full: " + std::to_string(refused - s_.event_ring_full_reported) +
+          " push(es) refused (events_overflowed latched)";
       s_.event_ring_full_reported = refused;
       WriteEvent(s_.last_rt_event_time_s, EventKind::kTelemetry, kNoModule, text);
     }
@@ -649,8 +656,8 @@ bool RetentionStep(TelemetryLog::Impl* s, const RetentionOptions& r) {
   for (const char* table : kSampleTables) {
     const std::string t = table;
     if (r.max_age_s > 0.0) {
-      run("DELETE FROM " + t + " WHERE id IN (SELECT id FROM " + t + " WHERE time_s < (SELECT MAX(time_s) FROM " +
-              t + ") - ?1 ORDER BY id LIMIT ?2)",
+      run("DELETE FROM " + t + " WHERE id IN (SELECT id FROM " + t + " WHERE time_s < (SELECT MAX(time_s) FROM " + t +
+              ") - ?1 ORDER BY id LIMIT ?2)",
           [&](sqlite3_stmt* st) {
             BindReal(st, 1, r.max_age_s);
             BindInt(st, 2, step);
@@ -673,6 +680,7 @@ bool RetentionStep(TelemetryLog::Impl* s, const RetentionOptions& r) {
     return false;
   }
   s->retention_deleted.fetch_add(deleted, std::memory_order_relaxed);
+  if (deleted > 0) s->retention_steps.fetch_add(1, std::memory_order_relaxed);
   return more;
 }
 
@@ -704,8 +712,7 @@ void TelemetryLog::WriterLoop() {
     // Retention: one small step per pass between batches; to completion on a flush.
     const auto now = Clock::now();
     if (retention_pending || now >= next_retention || drain_all) {
-      if (!retention_pending)
-        next_retention = now + std::chrono::duration_cast<Clock::duration>(retention_period);
+      if (!retention_pending) next_retention = now + std::chrono::duration_cast<Clock::duration>(retention_period);
       do {
         retention_pending = RetentionStep(&s, options_.retention);
       } while (drain_all && retention_pending);
@@ -727,8 +734,8 @@ void TelemetryLog::WriterLoop() {
 }
 
 const std::vector<std::string>& TelemetryTables() {
-  static const std::vector<std::string> tables = {"feedback",   "commands",  "estimates", "gait_parameters",
-                                                  "events",     "loop_stats", "manifest"};
+  static const std::vector<std::string> tables = {"feedback", "commands",   "estimates", "gait_parameters",
+                                                  "events",   "loop_stats", "manifest"};
   return tables;
 }
 

@@ -1,13 +1,12 @@
 #include "snake/daemon/candump_log.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <cstdio>
 #include <fstream>
 #include <sstream>
 #include <string>
-
-#include <gtest/gtest.h>
 
 namespace snake::daemon {
 namespace {

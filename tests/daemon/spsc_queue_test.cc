@@ -1,12 +1,12 @@
 #include "snake/daemon/spsc_queue.h"
 
+#include <gtest/gtest.h>
+
 #include <cstdint>
 #include <random>
 #include <stdexcept>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 namespace snake::daemon {
 namespace {

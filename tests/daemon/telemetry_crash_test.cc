@@ -1,3 +1,4 @@
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <sqlite3.h>
 #include <sys/mman.h>
@@ -6,12 +7,10 @@
 
 #include <atomic>
 #include <chrono>
-#include <new>
 #include <cstdio>
+#include <new>
 #include <string>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 #include "snake/daemon/telemetry_log.h"
 

@@ -1,5 +1,6 @@
 #include "snake/daemon/telemetry_log.h"
 
+#include <gtest/gtest.h>
 #include <sqlite3.h>
 #include <unistd.h>
 
@@ -10,8 +11,6 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "snake/testing/limit_malloc.h"
 
@@ -226,7 +225,7 @@ TEST(TelemetryLogTest, CloseWritesEverythingAndIsIdempotent) {
   EXPECT_EQ(dut.stats().feedback.rows_written, 1000u);
   EXPECT_EQ(dut.stats().events.rows_written, 1u);
   dut.Close();
-  dut.Flush();  // returns at once: the writer is gone
+  dut.Flush();                                                   // returns at once: the writer is gone
   EXPECT_THROW(dut.WriteManifest(2.0, {}), std::runtime_error);  // the database is closed
   Db db(tmp.path());
   EXPECT_EQ(db.Count("feedback"), 1000);
@@ -255,7 +254,8 @@ TEST(TelemetryLogTest, DropsAreCountedExactlyAndEventsAreNeverDropped) {
     c.time_s = i * 0.001;
     (dut.Push(c) ? cmd_accepted : cmd_refused)++;
     if (i % 3 == 0 && i / 3 < kRtEvents) {
-      ASSERT_TRUE(dut.RtPushEvent(MakeRtEvent(i * 0.001, EventKind::kStateChange, kNoModule, "rt " + std::to_string(i))));
+      ASSERT_TRUE(
+          dut.RtPushEvent(MakeRtEvent(i * 0.001, EventKind::kStateChange, kNoModule, "rt " + std::to_string(i))));
     }
     if (i % 15 == 0 && i / 15 < kEvents) dut.LogEvent(i * 0.001, EventKind::kCliCommand, kNoModule, "cli");
   }
@@ -297,7 +297,8 @@ TEST(TelemetryLogTest, RtEventRingOverflowIsReportedNeverSilent) {
   EXPECT_EQ(s.event_ring_full, 6u);
   dut.Flush();
   // The caller kept the refused ones and pushes them again: now they fit.
-  for (int i = 4; i < 8; ++i) ASSERT_TRUE(dut.RtPushEvent(MakeRtEvent(i, EventKind::kFault, i, "fault " + std::to_string(i))));
+  for (int i = 4; i < 8; ++i)
+    ASSERT_TRUE(dut.RtPushEvent(MakeRtEvent(i, EventKind::kFault, i, "fault " + std::to_string(i))));
   dut.Flush();
   s = dut.stats();
   EXPECT_TRUE(s.events_overflowed);  // latched
@@ -322,7 +323,8 @@ TEST(TelemetryLogTest, RetentionDeletesOldRowsInSmallSteps) {
   // Newest 99 s: rows older than 89 s go, 89..99 stay.
   EXPECT_EQ(db.Query("SELECT MIN(time_s), MAX(time_s), COUNT(*) FROM feedback"), "89.0|99.0|11");
   EXPECT_EQ(dut.stats().retention_deleted, 89u);
-  EXPECT_EQ(db.Count("events"), 5);  // events are not subject to retention
+  EXPECT_GE(dut.stats().retention_steps, 13u);  // 89 rows, at most 7 per step
+  EXPECT_EQ(db.Count("events"), 5);             // events are not subject to retention
 }
 
 TEST(TelemetryLogTest, RetentionKeepsTheNewestMaxRows) {
@@ -347,13 +349,15 @@ TEST(TelemetryLogTest, RetentionKeepsTheNewestMaxRows) {
   EXPECT_EQ(db.Query("SELECT MIN(time_s), MAX(time_s), COUNT(*) FROM commands"), "80.0|99.0|20");
   EXPECT_EQ(db.Count("loop_stats"), 15);  // under the limit: untouched
   EXPECT_EQ(dut.stats().retention_deleted, 80u);
+  EXPECT_GE(dut.stats().retention_steps, 14u);  // 80 rows, at most 6 per step
 }
 
 TEST(TelemetryLogTest, WritesTheManifestAsVersions) {
   TempDb tmp;
   {
     TelemetryLog dut(Options(tmp));
-    dut.WriteManifest(1.0, {{1, "SEA-0001", "fw 2.1", "udp:127.0.0.10:5005"}, {2, "SEA-0002", "fw 2.1", "udp:127.0.0.11:5005"}});
+    dut.WriteManifest(
+        1.0, {{1, "SEA-0001", "fw 2.1", "udp:127.0.0.10:5005"}, {2, "SEA-0002", "fw 2.1", "udp:127.0.0.11:5005"}});
     dut.WriteManifest(5.0, {{1, "SEA-0002", "fw 2.2", "can0:node 5"}});
   }
   Db db(tmp.path());

@@ -26,8 +26,7 @@ class SpscQueue {
 
  public:
   /// Holds up to `capacity` values (capacity >= 1). Throws std::invalid_argument on 0.
-  explicit SpscQueue(std::size_t capacity)
-      : capacity_(capacity), slots_(capacity + 1), buffer_(MakeBuffer(capacity)) {}
+  explicit SpscQueue(std::size_t capacity) : capacity_(capacity), slots_(capacity + 1), buffer_(MakeBuffer(capacity)) {}
 
   SpscQueue(const SpscQueue&) = delete;
   SpscQueue& operator=(const SpscQueue&) = delete;

@@ -64,8 +64,8 @@ namespace snake::daemon {
 
 inline constexpr int kTelemetrySchemaVersion = 1;
 inline constexpr std::size_t kMaxGaitParameters = 8;
-inline constexpr std::size_t kGaitNameSize = 24;       // with the terminating NUL
-inline constexpr std::size_t kRtEventTextSize = 112;   // with the terminating NUL
+inline constexpr std::size_t kGaitNameSize = 24;      // with the terminating NUL
+inline constexpr std::size_t kRtEventTextSize = 112;  // with the terminating NUL
 inline constexpr std::int32_t kNoModule = -1;
 
 /// Per-module joint feedback.
@@ -145,8 +145,8 @@ struct ManifestEntry {
 };
 
 struct RetentionOptions {
-  double max_age_s{0.0};         ///< 0: no age limit
-  std::uint64_t max_rows{0};     ///< per sample table; 0: no row limit
+  double max_age_s{0.0};      ///< 0: no age limit
+  std::uint64_t max_rows{0};  ///< per sample table; 0: no row limit
   double check_period_s{1.0};
   std::uint64_t step_rows{2000};  ///< rows deleted per table per step
 };
@@ -181,11 +181,12 @@ struct TelemetryStats {
   double last_batch_latency_s{};  ///< the last batch, from draining the rings to COMMIT
   double max_batch_latency_s{};
   std::uint64_t retention_deleted{};
-  bool events_overflowed{};           ///< latched: RtPushEvent() found its ring full
-  std::uint64_t event_ring_full{};    ///< RtPushEvent() calls refused
-  std::size_t pending_events{};       ///< LogEvent() queue length now
-  std::uint64_t write_errors{};       ///< sqlite or candump failures in the writer thread
-  std::string last_error;             ///< the last of them, with sqlite's message
+  std::uint64_t retention_steps{};  ///< retention transactions that deleted rows (<= step_rows per table each)
+  bool events_overflowed{};         ///< latched: RtPushEvent() found its ring full
+  std::uint64_t event_ring_full{};  ///< RtPushEvent() calls refused
+  std::size_t pending_events{};     ///< LogEvent() queue length now
+  std::uint64_t write_errors{};     ///< sqlite or candump failures in the writer thread
+  std::string last_error;           ///< the last of them, with sqlite's message
 };
 
 class TelemetryLog {
@@ -255,11 +256,12 @@ struct TimeRange {
 /// loop_stats, manifest.
 const std::vector<std::string>& TelemetryTables();
 
-/// Writes `table` of the telemetry log at `db_path` as CSV (RFC 4180: a header row of the
-/// column names, then one row per record in insertion order; NULL as an empty field; values as
-/// sqlite's text conversion prints them, reals with 15 significant digits) to `out`, optionally only the rows with from_s <= time_s
-/// <= to_s. Returns the number of data rows. Throws std::invalid_argument for an unknown table
-/// (naming it and the valid ones), std::runtime_error when the database cannot be read.
+/// Writes `table` of the telemetry log at `db_path` as CSV to `out`: RFC 4180, a header row of
+/// the column names, then one row per record in insertion order; NULL as an empty field; values
+/// as sqlite's text conversion prints them (reals with 15 significant digits). With `range`,
+/// only the rows with from_s <= time_s <= to_s. Returns the number of data rows. Throws
+/// std::invalid_argument for an unknown table (naming it and the valid ones),
+/// std::runtime_error when the database cannot be read.
 std::uint64_t ExportCsv(const std::string& db_path, std::string_view table, std::optional<TimeRange> range,
                         std::ostream& out);
 
