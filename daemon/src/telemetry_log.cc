@@ -434,12 +434,23 @@ class BatchWriter {
   // Returns true when rows remain in the sample rings (the batch was full).
   bool Run() {
     const auto t0 = Clock::now();
+    WriteCanLog();
+    if (!HasWork()) return false;
+    std::lock_guard db_lock(s_.db_mu);
+    if (s_.db == nullptr) return false;
+    // Take the write lock before taking anything out of the queues: if another connection holds
+    // it beyond the busy timeout, everything stays queued (samples are then dropped at the rings,
+    // counted, as when sqlite is slow) and the writer tries again after a period.
+    if (sqlite3_exec(s_.db, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr) != SQLITE_OK) {
+      s_.RecordError("telemetry log '" + s_.path + "': BEGIN: " + SqliteError(s_.db));
+      return false;
+    }
+    in_tx_ = true;
     std::deque<PendingEvent> events;
     {
       std::lock_guard lock(s_.mu);
       events.swap(s_.events);
     }
-    std::lock_guard db_lock(s_.db_mu);
     // Events first and all of them: they are never dropped, so they never wait for samples.
     for (const PendingEvent& e : events) WriteEvent(e.time_s, e.kind, e.module, e.text);
     RtEvent rt;
@@ -461,28 +472,18 @@ class BatchWriter {
     bool progress = true;
     while (rows_ < max_rows_ && progress) {
       progress = false;
-      progress |= Drain(&s_.feedback, kChunk, &n_feedback_, [this](const FeedbackSample& x) { Write(x); });
-      progress |= Drain(&s_.commands, kChunk, &n_commands_, [this](const CommandSample& x) { Write(x); });
-      progress |= Drain(&s_.estimates, kChunk, &n_estimates_, [this](const EstimateSample& x) { Write(x); });
-      progress |= Drain(&s_.gaits, kChunk, &n_gaits_, [this](const GaitParameterSample& x) { Write(x); });
-      progress |= Drain(&s_.loop_stats, kChunk, &n_loop_, [this](const LoopStatsSample& x) { Write(x); });
+      progress |= Drain(&s_.feedback, kChunk, &n_feedback_, &s_.c_feedback,
+                        [this](const FeedbackSample& x) { return Write(x); });
+      progress |= Drain(&s_.commands, kChunk, &n_commands_, &s_.c_commands,
+                        [this](const CommandSample& x) { return Write(x); });
+      progress |= Drain(&s_.estimates, kChunk, &n_estimates_, &s_.c_estimates,
+                        [this](const EstimateSample& x) { return Write(x); });
+      progress |=
+          Drain(&s_.gaits, kChunk, &n_gaits_, &s_.c_gaits, [this](const GaitParameterSample& x) { return Write(x); });
+      progress |=
+          Drain(&s_.loop_stats, kChunk, &n_loop_, &s_.c_loop, [this](const LoopStatsSample& x) { return Write(x); });
     }
     const bool more = rows_ >= max_rows_;
-    // The CAN log is a file of its own: drain what is there now, flush once per batch.
-    if (s_.candump) {
-      CanLogFrame f;
-      std::uint64_t lines = 0;
-      for (std::size_t i = 0; i < max_rows_ && s_.can_frames.TryPop(&f); ++i) {
-        if (s_.candump->Write(f)) {
-          ++lines;
-        } else {
-          s_.c_can.dropped.fetch_add(1, std::memory_order_relaxed);
-          s_.RecordError("candump log '" + s_.candump->path() + "': write failed");
-        }
-      }
-      s_.candump->Flush();
-      s_.c_can.written.fetch_add(lines, std::memory_order_relaxed);
-    }
     if (in_tx_) {
       if (sqlite3_exec(s_.db, "COMMIT", nullptr, nullptr, nullptr) != SQLITE_OK) {
         s_.RecordError("telemetry log '" + s_.path + "': COMMIT: " + SqliteError(s_.db));
@@ -504,16 +505,47 @@ class BatchWriter {
   }
 
  private:
+  bool HasWork() const {
+    {
+      std::lock_guard lock(s_.mu);
+      if (!s_.events.empty()) return true;
+    }
+    return !s_.rt_events.empty() || s_.event_ring_full.load(std::memory_order_relaxed) != s_.event_ring_full_reported ||
+           !s_.feedback.empty() || !s_.commands.empty() || !s_.estimates.empty() || !s_.gaits.empty() ||
+           !s_.loop_stats.empty();
+  }
+
+  // The CAN log is a file of its own: drain what is there now, flush once per batch.
+  void WriteCanLog() {
+    if (!s_.candump) return;
+    CanLogFrame f;
+    std::uint64_t lines = 0;
+    for (std::size_t i = 0; i < max_rows_ && s_.can_frames.TryPop(&f); ++i) {
+      if (s_.candump->Write(f)) {
+        ++lines;
+      } else {
+        s_.c_can.dropped.fetch_add(1, std::memory_order_relaxed);
+        s_.RecordError("candump log '" + s_.candump->path() + "': write failed");
+      }
+    }
+    if (lines > 0) s_.candump->Flush();
+    s_.c_can.written.fetch_add(lines, std::memory_order_relaxed);
+  }
+
+  // Pops up to `chunk` rows of one ring; a row whose insert failed is counted as dropped at once,
+  // the others in `*count` until the COMMIT decides.
   template <typename T, typename F>
-  bool Drain(SpscQueue<T>* q, std::size_t chunk, std::uint64_t* count, F&& write) {
+  bool Drain(SpscQueue<T>* q, std::size_t chunk, std::uint64_t* count, Counter* counter, F&& write) {
     T x;
     std::size_t n = 0;
     while (n < chunk && rows_ < max_rows_ && q->TryPop(&x)) {
-      write(x);
+      if (write(x))
+        ++*count;
+      else
+        counter->dropped.fetch_add(1, std::memory_order_relaxed);
       ++n;
       ++rows_;
     }
-    *count += n;
     return n > 0;
   }
 
@@ -528,21 +560,14 @@ class BatchWriter {
     events->fetch_add(n_events_, std::memory_order_relaxed);
   }
 
-  void Begin() {
-    if (in_tx_) return;
-    if (sqlite3_exec(s_.db, "BEGIN", nullptr, nullptr, nullptr) != SQLITE_OK)
-      s_.RecordError("telemetry log '" + s_.path + "': BEGIN: " + SqliteError(s_.db));
-    in_tx_ = true;
-  }
-
-  void Step(sqlite3_stmt* st) {
-    if (sqlite3_step(st) != SQLITE_DONE)
-      s_.RecordError("telemetry log '" + s_.path + "': insert: " + SqliteError(s_.db));
+  bool Step(sqlite3_stmt* st) {
+    const bool ok = sqlite3_step(st) == SQLITE_DONE;
+    if (!ok) s_.RecordError("telemetry log '" + s_.path + "': insert: " + SqliteError(s_.db));
     sqlite3_reset(st);
+    return ok;
   }
 
   void WriteEvent(double time_s, EventKind kind, std::int32_t module, std::string_view text) {
-    Begin();
     sqlite3_stmt* st = s_.ins_event.stmt;
     BindReal(st, 1, time_s);
     BindText(st, 2, EventKindName(kind));
@@ -551,12 +576,13 @@ class BatchWriter {
     else
       BindInt(st, 3, module);
     BindText(st, 4, text);
-    Step(st);
-    ++n_events_;
+    if (Step(st))
+      ++n_events_;
+    else
+      s_.c_events.dropped.fetch_add(1, std::memory_order_relaxed);
   }
 
-  void Write(const FeedbackSample& x) {
-    Begin();
+  bool Write(const FeedbackSample& x) {
     sqlite3_stmt* st = s_.ins_feedback.stmt;
     BindReal(st, 1, x.time_s);
     BindInt(st, 2, x.module);
@@ -566,10 +592,9 @@ class BatchWriter {
     BindReal(st, 6, x.current_A);
     BindReal(st, 7, x.temperature_degC);
     BindInt(st, 8, x.fault_mask);
-    Step(st);
+    return Step(st);
   }
-  void Write(const CommandSample& x) {
-    Begin();
+  bool Write(const CommandSample& x) {
     sqlite3_stmt* st = s_.ins_command.stmt;
     BindReal(st, 1, x.time_s);
     BindInt(st, 2, x.module);
@@ -577,10 +602,9 @@ class BatchWriter {
     BindReal(st, 4, x.position_rad);
     BindReal(st, 5, x.velocity_rad_s);
     BindReal(st, 6, x.torque_Nm);
-    Step(st);
+    return Step(st);
   }
-  void Write(const EstimateSample& x) {
-    Begin();
+  bool Write(const EstimateSample& x) {
     sqlite3_stmt* st = s_.ins_estimate.stmt;
     BindReal(st, 1, x.time_s);
     for (int i = 0; i < 4; ++i) BindReal(st, 2 + i, x.quaternion_wxyz[static_cast<std::size_t>(i)]);
@@ -589,10 +613,9 @@ class BatchWriter {
     BindReal(st, 8, x.yaw_rad);
     BindInt(st, 9, x.healthy ? 1 : 0);
     BindInt(st, 10, x.outliers);
-    Step(st);
+    return Step(st);
   }
-  void Write(const GaitParameterSample& x) {
-    Begin();
+  bool Write(const GaitParameterSample& x) {
     sqlite3_stmt* st = s_.ins_gait.stmt;
     BindReal(st, 1, x.time_s);
     BindText(st, 2, NameOf(x.gait));
@@ -605,10 +628,9 @@ class BatchWriter {
       else
         sqlite3_bind_null(st, column);
     }
-    Step(st);
+    return Step(st);
   }
-  void Write(const LoopStatsSample& x) {
-    Begin();
+  bool Write(const LoopStatsSample& x) {
     sqlite3_stmt* st = s_.ins_loop.stmt;
     BindReal(st, 1, x.time_s);
     BindReal(st, 2, x.period_p50_s);
@@ -616,7 +638,7 @@ class BatchWriter {
     BindReal(st, 4, x.period_max_s);
     BindInt(st, 5, static_cast<std::int64_t>(x.cycles));
     BindInt(st, 6, static_cast<std::int64_t>(x.overruns));
-    Step(st);
+    return Step(st);
   }
 
   TelemetryLog::Impl& s_;
@@ -634,7 +656,8 @@ bool RetentionStep(TelemetryLog::Impl* s, const RetentionOptions& r) {
   bool more = false;
   std::uint64_t deleted = 0;
   const auto step = static_cast<std::int64_t>(r.step_rows);
-  if (sqlite3_exec(s->db, "BEGIN", nullptr, nullptr, nullptr) != SQLITE_OK) {
+  if (s->db == nullptr) return false;
+  if (sqlite3_exec(s->db, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr) != SQLITE_OK) {
     s->RecordError("telemetry log '" + s->path + "': retention BEGIN: " + SqliteError(s->db));
     return false;
   }

@@ -4,12 +4,14 @@
 #include <sqlite3.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cstdio>
 #include <fstream>
 #include <set>
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "snake/testing/limit_malloc.h"
@@ -276,6 +278,47 @@ TEST(TelemetryLogTest, DropsAreCountedExactlyAndEventsAreNeverDropped) {
   EXPECT_EQ(db.Count("commands"), static_cast<long long>(cmd_accepted));
   EXPECT_EQ(db.Count("events"), kRtEvents + kEvents);
   EXPECT_EQ(db.Query("SELECT COUNT(DISTINCT text) FROM events WHERE kind = 'state_change'"), std::to_string(kRtEvents));
+}
+
+// sqlite falls behind for real: another connection holds the write lock. The control thread's
+// pushes still return at once, the ring fills and the rest are dropped and counted, the events
+// wait, and everything accepted is written once the lock is released.
+TEST(TelemetryLogTest, PushesNeverWaitWhileAnotherConnectionLocksTheDatabase) {
+  TempDb tmp;
+  TelemetryLogOptions o = Options(tmp);
+  o.feedback_queue_capacity = 1024;
+  o.batch_period_s = 0.005;
+  TelemetryLog dut(o);
+  sqlite3* blocker = nullptr;
+  ASSERT_EQ(sqlite3_open(tmp.path().c_str(), &blocker), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(blocker, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK);
+  constexpr int kSamples = 5000;
+  std::uint64_t accepted = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < kSamples; ++i) {
+    if (dut.Push(Feedback(i * 0.001, i % 32))) ++accepted;
+    if (i % 100 == 0) {
+      ASSERT_TRUE(dut.RtPushEvent(MakeRtEvent(i * 0.001, EventKind::kStateChange, kNoModule, "rt")));
+    }
+  }
+  const double push_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  dut.LogEvent(1.0, EventKind::kCliCommand, kNoModule, "while locked");
+  // Give the writer time to find the lock taken: nothing can be written meanwhile.
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  EXPECT_EQ(dut.stats().feedback.rows_written, 0u);
+  EXPECT_EQ(dut.stats().events.rows_written, 0u);
+  ASSERT_EQ(sqlite3_exec(blocker, "COMMIT", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(blocker);
+  dut.Flush();
+  const TelemetryStats s = dut.stats();
+  EXPECT_LT(push_s, 1.0) << "5000 pushes must not wait for sqlite";  // about a millisecond in fact
+  EXPECT_EQ(accepted, 1024u);  // the writer took nothing out of the ring while locked out
+  EXPECT_EQ(s.feedback.rows_written, accepted);
+  EXPECT_EQ(s.feedback.dropped, kSamples - accepted);
+  EXPECT_EQ(s.events.rows_written, 51u);
+  Db db(tmp.path());
+  EXPECT_EQ(db.Count("feedback"), 1024);
+  EXPECT_EQ(db.Count("events"), 51);
 }
 
 // A control-thread event ring that is too small: a refused push is reported to the caller, the

@@ -44,6 +44,9 @@
 //      to treat events_overflowed as a fault (logging has fallen seconds behind). Nothing is
 //      ever lost without the caller being told at the moment of the push.
 //  - WriteManifest() writes the whole chain manifest as one transaction, synchronously.
+//  - when another connection holds the database's write lock, the writer waits for it (busy
+//    timeout 2 s) before taking anything out of the queues, then tries again a batch period
+//    later: samples pile up in the rings and are dropped there, counted; events wait.
 //  - an sqlite failure in the writer (disk full, I/O error) loses that batch: its rows are
 //    counted as dropped, events included, and reported in stats().write_errors / last_error.
 //    This is the one way an accepted event can be lost, and it is counted, not silent.
@@ -224,7 +227,8 @@ class TelemetryLog {
   void WriteManifest(double time_s, const std::vector<ManifestEntry>& entries);
 
   /// Blocks until everything pushed or logged before the call is committed and any retention
-  /// due is done. Not for the control thread.
+  /// due is done, or the writer failed to get the database (see write_errors). Not for the
+  /// control thread.
   void Flush();
 
   /// Flushes everything, stops and joins the writer, closes the database. Idempotent.
