@@ -35,7 +35,7 @@
 //    * LogEvent() (non-real-time threads) appends to an unbounded mutex-protected queue; it
 //      cannot fail short of std::bad_alloc.
 //    * RtPushEvent() (the control thread) uses its own ring, sized for the worst case (default
-//      8192 events, about 1.3 MB: at the 1 kHz loop, 8 s of an event every cycle with sqlite
+//      8192 events of 128 bytes, 1 MB: at the 1 kHz loop, 8 s of an event every cycle with sqlite
 //      stalled). The writer drains it before any sample, in every batch. If it is nevertheless
 //      full, RtPushEvent() stores nothing and returns false ([[nodiscard]]): the event has NOT
 //      been logged and stays the caller's to keep and push again on a later cycle. The failure
@@ -154,6 +154,8 @@ struct RetentionOptions {
   std::uint64_t step_rows{2000};  ///< rows deleted per table per step
 };
 
+// The rings are allocated (and zeroed, so their pages are touched) in the constructor: about
+// 10 MB with the default capacities (feedback 4 MB, commands 2.6 MB, CAN 1.5 MB, RT events 1 MB).
 struct TelemetryLogOptions {
   std::string path;  ///< the sqlite3 database, created if missing
   std::size_t batch_max_rows{4096};
