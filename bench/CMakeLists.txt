@@ -54,3 +54,8 @@ target_link_libraries(snake_pipe_navigation_bench PRIVATE snake::gaits snake::es
 # The mission language: parse + check of a 1,000-line mission, and the interpreter's tick cost.
 add_executable(snake_scripting_bench scripting_bench.cc)
 target_link_libraries(snake_scripting_bench PRIVATE snake::scripting snake::daemon benchmark::benchmark_main snake_warnings)
+
+# The sqlite3 telemetry log: sustained rows/s (WAL, batched) and a 1 kHz x 32-module run in wall
+# time with rows written and dropped.
+add_executable(snake_telemetry_log_bench telemetry_log_bench.cc)
+target_link_libraries(snake_telemetry_log_bench PRIVATE snake::daemon benchmark::benchmark_main snake_warnings)
