@@ -7,6 +7,7 @@ add_subdirectory(vcan_sim)
 add_subdirectory(estimators)
 add_subdirectory(gaits)
 add_subdirectory(scripting)
+add_subdirectory(daemon)
 
 # Layering: lower layers never include headers of higher ones (CMakeLists.txt states the order).
 add_test(NAME layering_check

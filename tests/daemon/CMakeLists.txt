@@ -1,0 +1,19 @@
+# snake_daemon's tests (one GoogleTest executable per unit).
+
+# --- configuration, sd_notify, signals and the systemd units (issue 8) ----------------------
+# The configuration: the example files parse, syntax and semantic errors name file:line:col
+# and the field, the defaults, DefaultSimConfig, and what a SIGHUP may change (PlanReload).
+snake_add_test(NAME daemon_config_test SOURCES config_test.cc DEPS snake::daemon)
+target_compile_definitions(daemon_config_test PRIVATE
+  SNAKE_DAEMON_CONFIG_DIR="${PROJECT_SOURCE_DIR}/daemon/config")
+# sd_notify against a fake $NOTIFY_SOCKET, and the watchdog interval.
+snake_add_test(NAME daemon_systemd_notify_test SOURCES systemd_notify_test.cc DEPS snake::daemon)
+# SIGTERM, SIGINT, SIGHUP and SIGUSR1 through the signalfd.
+snake_add_test(NAME daemon_signal_set_test SOURCES signal_set_test.cc DEPS snake::daemon)
+# `systemd-analyze verify` on every unit of systemd/ (skipped without systemd-analyze), and
+# the sysusers/tmpfiles snippets applied to a scratch root.
+add_test(NAME daemon_systemd_verify
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/systemd_verify_test.sh ${PROJECT_SOURCE_DIR}/systemd
+          ${PROJECT_BINARY_DIR})
+set_tests_properties(daemon_systemd_verify PROPERTIES LABELS "unit" TIMEOUT 60 SKIP_RETURN_CODE 77)
+# --- end of configuration, sd_notify, signals and the systemd units -------------------------
