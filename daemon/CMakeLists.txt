@@ -2,13 +2,14 @@
 snake_add_library(NAME daemon
   SOURCES
     src/config.cc
+    src/loop_health.cc
     src/mission_schema.cc
     src/signal_set.cc
     src/systemd_notify.cc
   DEPS snake::vcan_sim snake::drivers snake::protocol snake::estimators snake::gaits
        snake::scripting snake::common)
 
-# --- configuration, sd_notify and signals (issue 8) ---------------------------------------
+# --- configuration, sd_notify, loop health and signals (issue 8) ---------------------------
 # The configuration schema (daemon/proto/snaked/v1/config.proto), included as
 # "snaked/v1/config.pb.h".
 snake_add_protobuf(TARGET snake_daemon ROOT ${CMAKE_CURRENT_SOURCE_DIR}/proto

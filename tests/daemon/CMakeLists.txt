@@ -8,6 +8,8 @@ target_compile_definitions(daemon_config_test PRIVATE
   SNAKE_DAEMON_CONFIG_DIR="${PROJECT_SOURCE_DIR}/daemon/config")
 # sd_notify against a fake $NOTIFY_SOCKET, and the watchdog interval.
 snake_add_test(NAME daemon_systemd_notify_test SOURCES systemd_notify_test.cc DEPS snake::daemon)
+# The loops' heartbeats and the watchdog gate (WATCHDOG=1 only while every loop is healthy).
+snake_add_test(NAME daemon_loop_health_test SOURCES loop_health_test.cc DEPS snake::daemon)
 # SIGTERM, SIGINT, SIGHUP and SIGUSR1 through the signalfd.
 snake_add_test(NAME daemon_signal_set_test SOURCES signal_set_test.cc DEPS snake::daemon)
 # `systemd-analyze verify` on every unit of systemd/ (skipped without systemd-analyze), and
