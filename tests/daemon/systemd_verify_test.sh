@@ -78,6 +78,15 @@ for unit in "${units[@]}"; do
   fi
 done
 
+# The hardening must not regress: systemd-analyze security's exposure of snaked.service (0..10,
+# lower is better; 1.9 when written) must stay at or below 2.5. --threshold counts in tenths.
+exposure=$(systemd-analyze security --offline=true "$tmp/snaked.service" 2>&1 | sed -n 's/.*Overall exposure level for [^:]*: \([0-9.]*\).*/\1/p')
+if systemd-analyze security --offline=true --threshold=25 "$tmp/snaked.service" >/dev/null 2>&1; then
+  echo "ok: snaked.service exposure $exposure (at most 2.5)"
+else
+  fail "snaked.service: systemd-analyze security exposure ${exposure:-unknown} is above 2.5"
+fi
+
 # The check must be able to fail: a copy with an unknown key has to produce a warning.
 broken=$tmp/snaked-broken-copy.service
 { cat "$tmp/snaked.service"; printf '[Service]\nNoSuchSetting=1\n'; } >"$broken"
@@ -116,7 +125,9 @@ if command -v systemd-sysusers >/dev/null 2>&1; then
     fail "sysusers.d/snaked.conf:"
     cat "$tmp/sysusers.log" "$root/etc/passwd" "$root/etc/group" 2>/dev/null | sed 's/^/  /'
   fi
-  if command -v systemd-tmpfiles >/dev/null 2>&1; then
+  if (($(id -u) != 0)); then
+    echo "note: not root, so systemd-tmpfiles cannot chown to snaked; tmpfiles.d/snaked.conf not applied"
+  elif command -v systemd-tmpfiles >/dev/null 2>&1; then
     if systemd-tmpfiles --root="$root" --create "$units_dir/tmpfiles.d/snaked.conf" >"$tmp/tmpfiles.log" 2>&1; then
       for d in var/lib/snaked var/lib/snaked/log var/lib/snaked/manifests run/snaked; do
         mode=$(stat -c %a "$root/$d" 2>/dev/null)
