@@ -18,6 +18,8 @@
 #include <google/protobuf/descriptor.h>
 #include <google/protobuf/util/message_differencer.h>
 
+#include "snake/common/random.h"
+
 namespace snake::daemon {
 namespace {
 
@@ -432,6 +434,42 @@ TEST(ConfigTest, CheckConfigFileReportsAndReturnsTheExitStatus) {
   EXPECT_EQ(out2.str(), "");
   EXPECT_EQ(err2.str(), bad.string() + ":2:3: control.rate_hz = 5000 is outside [100, 1000]\n");
   std::filesystem::remove(bad);
+}
+
+TEST(ConfigTest, MutatedExampleEitherParsesValidOrThrowsANamedError) {
+  std::ifstream in(kConfigDir / "snaked.example.conf");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string original = ss.str();
+  static constexpr char kAlphabet[] = "{}:\"#-.0123456789 \nabcxyz_";
+  Rng rng(20261218);
+  int parsed = 0;
+  for (int round = 0; round < 1500; ++round) {
+    std::string text = original;
+    const int edits = 1 + static_cast<int>(rng.Below(4));
+    for (int e = 0; e < edits; ++e) {
+      const size_t at = static_cast<size_t>(rng.Below(text.size()));
+      const char c = kAlphabet[rng.Below(sizeof(kAlphabet) - 1)];
+      switch (rng.Below(3)) {
+        case 0: text[at] = c; break;
+        case 1: text.insert(at, 1, c); break;
+        default: text.erase(at, 1); break;
+      }
+    }
+    try {
+      const DaemonConfig c = ParseConfig(text, "fuzz.conf", kEnv);
+      ++parsed;
+      // What parses is complete and valid, and survives the text round trip.
+      EXPECT_NO_THROW(ValidateConfig(c, "fuzz.conf")) << text;
+      EXPECT_TRUE(Equal(ParseConfig(ToText(c), "again", kEnv), c)) << text;
+    } catch (const std::invalid_argument& e) {
+      for (const auto& line : Lines(e.what())) {
+        ASSERT_EQ(line.rfind("fuzz.conf", 0), 0u) << "round " << round << ": " << line;
+      }
+    }
+  }
+  // Comments and whitespace absorb many edits: some inputs must still parse.
+  EXPECT_GT(parsed, 100);
 }
 
 // ---------------------------------------------------------------------------------------------
