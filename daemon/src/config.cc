@@ -384,8 +384,41 @@ bool ParseMode(const std::string& text, uint32_t* mode) {
   return m <= 0777;
 }
 
+/// Text format accepts an enum field's number as well as its name, and proto3 keeps numbers
+/// no value has: every enum in the configuration must be one of its values.
+void CheckEnums(Problems& p, const pb::Message& m, const Where& w) {
+  const pb::Descriptor* d = m.GetDescriptor();
+  const pb::Reflection* r = m.GetReflection();
+  for (int i = 0; i < d->field_count(); ++i) {
+    const pb::FieldDescriptor* fd = d->field(i);
+    if (fd->cpp_type() == pb::FieldDescriptor::CPPTYPE_ENUM) {
+      auto check = [&](int value, const Where& wf) {
+        if (fd->enum_type()->FindValueByNumber(value) != nullptr) return;
+        std::string names;
+        for (int k = 0; k < fd->enum_type()->value_count(); ++k) {
+          const auto* v = fd->enum_type()->value(k);
+          if (v->number() != 0) names += (names.empty() ? "" : ", ") + v->name();
+        }
+        p.Add(wf, std::to_string(value) + " is not one of " + names);
+      };
+      if (fd->is_repeated()) {
+        for (int k = 0; k < r->FieldSize(m, fd); ++k) check(r->GetRepeatedEnumValue(m, fd, k), w.Field(fd->name(), k));
+      } else if (r->HasField(m, fd)) {
+        check(r->GetEnumValue(m, fd), w.Field(fd->name()));
+      }
+    } else if (fd->cpp_type() == pb::FieldDescriptor::CPPTYPE_MESSAGE) {
+      if (fd->is_repeated()) {
+        for (int k = 0; k < r->FieldSize(m, fd); ++k) CheckEnums(p, r->GetRepeatedMessage(m, fd, k), w.Field(fd->name(), k));
+      } else if (r->HasField(m, fd)) {
+        CheckEnums(p, r->GetMessage(m, fd), w.Field(fd->name()));
+      }
+    }
+  }
+}
+
 void Validate(const DaemonConfig& c, const pb::TextFormat::ParseInfoTree* tree, Problems& p) {
   const Where root(DaemonConfig::descriptor(), tree);
+  CheckEnums(p, c, root);
 
   // control first: the CAN budget and the command lifetime depend on the rate.
   const Where wc = root.Field("control");

@@ -132,6 +132,18 @@ TEST(ConfigTest, UnknownEnumValueAndRepeatedScalarAreNamed) {
             "snaked.conf:1:31: Non-repeated field \"rate_hz\" is specified multiple times.");
 }
 
+TEST(ConfigTest, EnumNumbersMustNameAValue) {
+  EXPECT_EQ(ErrorOf("estimator { filter: 7 }"), "snaked.conf:1:13: estimator.filter: 7 is not one of EKF, UKF, SSUKF");
+  EXPECT_EQ(ErrorOf("chains { sim { link: 5 } }"),
+            "snaked.conf:1:16: chains[0].sim.link: 5 is not one of IN_PROCESS, UDP");
+  EXPECT_EQ(ErrorOf("safety { joint_torque { strategy: 9 } }"),
+            "snaked.conf:1:25: safety.joint_torque.strategy: 9 is not one of CLAMP, HOLD, STOP, RELEASE");
+  EXPECT_EQ(ErrorOf("safety { estop_overrides { chain: \"sim\" module: 1 action: 4 } }"),
+            "snaked.conf:1:51: safety.estop_overrides[0].action: 4 is not one of ESTOP_HOLD, ESTOP_RELEASE");
+  // A number that names a value is that value.
+  EXPECT_EQ(ParseConfig("estimator { filter: 2 }", "x", kEnv).estimator().filter(), snaked::v1::Estimator::UKF);
+}
+
 TEST(ConfigTest, NegativeIntegerIsASyntaxError) {
   EXPECT_EQ(ErrorOf("control { rate_hz: -5 }"),
             "snaked.conf:1:20: Expected integer, got: -");
