@@ -465,8 +465,9 @@ void Validate(const DaemonConfig& c, const pb::TextFormat::ParseInfoTree* tree, 
   const bool velocity_ok = p.Positive(ws.Field("joint_velocity").Field("max_rad_s"), s.joint_velocity().max_rad_s(), 10);
   p.Positive(ws.Field("joint_torque").Field("max_nm"), s.joint_torque().max_nm(), 12);
   const Where wt = ws.Field("temperature");
-  if (p.Range(wt.Field("warn_c"), s.temperature().warn_c(), 0, 100) &&
-      p.Range(wt.Field("max_c"), s.temperature().max_c(), 0, 100) && !(s.temperature().warn_c() < s.temperature().max_c())) {
+  const bool warn_ok = p.Range(wt.Field("warn_c"), s.temperature().warn_c(), 0, 100);
+  const bool max_c_ok = p.Range(wt.Field("max_c"), s.temperature().max_c(), 0, 100);
+  if (warn_ok && max_c_ok && !(s.temperature().warn_c() < s.temperature().max_c())) {
     p.Add(wt, "warn_c = " + Num(s.temperature().warn_c()) + " is not below max_c = " + Num(s.temperature().max_c()));
   }
   if (s.temperature().strategy() == snaked::v1::CLAMP) {

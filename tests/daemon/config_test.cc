@@ -286,6 +286,15 @@ TEST(ConfigTest, SafetyChecks) {
             "snaked.conf:1:10: safety.module_loss_cycles = 0 is outside [1, 1000]");
 }
 
+TEST(ConfigTest, NonFiniteNumbersAreOutOfRange) {
+  EXPECT_EQ(ErrorOf("estimator { outlier_threshold: nan }"),
+            "snaked.conf:1:13: estimator.outlier_threshold = nan is outside (0, 1000]");
+  EXPECT_EQ(ErrorOf("gaits { blend_time_s: inf }"), "snaked.conf:1:9: gaits.blend_time_s = inf is outside [0, 60]");
+  EXPECT_EQ(ErrorOf("safety { temperature { warn_c: -inf max_c: nan } }"),
+            "snaked.conf:1:24: safety.temperature.warn_c = -inf is outside [0, 100]\n"
+            "snaked.conf:1:37: safety.temperature.max_c = nan is outside [0, 100]");
+}
+
 TEST(ConfigTest, EStopOverridesNameAChainAndAModule) {
   EXPECT_EQ(ErrorOf("safety { estop_overrides { chain: \"arm\" module: 1 action: ESTOP_RELEASE } }"),
             "snaked.conf:1:28: safety.estop_overrides[0].chain: 'arm' is not a chain (chains: sim)");
