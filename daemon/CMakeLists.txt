@@ -7,6 +7,7 @@ snake_add_library(NAME daemon
     src/config.cc
     src/control_loop.cc
     src/loop_health.cc
+    src/mission_host.cc
     src/mission_schema.cc
     src/signal_set.cc
     src/systemd_notify.cc

@@ -34,3 +34,7 @@ snake_add_test(NAME daemon_telemetry_crash_test SOURCES telemetry_crash_test.cc
 # The control loop: absolute schedule, statistics, overruns, real-time requests and arming, no
 # allocation per cycle; the seqlock its statistics cross threads through.
 snake_add_test(NAME daemon_control_loop_test SOURCES control_loop_test.cc DEPS snake::daemon snake::tests)
+
+# The mission host: commands validated into the gaits library's units and queued for the control
+# thread; telemetry from the control thread's snapshot.
+snake_add_test(NAME daemon_mission_host_test SOURCES mission_host_test.cc DEPS snake::daemon)

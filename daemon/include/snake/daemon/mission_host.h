@@ -1,0 +1,101 @@
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <string_view>
+
+#include "snake/daemon/seqlock.h"
+#include "snake/daemon/spsc_queue.h"
+#include "snake/gaits/gait_parameters.h"
+#include "snake/scripting/host.h"
+#include "snake/scripting/schema.h"
+
+// Where a running mission meets the control thread. The control thread publishes a
+// TelemetrySnapshot through a seqlock once per cycle; the mission thread reads it (one copy per
+// interpreter tick, so a tick sees one consistent cycle) and sends ControlCommands through an
+// SPSC queue. Every command is validated here, off the control thread, against the gaits
+// library (names, units, ranges), so the control thread only applies values that are known good.
+namespace snake::daemon {
+
+inline constexpr int kMaxModules = 64;
+
+/// What the control thread publishes each cycle (trivially copyable, for the seqlock).
+struct TelemetrySnapshot {
+  struct Module {
+    double position_rad = 0, velocity_rad_s = 0, torque_Nm = 0, current_A = 0;
+    double temperature_degC = 0, winding_temperature_degC = 0;
+    bool present = false, faulted = false;
+  };
+  int64_t cycle = 0;
+  double time_s = 0;
+  int module_count = 0;
+  int expected_modules = 0;
+  std::array<Module, kMaxModules> modules{};
+  bool estimate_valid = false;
+  double roll_rad = 0, pitch_rad = 0, yaw_rad = 0;
+  bool estimator_healthy = false;
+  double outliers = 0;
+  double bus_loss = 0;
+  int bus_state = 0;  // index into the schema's bus.state values (ok, warning, passive, bus_off, lost)
+  double loop_period_s = 0, loop_period_error_p99_s = 0, loop_overruns = 0;
+  bool compliance_on = false;
+  bool gait_running = false;
+  gaits::GaitParameters gait = gaits::DefaultParameters(gaits::GaitKind::kSlithering);
+};
+
+/// What the mission thread asks of the control thread: already validated.
+struct ControlCommand {
+  enum class Kind : uint8_t { kGait, kSet, kComplianceOn, kComplianceOff, kMotion, kHold, kStop, kRelease, kGains, kLifetime };
+  Kind kind = Kind::kStop;
+  gaits::GaitParameters gait = gaits::DefaultParameters(gaits::GaitKind::kSlithering);  // kGait; kSet: the target
+  double over_s = 0.0;  // kSet: ramp time
+  static constexpr int kMaxValues = 8;
+  struct Name {
+    char text[32] = {};
+  };
+  std::array<Name, kMaxValues> names{};  // kComplianceOn (rho per library parameter), kMotion, kGains
+  std::array<double, kMaxValues> values{};
+  int value_count = 0;
+  char motion[24] = {};
+  double value = 0.0;  // kLifetime: s
+};
+
+struct MissionHostOptions {
+  /// log/mark lines and mission events, to the daemon's log (any thread but the control one).
+  std::function<void(std::string_view kind, std::string_view text)> log;
+};
+
+class MissionHost final : public scripting::CommandSink, public scripting::TelemetryView {
+ public:
+  /// `schema` must be daemon::MissionSchema() (the group and field indices are its).
+  MissionHost(const scripting::Schema& schema, const SeqLock<TelemetrySnapshot>& telemetry,
+              SpscQueue<ControlCommand>& commands, MissionHostOptions options = {});
+
+  /// Takes this tick's snapshot: call before each Interpreter::Tick().
+  void Refresh();
+  const TelemetrySnapshot& snapshot() const { return snapshot_; }
+
+  scripting::SinkResult Submit(const scripting::Command& command) override;
+  scripting::Reading Read(int group, int field, int index) const override;
+  int Count(int group) const override;
+  int CurrentGait() const override;
+  scripting::Reading ReadGaitParameter(std::string_view parameter) const override;
+
+ private:
+  scripting::SinkResult Refuse(std::string reason);
+  scripting::SinkResult Push(const ControlCommand& command);
+
+  const scripting::Schema& schema_;
+  const SeqLock<TelemetrySnapshot>& telemetry_;
+  SpscQueue<ControlCommand>& commands_;
+  MissionHostOptions options_;
+  TelemetrySnapshot snapshot_;
+  std::string reason_;
+  // The schema's group/field indices, resolved once.
+  int module_group_ = -1, chain_group_ = -1, estimate_group_ = -1, bus_group_ = -1, loop_group_ = -1,
+      compliance_group_ = -1;
+};
+
+}  // namespace snake::daemon
