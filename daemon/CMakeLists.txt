@@ -9,6 +9,7 @@ snake_add_library(NAME daemon
     src/loop_health.cc
     src/mission_schema.cc
     src/signal_set.cc
+    src/supervisor.cc
     src/systemd_notify.cc
     src/telemetry_log.cc
   DEPS snake::vcan_sim snake::drivers snake::protocol snake::estimators snake::gaits
