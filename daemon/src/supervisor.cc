@@ -49,6 +49,12 @@ uint8_t Bit(SafetyLimit l) { return static_cast<uint8_t>(1u << static_cast<unsig
 
 bool Present(float v) { return !std::isnan(v); }
 
+// An expired command is the modules' watchdog doing its job (after a disarm, or while motion is
+// withheld), not a fault that stops the motor (vcan_sim's firmware and faults.proto agree); it
+// is reported (kCommandExpired), never latched.
+constexpr uint32_t kExpiredBit = protocol::FaultMaskBit(protocol::FaultCode::kCommandExpired);
+uint32_t HardFaults(uint32_t flags) { return flags & ~kExpiredBit; }
+
 // The first fault code set in `flags` (bit c-1 per code c).
 protocol::FaultCode FirstFault(uint32_t flags) {
   for (unsigned c = 1; c < protocol::kFirstLimitCode; ++c) {
@@ -482,9 +488,9 @@ void Supervisor::ConsumeRequests(std::span<const drivers::JointFeedback> feedbac
     for (int i = 0; i < options_.module_count; ++i) {
       const auto& fb = feedback[static_cast<std::size_t>(i)];
       const ModuleState& m = modules_[static_cast<std::size_t>(i)];
-      if (fb.fault_flags != 0 && own.faulted_module < 0) {
+      if (fb.fresh && HardFaults(fb.fault_flags) != 0 && own.faulted_module < 0) {
         own.faulted_module = i;
-        own.fault_flags = fb.fault_flags;
+        own.fault_flags = HardFaults(fb.fault_flags);
       }
       if ((m.lost || m.limit_latched) && own.latched_module < 0) {
         own.latched_module = i;
@@ -680,6 +686,7 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
   }
 
   ConsumeRequests(feedback);
+  const bool armed_at_start = lifecycle_.state() == LifecycleState::kArmed;
 
   // The bus.
   if (in.bus != last_bus_) {
@@ -700,9 +707,10 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
 
     if (fb.fresh) {
       // Faults latch; nothing resumes when the module's flags go away.
-      if (fb.fault_flags != 0) LatchFault(i, fb.fault_flags);
-      if (fb.command_expired && !m.expired_seen) Emit(SupervisorEventKind::kCommandExpired, i, 0, 0);
-      m.expired_seen = fb.command_expired;
+      if (HardFaults(fb.fault_flags) != 0) LatchFault(i, HardFaults(fb.fault_flags));
+      const bool expired = fb.command_expired || (fb.fault_flags & kExpiredBit) != 0;
+      if (expired && !m.expired_seen) Emit(SupervisorEventKind::kCommandExpired, i, 0, 0);
+      m.expired_seen = expired;
 
       // Temperature: the hotter of the winding and the board.
       float temp = fb.winding_temperature_C;
@@ -730,7 +738,10 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
   const bool chain_held = ChainHeld();
   if (chain_held && !chain_was_held_) {
     for (std::size_t k = 0; k < n; ++k) modules_[k].chain_hold_position_rad = feedback[k].position_rad;
+    // A chain that was not moving (disarmed, e-stopped) is not started holding by a fault.
+    hold_chain_ = armed_at_start;
   }
+  if (!chain_held) hold_chain_ = false;
   chain_was_held_ = chain_held;
 
   if (in.loop_healthy != last_loop_healthy_) {
@@ -758,7 +769,7 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
       cmd = m.estop_action == EStopAction::kHold && Present(p) ? HoldCommand(p) : ReleaseCommand();
     } else if (m.lost && options_.module_loss == ModuleLossPolicy::kDegrade) {
       cmd = drivers::JointCommand{};
-    } else if ((armed || faulted) && chain_held) {
+    } else if ((armed || faulted) && chain_held && hold_chain_) {
       const float p = Present(m.chain_hold_position_rad) ? m.chain_hold_position_rad : feedback[k].position_rad;
       cmd = Present(p) ? HoldCommand(p) : drivers::JointCommand{};
     } else if ((armed || faulted) && m.limit_latched) {
@@ -774,7 +785,7 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
       if (Present(cmd.torque_Nm) && !Present(cmd.position_rad) && !Present(cmd.velocity_rad_s) && cmd.torque_Nm == 0.0f) {
         m.flags |= kModuleReleased;
         st.released_mask |= bit;
-      } else if (estopped || chain_held || m.limit_latched) {
+      } else if (estopped || (chain_held && hold_chain_) || m.limit_latched) {
         m.flags |= kModuleHeld;
         st.held_mask |= bit;
       }

@@ -771,6 +771,34 @@ TEST(SupervisorFaultTest, AClearWhileTheFaultIsStillThereLatchesAgain) {
   EXPECT_EQ(s.reason_text(), "module 0: fault imu (the chain holds until clear)");
 }
 
+TEST(SupervisorFaultTest, AnExpiredCommandIsReportedNotLatched) {
+  Rig rig(Options(3), /*arm=*/false);
+  rig.Drain();
+  // Disarmed, the modules' watchdogs fire (as they should): command_expired and its fault bit.
+  rig.f(1).command_expired = true;
+  rig.f(1).fault_flags = protocol::FaultMaskBit(protocol::FaultCode::kCommandExpired);
+  SupervisorStatus s = rig.Step();
+  EXPECT_EQ(s.state, LifecycleState::kReady);
+  EXPECT_EQ(s.fault_mask, 0u);
+  const auto events = rig.Drain();
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_EQ(events[0].kind, SupervisorEventKind::kCommandExpired);
+  EXPECT_EQ(events[0].module, 1);
+  EXPECT_EQ(rig.dut.RequestArm({}), "");
+  s = rig.Step();
+  EXPECT_EQ(s.state, LifecycleState::kArmed) << s.reason_text();
+}
+
+TEST(SupervisorFaultTest, AFaultWhileDisarmedLatchesButDoesNotStartHolding) {
+  Rig rig(Options(3), /*arm=*/false);
+  rig.f(2).fault_flags = protocol::FaultMaskBit(protocol::FaultCode::kUnderVoltage);
+  const SupervisorStatus s = rig.Step();
+  EXPECT_EQ(s.state, LifecycleState::kFaulted);
+  EXPECT_TRUE(s.chain_held);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(rig.c(i).expires_ns, 0) << i;
+  EXPECT_EQ(s.held_mask, 0u);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Module loss and the bus
 

@@ -180,7 +180,7 @@ enum class SupervisorEventKind : uint8_t {
   kLimitTripped,        // a non-CLAMP limit acted; code: SafetyLimit, value: the offending value
   kLimitExceededMeasured,  // a CLAMP limit's measurement out of range (rising edge); code, value
   kTemperatureWarning,  // above warn_c (rising edge); value: degC
-  kModuleFault,         // fault_flags latched; code: the first fault code, value: the flags
+  kModuleFault,         // fault_flags latched (not command_expired); code: the first new fault code, value: the flags
   kCommandExpired,      // the module's lifetime watchdog fired (rising edge)
   kModuleLost,          // missed module_loss_cycles cycles; value: missed cycles
   kBusState,            // the bus state changed; code: BusState
@@ -225,7 +225,9 @@ struct SupervisorStatus {
   LifecycleState state = LifecycleState::kConfiguring;
   bool armed = false;
   bool estopped = false;
-  bool chain_held = false;      // the whole chain holds (STOP, STOP_CHAIN, a fault, bus off)
+  /// A latched chain-wide condition (STOP, STOP_CHAIN loss, a fault, bus off). The hold is
+  /// written when it began while armed; a chain that was disarmed stays unpowered.
+  bool chain_held = false;
   bool loop_healthy = true;
   bool motion_withheld = false; // the loop is unhealthy: the controller's commands were dropped
   BusState bus = BusState::kOk;
@@ -335,6 +337,7 @@ class Supervisor {
   SupervisorStatus status_;
   int64_t now_ns_ = 0;
   bool chain_was_held_ = false;
+  bool hold_chain_ = false;  // the chain's hold is written (it began while armed)
   bool bus_off_latched_ = false;
   BusState last_bus_ = BusState::kOk;
   bool last_loop_healthy_ = true;
