@@ -214,11 +214,12 @@ void Validate(const SupervisorOptions& o) {
   }
   const int64_t period_ns = static_cast<int64_t>(std::llround(1e9 / o.rate_hz));
   if (o.command_lifetime_ns < 10'000'000 || o.command_lifetime_ns > 60'000'000'000) {
-    Bad("command_lifetime_ns", static_cast<double>(o.command_lifetime_ns), "[1e7, 6e10] (10 ms .. 60 s)");
+    throw std::invalid_argument("SupervisorOptions::command_lifetime_ns = " + std::to_string(o.command_lifetime_ns) +
+                                " is outside [1e7, 6e10] (10 ms .. 60 s)");
   }
   if (o.command_lifetime_ns < 3 * period_ns) {
-    throw std::invalid_argument("SupervisorOptions::command_lifetime_ns = " + Num(static_cast<double>(o.command_lifetime_ns)) +
-                                " is shorter than 3 control periods (" + Num(3.0 * static_cast<double>(period_ns)) + " ns)");
+    throw std::invalid_argument("SupervisorOptions::command_lifetime_ns = " + std::to_string(o.command_lifetime_ns) +
+                                " is shorter than 3 control periods (" + std::to_string(3 * period_ns) + " ns)");
   }
   if (o.module_loss_cycles < 1 || o.module_loss_cycles > 1000) Bad("module_loss_cycles", o.module_loss_cycles, "[1, 1000]");
   if (o.event_capacity < 1 || o.event_capacity > 1'000'000) Bad("event_capacity", o.event_capacity, "[1, 1000000]");

@@ -154,7 +154,7 @@ TEST(SupervisorEmulatorTest, AnOverheatedModuleHoldsTheChainUntilAnExplicitClear
   EXPECT_TRUE(loop.status().chain_held);
   EXPECT_EQ(loop.status().fault_mask, uint64_t{1} << 5);
   EXPECT_EQ(loop.status().reason_text(), "module 5: fault over_temperature (the chain holds until clear)");
-  loop.Run(0.3);  // the hold settles
+  loop.Run(1.0);  // the hold settles (the series-elastic joints stop from about 1.3 rad/s)
   EXPECT_LT(LargestMotion(&loop, 1.0, /*skip_module=*/5), 0.01);  // held, while the gait would move 0.4 rad
 
   // It cools: the module clears its own fault. No implicit resume.

@@ -123,7 +123,8 @@ TEST(SupervisorOptionsTest, FromTheDefaultConfiguration) {
   EXPECT_DOUBLE_EQ(o.min_position_rad, -std::numbers::pi / 2);
   EXPECT_DOUBLE_EQ(o.max_position_rad, std::numbers::pi / 2);
   EXPECT_EQ(o.position_strategy, LimitStrategy::kClamp);
-  EXPECT_DOUBLE_EQ(o.max_velocity_rad_s, 3.456);
+  EXPECT_DOUBLE_EQ(o.max_velocity_rad_s, 33.0 * 2 * std::numbers::pi / 60);  // 3.456 rad/s
+  EXPECT_DOUBLE_EQ(SupervisorOptions{}.max_velocity_rad_s, o.max_velocity_rad_s);
   EXPECT_EQ(o.velocity_strategy, LimitStrategy::kClamp);
   EXPECT_DOUBLE_EQ(o.max_torque_Nm, 7);
   EXPECT_EQ(o.torque_strategy, LimitStrategy::kClamp);

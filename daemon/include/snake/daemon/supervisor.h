@@ -51,7 +51,7 @@ struct SupervisorOptions {
   double min_position_rad = -1.5707963267948966;  // joint_position, within [-pi, pi], min < max
   double max_position_rad = 1.5707963267948966;
   LimitStrategy position_strategy = LimitStrategy::kClamp;
-  double max_velocity_rad_s = 3.456;  // (0, 10]
+  double max_velocity_rad_s = 33.0 * 2.0 * 3.14159265358979323846 / 60.0;  // (0, 10]; 33 rpm
   LimitStrategy velocity_strategy = LimitStrategy::kClamp;
   double max_torque_Nm = 7;  // (0, 12]
   LimitStrategy torque_strategy = LimitStrategy::kClamp;
