@@ -683,6 +683,7 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
     for (auto& c : commands) c = drivers::JointCommand{};
     SetReason("supervisor: feedback or commands shorter than module_count; nothing written");
     ++status_.cycles;
+    published_.Write(status_);
     return status_;
   }
 
@@ -821,6 +822,7 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
   st.motion_withheld = armed && !in.loop_healthy;
   st.bus = in.bus;
   ++st.cycles;
+  published_.Write(st);
   return st;
 }
 

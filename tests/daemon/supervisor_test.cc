@@ -933,6 +933,19 @@ TEST(SupervisorLifetimeTest, AnUnhealthyLoopWritesNoMotion) {
   EXPECT_TRUE(HasEvent(rig.Drain(), SupervisorEventKind::kLoopHealthy));
 }
 
+TEST(SupervisorLifetimeTest, ShortSpansWriteNothing) {
+  Rig rig(Options(4));
+  std::vector<JointCommand> three(3, JointCommand{0.1f, kNaN, kNaN, kNaN, 99});
+  CycleInputs in;
+  in.deadline_ns = 5;
+  const SupervisorStatus s = rig.dut.Cycle(rig.fb, three, in);
+  for (const auto& c : three) {
+    EXPECT_TRUE(Is(c, kNaN, kNaN, kNaN, kNaN));
+    EXPECT_EQ(c.expires_ns, 0);
+  }
+  EXPECT_EQ(s.reason_text(), "supervisor: feedback or commands shorter than module_count; nothing written");
+}
+
 TEST(SupervisorLifetimeTest, DisarmedWritesNothing) {
   Rig rig(Options(4), /*arm=*/false);
   rig.Step();
@@ -978,8 +991,12 @@ TEST(SupervisorArmTest, TheStateMachineShowsInStatusAndEvents) {
   EXPECT_EQ(events[0].code, static_cast<uint16_t>(LifecycleState::kDiscovering));
   EXPECT_EQ(events[0].value, static_cast<float>(LifecycleState::kConfiguring));
   EXPECT_EQ(events[1].code, static_cast<uint16_t>(LifecycleState::kReady));
+  rig.Step();
+  EXPECT_EQ(rig.dut.published_status().state, LifecycleState::kReady);
+  EXPECT_EQ(rig.dut.published_status().cycles, 1u);
   rig.dut.RequestShutdown();
   EXPECT_EQ(rig.Step().state, LifecycleState::kShuttingDown);
+  EXPECT_EQ(rig.dut.published_status().state, LifecycleState::kShuttingDown);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@
 #include <utility>
 #include <vector>
 
+#include "snake/daemon/seqlock.h"
 #include "snake/daemon/spsc_queue.h"
 #include "snake/drivers/group_io.h"
 #include "snaked/v1/config.pb.h"
@@ -287,7 +288,10 @@ class Supervisor {
   /// module_count long; `commands` is rewritten in place. Real-time safe.
   SupervisorStatus Cycle(std::span<const drivers::JointFeedback> feedback,
                          std::span<drivers::JointCommand> commands, const CycleInputs& in) noexcept;
-  /// The last cycle's status and per-module flags (ModuleSafetyFlag bits).
+  /// The last cycle's status, for any thread (status line, telemetry, the CLI). Never blocks
+  /// the cycle (a seqlock the cycle writes at its end).
+  SupervisorStatus published_status() const { return published_.Read(); }
+  /// The last cycle's status and per-module flags (ModuleSafetyFlag bits); control thread.
   const SupervisorStatus& status() const { return status_; }
   uint16_t module_flags(int module) const { return modules_[static_cast<size_t>(module)].flags; }
   bool module_lost(int module) const { return (module_flags(module) & kModuleLost) != 0; }
@@ -335,6 +339,7 @@ class Supervisor {
   std::vector<ModuleState> modules_;
   SpscQueue<SupervisorEvent> events_;
   SupervisorStatus status_;
+  SeqLock<SupervisorStatus> published_;
   int64_t now_ns_ = 0;
   bool chain_was_held_ = false;
   bool hold_chain_ = false;  // the chain's hold is written (it began while armed)
