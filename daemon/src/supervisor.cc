@@ -436,7 +436,7 @@ void Supervisor::ClearModule(int i) noexcept {
 }
 
 bool Supervisor::ChainHeld() const noexcept {
-  if (bus_off_latched_) return true;
+  if (bus_off_latched_ || telemetry_latched_) return true;
   for (const ModuleState& m : modules_) {
     if (m.fault_latched || m.stop_chain) return true;
   }
@@ -458,6 +458,7 @@ void Supervisor::ConsumeRequests(std::span<const drivers::JointFeedback> feedbac
     }
     if (clear_all) {
       bus_off_latched_ = false;
+      telemetry_latched_ = false;
       Emit(SupervisorEventKind::kCleared, -1, 0, 0);
     }
     if (!ChainHeld()) {
@@ -736,6 +737,12 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
     lifecycle_.Fault(-1, "bus_off");
   }
 
+  if (in.telemetry_events_overflowed && !telemetry_latched_) {
+    telemetry_latched_ = true;
+    SetReason("the telemetry log refused events (events_overflowed); the chain holds until clear");
+    lifecycle_.Fault(-1, "telemetry_events_overflowed");
+  }
+
   // The chain's hold begins: every module holds where it is now.
   const bool chain_held = ChainHeld();
   if (chain_held && !chain_was_held_) {
@@ -814,6 +821,7 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
     if ((m.flags & kModuleTemperatureWarning) != 0) ++st.temperature_warnings;
   }
   if (bus_off_latched_) ++st.latched_faults;
+  if (telemetry_latched_) ++st.latched_faults;
   st.state = state;
   st.armed = armed;
   st.estopped = estopped;

@@ -891,6 +891,25 @@ TEST(SupervisorLossTest, BusOffStopsTheChainUntilClear) {
   EXPECT_EQ(s.latched_faults, 0);
 }
 
+TEST(SupervisorLossTest, LostTelemetryEventsAreAFault) {
+  Rig rig(Options(3));
+  CycleInputs in;
+  in.deadline_ns = rig.deadline;
+  in.telemetry_events_overflowed = true;
+  rig.Motion();
+  SupervisorStatus s = rig.dut.Cycle(rig.fb, rig.cmd, in);
+  EXPECT_EQ(s.state, LifecycleState::kFaulted);
+  EXPECT_EQ(s.latched_faults, 1);
+  EXPECT_EQ(s.reason_text(), "the telemetry log refused events (events_overflowed); the chain holds until clear");
+  for (int i = 0; i < 3; ++i) EXPECT_TRUE(Is(rig.c(i), Measured(i), 0, 0, 0)) << i;
+  s = rig.Step();  // the flag is latched in the log too; here it stays latched until ClearAll
+  EXPECT_EQ(s.state, LifecycleState::kFaulted);
+  rig.dut.RequestClear(0);
+  EXPECT_EQ(rig.Step().state, LifecycleState::kFaulted);
+  rig.dut.RequestClearAll();
+  EXPECT_EQ(rig.Step().state, LifecycleState::kReady);
+}
+
 TEST(SupervisorLossTest, BusOffUnderDegradeLosesEveryModule) {
   SupervisorOptions o = Options(4);
   o.module_loss = ModuleLossPolicy::kDegrade;

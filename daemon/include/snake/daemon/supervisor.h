@@ -206,6 +206,9 @@ struct CycleInputs {
   int64_t deadline_ns = 0;  // this cycle's deadline (ControlLoop's deadline_ns)
   bool loop_healthy = true; // false: motion commands are withheld (their lifetimes not extended)
   BusState bus = BusState::kOk;
+  /// TelemetryLog::stats().events_overflowed: events were lost, so the record of what the
+  /// robot did is incomplete. Latches a chain fault (the chain holds) until ClearAll.
+  bool telemetry_events_overflowed = false;
 };
 
 /// Per-module flags (bits) the estimator and the controller read: data of a module with
@@ -234,7 +237,7 @@ struct SupervisorStatus {
   BusState bus = BusState::kOk;
   int degraded_modules = 0;     // lost, held or released alone while the rest runs
   int lost_modules = 0;
-  int latched_faults = 0;       // modules with a latched fault or tripped limit (+1 for bus off)
+  int latched_faults = 0;       // modules with a latched fault, tripped limit or STOP_CHAIN loss (+1 each for bus off and telemetry overflow)
   int temperature_warnings = 0;
   uint64_t lost_mask = 0;       // bit i: module i
   uint64_t fault_mask = 0;
@@ -344,6 +347,7 @@ class Supervisor {
   bool chain_was_held_ = false;
   bool hold_chain_ = false;  // the chain's hold is written (it began while armed)
   bool bus_off_latched_ = false;
+  bool telemetry_latched_ = false;
   BusState last_bus_ = BusState::kOk;
   bool last_loop_healthy_ = true;
   bool reason_set_ = false;
