@@ -584,8 +584,12 @@ void Supervisor::Trip(int i, SafetyLimit limit, LimitStrategy strategy, float va
   }
 }
 
-void Supervisor::CheckLimits(int i, const drivers::JointFeedback& fb, drivers::JointCommand* cmd) noexcept {
+void Supervisor::CheckLimits(int i, const drivers::JointFeedback& fb, drivers::JointCommand* cmd,
+                             bool check_command) noexcept {
   ModuleState& m = modules_[static_cast<std::size_t>(i)];
+  // Disarmed, the controller's commands are dropped anyway: only the measurements count.
+  drivers::JointCommand ignored;
+  if (!check_command) cmd = &ignored;
   uint8_t clamped = 0;
   uint8_t measured = 0;
   const auto lo = static_cast<float>(options_.min_position_rad);
@@ -729,7 +733,7 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
         }
       }
     }
-    CheckLimits(i, fb, &commands[k]);
+    CheckLimits(i, fb, &commands[k], armed_at_start);
   }
   if (bus_off && !bus_off_latched_ && options_.module_loss == ModuleLossPolicy::kStopChain) {
     bus_off_latched_ = true;
@@ -765,6 +769,8 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
   const bool estopped = state == LifecycleState::kEStopped;
   const bool armed = state == LifecycleState::kArmed;
   const bool faulted = state == LifecycleState::kFaulted;
+  // Holds and releases are written while armed, or faulted from armed (the chain was moving).
+  const bool powered = armed || (faulted && hold_chain_);
   const int64_t expires = in.deadline_ns + options_.command_lifetime_ns;
   SupervisorStatus& st = status_;
   st.lost_mask = st.fault_mask = st.held_mask = st.released_mask = 0;
@@ -773,28 +779,32 @@ SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedb
     ModuleState& m = modules_[k];
     drivers::JointCommand& cmd = commands[k];
     const uint64_t bit = uint64_t{1} << k;
+    enum class Wrote { kController, kHold, kRelease, kNothing } wrote = Wrote::kController;
     if (estopped) {
       const float p = Present(m.estop_position_rad) ? m.estop_position_rad : feedback[k].position_rad;
-      cmd = m.estop_action == EStopAction::kHold && Present(p) ? HoldCommand(p) : ReleaseCommand();
+      wrote = m.estop_action == EStopAction::kHold && Present(p) ? Wrote::kHold : Wrote::kRelease;
+      cmd = wrote == Wrote::kHold ? HoldCommand(p) : ReleaseCommand();
     } else if (m.lost && options_.module_loss == ModuleLossPolicy::kDegrade) {
-      cmd = drivers::JointCommand{};
-    } else if ((armed || faulted) && chain_held && hold_chain_) {
+      wrote = Wrote::kNothing;
+    } else if (powered && chain_held) {
       const float p = Present(m.chain_hold_position_rad) ? m.chain_hold_position_rad : feedback[k].position_rad;
-      cmd = Present(p) ? HoldCommand(p) : drivers::JointCommand{};
-    } else if ((armed || faulted) && m.limit_latched) {
+      wrote = Present(p) ? Wrote::kHold : Wrote::kNothing;
+      if (wrote == Wrote::kHold) cmd = HoldCommand(p);
+    } else if (powered && m.limit_latched) {
       const float p = Present(m.hold_position_rad) ? m.hold_position_rad : feedback[k].position_rad;
-      cmd = m.limit_action == LimitStrategy::kRelease ? ReleaseCommand()
-            : Present(p)                               ? HoldCommand(p)
-                                                       : drivers::JointCommand{};
+      wrote = m.limit_action == LimitStrategy::kRelease ? Wrote::kRelease : Present(p) ? Wrote::kHold : Wrote::kNothing;
+      if (wrote == Wrote::kRelease) cmd = ReleaseCommand();
+      if (wrote == Wrote::kHold) cmd = HoldCommand(p);
     } else if (!armed || !in.loop_healthy) {
-      cmd = drivers::JointCommand{};
+      wrote = Wrote::kNothing;
     }
+    if (wrote == Wrote::kNothing) cmd = drivers::JointCommand{};
     if (Commanded(cmd)) {
       cmd.expires_ns = expires;
-      if (Present(cmd.torque_Nm) && !Present(cmd.position_rad) && !Present(cmd.velocity_rad_s) && cmd.torque_Nm == 0.0f) {
+      if (wrote == Wrote::kRelease) {
         m.flags |= kModuleReleased;
         st.released_mask |= bit;
-      } else if (estopped || (chain_held && hold_chain_) || m.limit_latched) {
+      } else if (wrote == Wrote::kHold) {
         m.flags |= kModuleHeld;
         st.held_mask |= bit;
       }

@@ -573,6 +573,30 @@ TEST(SupervisorLimitsTest, AMeasurementBeyondAHoldLimitHoldsTheModule) {
   EXPECT_EQ(s.reason_text(), "module 2: joint_torque -7.500 Nm above 7.000 (HOLD)");
 }
 
+TEST(SupervisorLimitsTest, DisarmedOnlyTheMeasurementsCount) {
+  SupervisorOptions o = Options(3);
+  o.position_strategy = LimitStrategy::kHold;
+  Rig rig(o, /*arm=*/false);
+  rig.Motion();
+  rig.c(1).position_rad = 2.0f;  // dropped anyway: no trip
+  SupervisorStatus s = rig.Run();
+  EXPECT_EQ(s.latched_faults, 0);
+  rig.f(2).position_rad = -1.8f;  // a measurement out of range trips even disarmed
+  s = rig.Step();
+  EXPECT_EQ(s.latched_faults, 1);
+  EXPECT_EQ(s.held_mask, 0u);  // but nothing is written while disarmed
+  EXPECT_EQ(rig.c(2).expires_ns, 0);
+}
+
+TEST(SupervisorLimitsTest, AControllersZeroTorqueIsNotARelease) {
+  Rig rig(Options(2));
+  rig.c(0) = JointCommand{kNaN, kNaN, 0.0f, kNaN, 0};
+  rig.c(1) = JointCommand{kNaN, kNaN, 0.5f, kNaN, 0};
+  const SupervisorStatus s = rig.Run();
+  EXPECT_EQ(s.released_mask, 0u);
+  EXPECT_TRUE(Is(rig.c(0), kNaN, kNaN, 0.0f, kNaN));
+}
+
 // ---------------------------------------------------------------------------------------------
 // Temperature
 

@@ -334,7 +334,7 @@ class Supervisor {
             const drivers::JointFeedback& fb) noexcept;
   void LatchFault(int i, uint32_t flags) noexcept;
   void LatchLoss(int i, uint32_t missed) noexcept;
-  void CheckLimits(int i, const drivers::JointFeedback& fb, drivers::JointCommand* cmd) noexcept;
+  void CheckLimits(int i, const drivers::JointFeedback& fb, drivers::JointCommand* cmd, bool check_command) noexcept;
   bool ChainHeld() const noexcept;
 
   SupervisorOptions options_;
