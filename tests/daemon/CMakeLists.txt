@@ -39,7 +39,7 @@ snake_add_test(NAME daemon_control_loop_test SOURCES control_loop_test.cc DEPS s
 # Limits with every strategy, e-stop within one cycle (also from a real SIGUSR1 handler),
 # latched faults and explicit clear, module loss (DEGRADE / STOP_CHAIN), bus off, command
 # lifetimes, arming refusals, the event ring and no allocation in Supervisor::Cycle().
-snake_add_test(NAME daemon_supervisor_test SOURCES supervisor_test.cc DEPS snake::daemon snake::tests)
+snake_add_test(NAME daemon_supervisor_test SOURCES supervisor_test.cc DEPS snake::daemon snake::tests Threads::Threads)
 # In closed loop against vcan_sim's in-process 16-module chain: an overheated module holds the
 # chain, and it stays held after the module cools until an explicit clear.
 snake_add_test(NAME daemon_supervisor_emulator_test SOURCES supervisor_emulator_test.cc DEPS snake::daemon)

@@ -7,12 +7,14 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <csignal>
 #include <limits>
 #include <numbers>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "snake/daemon/config.h"
@@ -1061,6 +1063,48 @@ TEST(SupervisorEventsTest, ARingOfFixedCapacityCountsWhatItDrops) {
   EXPECT_EQ(events[3].module, 0);
   EXPECT_EQ(events[3].time_ns, rig.last_deadline());
   EXPECT_FLOAT_EQ(events[3].value, 3.0f);
+}
+
+TEST(SupervisorEventsTest, AnotherThreadDrainsWhileTheCycleRunsAndRequestsArrive) {
+  SupervisorOptions o = Options(4);
+  o.event_capacity = 64;
+  Rig rig(o);
+  rig.Drain();
+  std::atomic<bool> done{false};
+  std::atomic<int> drained{0};
+  std::thread consumer([&] {
+    SupervisorEvent e;
+    while (!done.load(std::memory_order_acquire)) {
+      while (rig.dut.PopEvent(&e)) drained.fetch_add(1, std::memory_order_relaxed);
+      std::this_thread::yield();
+    }
+    while (rig.dut.PopEvent(&e)) drained.fetch_add(1, std::memory_order_relaxed);
+  });
+  std::thread requester([&] {
+    for (int k = 0; k < 200; ++k) {
+      rig.dut.RequestEStop();
+      std::this_thread::yield();
+      rig.dut.ReleaseEStop();
+    }
+  });
+  uint64_t cycles = 0;
+  for (int k = 0; k < 5000; ++k) {
+    rig.f(0).winding_temperature_C = (k % 2 == 0) ? 90.0f : 30.0f;  // a warning every other cycle
+    rig.Step();
+    ++cycles;
+  }
+  requester.join();
+  rig.Step();  // a pending e-stop wins over a pending release in the same cycle
+  rig.dut.ReleaseEStop();
+  rig.Step();
+  done.store(true, std::memory_order_release);
+  consumer.join();
+  const SupervisorStatus s = rig.dut.status();
+  EXPECT_EQ(cycles, 5000u);
+  EXPECT_GT(drained.load(), 0);
+  // Every event was either drained or counted as dropped (at least the 2500 warnings).
+  EXPECT_GE(static_cast<uint64_t>(drained.load()) + s.events_dropped, 2500u);
+  EXPECT_EQ(s.state, LifecycleState::kReady);  // released, and not re-armed
 }
 
 TEST(SupervisorRealtimeTest, CycleAllocatesNothing) {
