@@ -18,7 +18,7 @@ int GroupIndex(const scripting::Schema& schema, std::string_view name) {
 
 void CopyName(char* out, std::size_t size, std::string_view name) {
   const std::size_t n = std::min(name.size(), size - 1);
-  std::memcpy(out, name.data(), n);
+  if (n > 0) std::memcpy(out, name.data(), n);  // an empty view may have a null data()
   out[n] = '\0';
 }
 
@@ -50,7 +50,15 @@ MissionHost::MissionHost(const scripting::Schema& schema, const SeqLock<Telemetr
   reason_.reserve(256);
 }
 
-void MissionHost::Refresh() { snapshot_ = telemetry_.Read(); }
+void MissionHost::Refresh() {
+  snapshot_ = telemetry_.Read();
+  if (!commanded_view()) {
+    // Everything sent has been applied: the control thread's state is the truth (it may have
+    // stopped the gait itself, e.g. on a fault).
+    gait_running_ = snapshot_.gait_running;
+    gait_ = snapshot_.gait;
+  }
+}
 
 scripting::SinkResult MissionHost::Refuse(std::string reason) {
   reason_ = std::move(reason);
@@ -58,9 +66,35 @@ scripting::SinkResult MissionHost::Refuse(std::string reason) {
 }
 
 scripting::SinkResult MissionHost::Push(const ControlCommand& command) {
+  ControlCommand c = command;
+  c.sequence = sent_ + 1;
   // The control thread drains the queue every cycle; a full queue means it is not running.
-  if (!commands_.TryPush(command)) return Refuse("the control loop is not taking commands (queue full)");
+  if (!commands_.TryPush(c)) return Refuse("the control loop is not taking commands (queue full)");
+  sent_ = c.sequence;
+  switch (c.kind) {
+    case ControlCommand::Kind::kGait:
+    case ControlCommand::Kind::kSet:
+      gait_running_ = true;
+      gait_ = c.gait;
+      break;
+    case ControlCommand::Kind::kStop:
+    case ControlCommand::Kind::kRelease:
+    case ControlCommand::Kind::kHold:
+    case ControlCommand::Kind::kMotion:
+      gait_running_ = false;  // a torque motion replaces the gait
+      break;
+    default: break;
+  }
   return {};
+}
+
+const scripting::ParameterSpec* MissionHost::GaitSpec(gaits::GaitKind kind, std::string_view parameter) const {
+  for (const auto& g : schema_.gaits) {
+    if (g.name != gaits::ToString(kind)) continue;
+    for (const auto& spec : g.parameters)
+      if (spec.name == parameter) return &spec;
+  }
+  return nullptr;
 }
 
 scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
@@ -89,23 +123,19 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
       return Push(out);
     }
     case CommandKind::kSet: {
-      if (!snapshot_.gait_running) return Refuse("no gait is running");
-      const gaits::GaitKind kind = gaits::KindOf(snapshot_.gait);
+      if (!gait_running_) return Refuse("no gait is running");
+      const gaits::GaitKind kind = gaits::KindOf(gait_);
       const auto p = ToLibraryParameter(kind, c.name);
       if (!p) {
         return Refuse("the running gait " + std::string(gaits::ToString(kind)) + " has no parameter '" +
                       std::string(c.name) + "'");
       }
-      // The checker could not know the gait here: the unit the command carries must be this gait's.
-      for (const auto& g : schema_.gaits) {
-        if (g.name != gaits::ToString(kind)) continue;
-        for (const auto& spec : g.parameters)
-          if (spec.name == c.name && !(spec.dim == c.value_dim))
-            return Refuse(std::string(c.name) + " of " + g.name + " is in " + scripting::ToString(spec.dim) +
-                          ", not " + scripting::ToString(c.value_dim));
-      }
+      // The checker could not always know the gait: the unit the command carries must be this gait's.
+      if (const auto* spec = GaitSpec(kind, c.name); spec != nullptr && !(spec->dim == c.value_dim))
+        return Refuse(std::string(c.name) + " of " + std::string(gaits::ToString(kind)) + " is in " +
+                      scripting::ToString(spec->dim) + ", not " + scripting::ToString(c.value_dim));
       out.kind = ControlCommand::Kind::kSet;
-      out.gait = snapshot_.gait;
+      out.gait = gait_;
       gaits::SetParameter(out.gait, p->name, c.value * p->scale_from_base);
       try {
         gaits::Validate(out.gait);
@@ -116,14 +146,17 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
       return Push(out);
     }
     case CommandKind::kComplianceOn: {
-      if (!snapshot_.gait_running) return Refuse("compliance needs a running gait");
-      const gaits::GaitKind kind = gaits::KindOf(snapshot_.gait);
+      if (!gait_running_) return Refuse("compliance needs a running gait");
+      const gaits::GaitKind kind = gaits::KindOf(gait_);
       out.kind = ControlCommand::Kind::kComplianceOn;
       for (const auto& a : c.args) {
         const auto p = ToLibraryParameter(kind, a.name);
         if (!p) return Refuse("the running gait " + std::string(gaits::ToString(kind)) + " has no parameter '" + std::string(a.name) + "'");
         if (out.value_count == ControlCommand::kMaxValues) return Refuse("too many compliance parameters");
         if (!(a.value >= 0) || !std::isfinite(a.value)) return Refuse("rho " + std::string(a.name) + " must be finite and >= 0");
+        if (const auto* spec = GaitSpec(kind, a.name); spec != nullptr && !(spec->dim == a.dim))
+          return Refuse("rho " + std::string(a.name) + " of " + std::string(gaits::ToString(kind)) + " is in " +
+                        scripting::ToString(spec->dim) + ", not " + scripting::ToString(a.dim));
         CopyName(out.names[static_cast<std::size_t>(out.value_count)].text, sizeof out.names[0].text, p->name);
         out.values[static_cast<std::size_t>(out.value_count++)] = a.value * p->scale_from_base;
       }
@@ -133,9 +166,20 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
     case CommandKind::kGains: {
       out.kind = c.kind == CommandKind::kMotion ? ControlCommand::Kind::kMotion : ControlCommand::Kind::kGains;
       CopyName(out.motion, sizeof out.motion, c.name);
+      const std::vector<scripting::ParameterSpec>* specs = &schema_.gains;
+      for (const auto& m : schema_.motions)
+        if (c.kind == CommandKind::kMotion && m.name == c.name) specs = &m.arguments;
       for (const auto& a : c.args) {
         if (out.value_count == ControlCommand::kMaxValues) return Refuse("too many arguments");
         if (!std::isfinite(a.value)) return Refuse(std::string(a.name) + " is not finite");
+        // Constants were range-checked by the checker; computed values are checked here.
+        for (const auto& spec : *specs) {
+          if (spec.name == a.name && (a.value < spec.min || a.value > spec.max)) {
+            return Refuse(std::string(a.name) + " = " + scripting::FormatQuantity(a.value, spec.dim) +
+                          " is outside its range [" + scripting::FormatQuantity(spec.min, spec.dim) + ", " +
+                          scripting::FormatQuantity(spec.max, spec.dim) + "]");
+          }
+        }
         CopyName(out.names[static_cast<std::size_t>(out.value_count)].text, sizeof out.names[0].text, a.name);
         out.values[static_cast<std::size_t>(out.value_count++)] = a.value;
       }
@@ -209,8 +253,9 @@ scripting::Reading MissionHost::Read(int group, int field, int index) const {
 int MissionHost::Count(int group) const { return group == module_group_ ? snapshot_.module_count : 0; }
 
 int MissionHost::CurrentGait() const {
-  if (!snapshot_.gait_running) return -1;
-  const std::string_view name = gaits::ToString(gaits::KindOf(snapshot_.gait));
+  const bool running = commanded_view() ? gait_running_ : snapshot_.gait_running;
+  if (!running) return -1;
+  const std::string_view name = gaits::ToString(gaits::KindOf(commanded_view() ? gait_ : snapshot_.gait));
   for (std::size_t i = 0; i < schema_.gaits.size(); ++i)
     if (schema_.gaits[i].name == name) return static_cast<int>(i);
   return -1;
@@ -218,13 +263,17 @@ int MissionHost::CurrentGait() const {
 
 scripting::Reading MissionHost::ReadGaitParameter(std::string_view parameter) const {
   scripting::Reading r;
-  if (!snapshot_.gait_running) {
+  // While commands are on their way, the value commanded; then what the control thread runs
+  // (during a ramp, the ramp's present value).
+  const bool running = commanded_view() ? gait_running_ : snapshot_.gait_running;
+  const gaits::GaitParameters& gait = commanded_view() ? gait_ : snapshot_.gait;
+  if (!running) {
     r.reason = "no gait is running";
     return r;
   }
-  const gaits::GaitKind kind = gaits::KindOf(snapshot_.gait);
+  const gaits::GaitKind kind = gaits::KindOf(gait);
   const auto p = ToLibraryParameter(kind, parameter);
-  const auto v = p ? gaits::GetParameter(snapshot_.gait, p->name) : std::nullopt;
+  const auto v = p ? gaits::GetParameter(gait, p->name) : std::nullopt;
   if (!v) {
     r.reason = "the running gait has no such parameter";
     return r;

@@ -38,7 +38,15 @@ struct StaticType {
   std::optional<std::string_view> constant_text;            // a string literal
   const std::vector<std::string>* enum_values = nullptr;   // a string telemetry field
   std::string_view enum_field;                             // its path, for messages
+  bool transient = false;  // event.reason / event.kind: views that change with the next event
 };
+
+/// Where an expression starts (a Binary node sits at its operator, for runtime errors; the
+/// checker's "needs a number in s" errors point at the whole expression's start).
+SourceLocation Start(const Expr& e) {
+  if (const auto* b = std::get_if<ast::Binary>(&e.node)) return Start(*b->lhs);
+  return e.location;
+}
 
 StaticType Poison() {
   StaticType t;
@@ -323,6 +331,14 @@ class Compiler {
   /// The gait effect of calling `name` (memoised; recursion and `return` make it unknown).
   GaitEffect ProcedureEffect(std::string_view name);
   GaitEffect BlockEffect(const std::vector<ast::StmtPtr>& statements);
+  /// A loop body runs again after itself: unless it leaves the gait as it found it, the body is
+  /// checked with the gait unknown.
+  void LoopEntryFlow(const ast::Block& body) {
+    const GaitEffect effect = BlockEffect(body.statements);
+    const bool same = effect.kind == GaitEffect::kUnchanged ||
+                      (effect.kind == GaitEffect::kKnown && flow_gait_known_ && effect.gait == flow_gait_);
+    if (!same) flow_gait_known_ = false;
+  }
   std::unordered_map<std::string_view, int> effect_state_;  // 1: in progress, 2: done
   void CompileProcedure(ProcedureInfo& info);
   void CompileHandlers(const ast::Mission& mission);
@@ -358,7 +374,7 @@ StaticType Compiler::Expect(const Expr& e, Dim dim, std::string_view context) {
     if (t.type == ValueType::kNumber && t.dim.dimensionless() && !dim.dimensionless())
       hint = "; write the unit, e.g. " + (t.constant ? Num(t.value) : std::string("2")) +
              (dim == dims::kTime ? "s" : dim == dims::kAngle ? "rad" : "<unit>");
-    Error(e.location, std::string(context) + " needs a number in " + ToString(dim) + ", got " + Describe(t) + hint);
+    Error(Start(e), std::string(context) + " needs a number in " + ToString(dim) + ", got " + Describe(t) + hint);
     return Poison();
   }
   return t;
@@ -368,7 +384,7 @@ StaticType Compiler::ExpectType(const Expr& e, ValueType type, std::string_view 
   StaticType t = CompileExpr(e);
   if (!t.valid) return t;
   if (t.type != type) {
-    Error(e.location, std::string(context) + " needs " + Describe(OfType(type)) + ", got " + Describe(t));
+    Error(Start(e), std::string(context) + " needs " + Describe(OfType(type)) + ", got " + Describe(t));
     return Poison();
   }
   return t;
@@ -640,6 +656,8 @@ StaticType Compiler::CompilePath(const Expr& e, const ast::Path& path) {
            v->global ? StringId(v->name) : 0);
       StaticType t = v->type;
       t.constant = false;
+      t.constant_text.reset();  // the variable may have been assigned since
+      t.enum_values = nullptr;
       return t;
     }
   }
@@ -688,7 +706,9 @@ StaticType Compiler::CompilePath(const Expr& e, const ast::Path& path) {
         return Poison();
       }
       Emit(Op::kMissionValue, e.location, static_cast<int32_t>(MissionValue::kReason));
-      return OfType(ValueType::kString);
+      StaticType t = OfType(ValueType::kString);
+      t.transient = true;
+      return t;
     }
     if (field == "module" || field == "kind") {
       if (context_ != Context::kFaultHandler) {
@@ -697,7 +717,10 @@ StaticType Compiler::CompilePath(const Expr& e, const ast::Path& path) {
       }
       Emit(Op::kMissionValue, e.location,
            static_cast<int32_t>(field == "module" ? MissionValue::kEventModule : MissionValue::kEventKind));
-      return field == "module" ? Number(dims::kNone) : OfType(ValueType::kString);
+      if (field == "module") return Number(dims::kNone);
+      StaticType t = OfType(ValueType::kString);
+      t.transient = true;
+      return t;
     }
     Error(at, "unknown field 'event." + std::string(field) + "'; event has reason, module, kind");
     return Poison();
@@ -905,6 +928,10 @@ bool Compiler::CompileStmt(const Stmt& s) {
         using T = std::decay_t<decltype(node)>;
         if constexpr (std::is_same_v<T, ast::Let>) {
           const StaticType t = CompileExpr(*node.value);
+          if (t.transient) {
+            Error(node.value->location, "event.reason and event.kind cannot be stored in a variable (they change "
+                                        "with the next event); log or compare them where they are read");
+          }
           for (const auto& v : scopes_.back())
             if (v.name == node.name)
               Error(at, "'" + std::string(node.name) + "' is already declared in this block, at " + Where(v.location));
@@ -931,6 +958,10 @@ bool Compiler::CompileStmt(const Stmt& s) {
         } else if constexpr (std::is_same_v<T, ast::Assign>) {
           const Variable* v = Lookup(node.name);
           const StaticType t = CompileExpr(*node.value);
+          if (t.transient) {
+            Error(node.value->location, "event.reason and event.kind cannot be stored in a variable (they change "
+                                        "with the next event); log or compare them where they are read");
+          }
           if (v == nullptr) {
             Error(at, "unknown variable '" + std::string(node.name) + "'; declare it with 'let'");
             return false;
@@ -977,6 +1008,7 @@ bool Compiler::CompileStmt(const Stmt& s) {
           const int next = Emit(Op::kRepeatNext, at, slot);
           const bool known_before = flow_gait_known_;
           const int gait_before = flow_gait_;
+          LoopEntryFlow(node.body);
           CompileBlock(node.body);
           if (!(flow_gait_known_ && known_before && flow_gait_ == gait_before)) flow_gait_known_ = false;
           Emit(Op::kJump, at, loop);
@@ -995,6 +1027,7 @@ bool Compiler::CompileStmt(const Stmt& s) {
           Emit(Op::kWhileGuard, at, slot, static_cast<int32_t>(p_.loop_descriptions.size()) - 1);
           const bool known_before = flow_gait_known_;
           const int gait_before = flow_gait_;
+          LoopEntryFlow(node.body);
           CompileBlock(node.body);
           if (!(flow_gait_known_ && known_before && flow_gait_ == gait_before)) flow_gait_known_ = false;
           Emit(Op::kJump, at, loop);
@@ -1058,7 +1091,16 @@ bool Compiler::CompileStmt(const Stmt& s) {
             Emit(Op::kAbort, at);
             ends = true;
           } else if (node.else_block) {
+            const bool known_before = flow_gait_known_;
+            const int gait_before = flow_gait_;
             ends = CompileBlock(*node.else_block);
+            // After the statement the gait is the success path's (unchanged) or the else block's.
+            if (ends) {
+              flow_gait_known_ = known_before;
+              flow_gait_ = gait_before;
+            } else if (!(flow_gait_known_ && known_before && flow_gait_ == gait_before)) {
+              flow_gait_known_ = false;
+            }
           }
           PatchA(done, Here());
           (void)ends;  // the condition may hold: the statement can complete either way
@@ -1279,6 +1321,30 @@ GaitEffect Compiler::BlockEffect(const std::vector<ast::StmtPtr>& statements) {
   return effect;
 }
 
+bool ContainsReturn(const std::vector<ast::StmtPtr>& statements) {
+  for (const auto& s : statements) {
+    const bool found = std::visit(
+        [](const auto& node) -> bool {
+          using T = std::decay_t<decltype(node)>;
+          if constexpr (std::is_same_v<T, ast::Return>) {
+            return true;
+          } else if constexpr (std::is_same_v<T, ast::If>) {
+            return ContainsReturn(node.then_block.statements) ||
+                   (node.else_block && ContainsReturn(node.else_block->statements));
+          } else if constexpr (std::is_same_v<T, ast::Repeat> || std::is_same_v<T, ast::While>) {
+            return ContainsReturn(node.body.statements);
+          } else if constexpr (std::is_same_v<T, ast::WaitUntil>) {
+            return node.else_block && ContainsReturn(node.else_block->statements);
+          } else {
+            return false;
+          }
+        },
+        s->node);
+    if (found) return true;
+  }
+  return false;
+}
+
 GaitEffect Compiler::ProcedureEffect(std::string_view name) {
   const auto it = procedures_.find(name);
   if (it == procedures_.end()) return GaitEffect{GaitEffect::kUnknown, -1};
@@ -1286,7 +1352,10 @@ GaitEffect Compiler::ProcedureEffect(std::string_view name) {
   if (state == 1) return GaitEffect{GaitEffect::kUnknown, -1};  // recursion
   if (state == 2) return it->second.effect;
   state = 1;
-  it->second.effect = BlockEffect(it->second.node->body.statements);
+  // An early `return` leaves with whatever gait was in force there: keep it simple and say the
+  // effect is unknown whenever the procedure has one.
+  it->second.effect = ContainsReturn(it->second.node->body.statements) ? GaitEffect{GaitEffect::kUnknown, -1}
+                                                                        : BlockEffect(it->second.node->body.statements);
   state = 2;
   return it->second.effect;
 }
@@ -1362,6 +1431,7 @@ void Compiler::CompileHandlers(const ast::Mission& mission) {
 }
 
 void Compiler::CompileMission(const ast::Mission& mission) {
+  p_.max_loop_iterations = options_.max_loop_iterations;
   for (const auto& g : schema_.gaits) gait_name_values_.push_back(g.name);
   gait_name_values_.push_back("none");
   for (const auto& k : schema_.fault_kinds) p_.fault_kinds.push_back(p_.Intern(k));

@@ -221,6 +221,8 @@ TickResult Interpreter::Tick(double now_s) {
         case Phase::kFaultHandler:
           if (r == RunResult::kResume) {
             phase_ = Phase::kBody;
+            body_.resync = true;
+            abort_reason_.clear();  // the fault was handled: nothing is aborting
             StartPendingFault(now_s);
           } else if (r == RunResult::kEnd) {
             BeginAbort(abort_reason_ + " (its handler ended without 'resume')", MissionState::kAborted, now_s);
@@ -233,6 +235,13 @@ TickResult Interpreter::Tick(double now_s) {
                      r == RunResult::kError ? MissionState::kFailed : MissionState::kAborted, now_s);
           break;
         case Phase::kAbortHandler:
+          if (r == RunResult::kError) {
+            // The handler's own failure must not go unseen: the rest of it did not run.
+            const SourceLocation at = handler_.depth > 0
+                ? program_.locations[static_cast<std::size_t>(handler_.frames[static_cast<std::size_t>(handler_.depth - 1)].pc)]
+                : SourceLocation{};
+            notes_.push_back("on abort failed at " + std::to_string(at.line) + ":" + std::to_string(at.column) + ": " + message);
+          }
           Finish();
           break;
         case Phase::kDone: break;
@@ -267,7 +276,9 @@ Interpreter::RunResult Interpreter::Run(Context& c, double now_s, int& budget) {
   switch (c.wake) {
     case Wake::kTime:
       if (now_s < c.wake_s) return RunResult::kYield;
-      c.logical_s = c.wake_s;
+      // Waits chain on their deadlines; after a fault handler held the body, its clock catches
+      // up with the present instead, so later waits are not shortened.
+      c.logical_s = c.resync ? std::max(c.wake_s, now_s) : c.wake_s;
       break;
     case Wake::kPoll:
     case Wake::kBudget:
@@ -276,6 +287,7 @@ Interpreter::RunResult Interpreter::Run(Context& c, double now_s, int& budget) {
     case Wake::kNone: break;
   }
   c.wake = Wake::kNone;
+  c.resync = false;
 
   Frame* frame = &c.frames[static_cast<std::size_t>(c.depth - 1)];
   Value* locals = &c.stack[static_cast<std::size_t>(frame->base)];
@@ -522,11 +534,11 @@ Interpreter::RunResult Interpreter::Run(Context& c, double now_s, int& budget) {
         const auto kind = static_cast<LoopKind>(ins.b);
         const double lo = kind == LoopKind::kRepeat ? 0 : 1;
         // The cap the checker enforces on constants, here for computed counts.
-        constexpr double kMax = 1e9;
+        const auto kMax = static_cast<double>(program_.max_loop_iterations);
         if (!WholeIn(n, lo, kMax)) {
           --frame->pc;
           return Fail(c, std::string(kind == LoopKind::kRepeat ? "'repeat' count" : "'while' iteration cap") +
-                             " must be a whole number >= " + Num(lo) + ", got " + Num(n));
+                             " must be a whole number in [" + Num(lo) + ", " + Num(kMax) + "], got " + Num(n));
         }
         locals[ins.a] = number(n);
         if (kind == LoopKind::kWhile) locals[ins.a + 1] = number(n);

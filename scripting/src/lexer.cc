@@ -327,7 +327,9 @@ Token Lexer::ScanWord(std::size_t start, SourceLocation at) {
   // following lines stay separate statements. A keyword in a path (`gait.amplitude`,
   // `event.timeout`) is next to a dot and does not count.
   const bool in_path = previous_kind_ == TokenKind::kDot || Peek() == '.';
-  if (kind != TokenKind::kName && !CanBeInsideBrackets(kind) && !in_path) nesting_ = 0;
+  // `max(` is the built-in function max(a, b), which may sit inside brackets.
+  const bool max_call = kind == TokenKind::kMax && Peek() == '(';
+  if (kind != TokenKind::kName && !CanBeInsideBrackets(kind) && !in_path && !max_call) nesting_ = 0;
   return Make(kind, start, at);
 }
 

@@ -38,6 +38,7 @@ snake_add_test(NAME daemon_control_loop_test SOURCES control_loop_test.cc DEPS s
 # The mission host: commands validated into the gaits library's units and queued for the control
 # thread; telemetry from the control thread's snapshot.
 snake_add_test(NAME daemon_mission_host_test SOURCES mission_host_test.cc DEPS snake::daemon)
+target_compile_definitions(daemon_mission_host_test PRIVATE SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # --- safety supervisor and lifecycle (issue 8) ----------------------------------------------
 # Limits with every strategy, e-stop within one cycle (also from a real SIGUSR1 handler),

@@ -5,7 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <numbers>
+#include <sstream>
 #include <variant>
 
 #include "snake/daemon/mission_schema.h"
@@ -145,6 +147,82 @@ TEST_F(MissionHostTest, StopHoldReleaseAndComplianceReachTheQueue) {
   EXPECT_EQ(c[4].kind, ControlCommand::Kind::kRelease);
   EXPECT_EQ(c[5].kind, ControlCommand::Kind::kLifetime);
   EXPECT_DOUBLE_EQ(c[5].value, 0.15);
+}
+
+TEST_F(MissionHostTest, AGaitThenASetInOneTickUseTheCommandedGait) {
+  // Nothing applies the commands here (no control thread): the set must still see the gait the
+  // mission just selected, and carry its parameters, not the snapshot's.
+  auto& dut = Run("gait slithering amplitude = 0.5rad\n"
+                  "set amplitude = 0.6rad over 2s\n"
+                  "set steering_offset = 0.1rad\n"
+                  "assert gait.name == \"slithering\", \"the commanded gait\"\n"
+                  "assert gait.amplitude == 0.6rad, \"the commanded value\"\n");
+  ASSERT_EQ(dut.state(), MissionState::kCompleted)
+      << (dut.error() ? dut.error()->diagnostic.message : dut.abort_reason());
+  const auto c = Drain();
+  ASSERT_EQ(c.size(), 3u);
+  EXPECT_EQ(c[0].sequence, 1u);
+  EXPECT_EQ(c[2].sequence, 3u);
+  const auto& last = std::get<gaits::SlitheringParameters>(c[2].gait);
+  EXPECT_DOUBLE_EQ(last.amplitude_rad, 0.6);  // the first set is not undone by the second
+  EXPECT_DOUBLE_EQ(last.steering_offset_rad, 0.1);
+}
+
+TEST_F(MissionHostTest, ComplianceRhoMustBeInTheRunningGaitsUnit) {
+  TelemetrySnapshot s = telemetry_.Read();
+  s.gait_running = true;
+  s.gait = gaits::DefaultParameters(gaits::GaitKind::kPipeCrawl);
+  telemetry_.Write(s);
+  auto& dut = Run("proc c() {\n  compliance on amplitude = 0.1rad\n}\nc()\n");
+  ASSERT_TRUE(dut.error());
+  EXPECT_EQ(dut.error()->diagnostic.message,
+            "compliance on was refused: rho amplitude of pipe_crawl is in rad/SL, not rad");
+}
+
+TEST_F(MissionHostTest, ComputedMotionArgumentsAreRangeChecked) {
+  auto& dut = Run("let t = 50Nm\nmotion roll_in_shape nu = 1Nm/rad, max_torque = t\n");
+  ASSERT_TRUE(dut.error());
+  EXPECT_EQ(dut.error()->diagnostic.message,
+            "motion roll_in_shape was refused: max_torque = 50 Nm is outside its range [0 Nm, 12 Nm]");
+  EXPECT_TRUE(Drain().empty());
+}
+
+// The README's demo mission through the real host, with a stand-in for the control thread that
+// applies each queued command at the next cycle (instantly: no ramps) and publishes a snapshot.
+TEST_F(MissionHostTest, TheDemoMissionRunsToItsEnd) {
+  std::ifstream in(std::string(SNAKE_SOURCE_DIR) + "/missions/demo.mission");
+  std::ostringstream text;
+  text << in.rdbuf();
+  file_ = scripting::SourceFile{"missions/demo.mission", text.str()};
+  auto r = scripting::Compile(file_, schema_);
+  ASSERT_TRUE(r.program) << scripting::Format(file_, r.diagnostics);
+  MissionHost host(schema_, telemetry_, queue_);
+  Interpreter dut(*r.program, host, host);
+  dut.Start(0.0);
+  int commands = 0;
+  for (int t = 0; t < 20000 && !dut.finished(); ++t) {
+    TelemetrySnapshot s = telemetry_.Read();
+    ControlCommand c;
+    while (queue_.TryPop(&c)) {
+      ++commands;
+      if (c.kind == ControlCommand::Kind::kGait || c.kind == ControlCommand::Kind::kSet) {
+        s.gait_running = true;
+        s.gait = c.gait;
+      } else if (c.kind == ControlCommand::Kind::kStop || c.kind == ControlCommand::Kind::kRelease) {
+        s.gait_running = false;
+      }
+      s.applied_command = c.sequence;
+    }
+    telemetry_.Write(s);
+    host.Refresh();
+    dut.Tick(t * 0.01);
+  }
+  ASSERT_TRUE(dut.finished());
+  EXPECT_EQ(dut.state(), MissionState::kCompleted)
+      << dut.abort_reason() << (dut.error() ? scripting::FormatRuntimeError(file_, dut.error()->diagnostic, dut.error()->stack) : "");
+  // lifetime, 3 gaits, a set, compliance on and off, stop (the last tick's are still queued).
+  commands += static_cast<int>(Drain().size());
+  EXPECT_EQ(commands, 8);
 }
 
 TEST_F(MissionHostTest, AFullQueueIsARefusalNotALoss) {

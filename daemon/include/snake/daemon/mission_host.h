@@ -43,12 +43,15 @@ struct TelemetrySnapshot {
   bool compliance_on = false;
   bool gait_running = false;
   gaits::GaitParameters gait = gaits::DefaultParameters(gaits::GaitKind::kSlithering);
+  /// The sequence number of the last ControlCommand the control thread applied.
+  uint64_t applied_command = 0;
 };
 
 /// What the mission thread asks of the control thread: already validated.
 struct ControlCommand {
   enum class Kind : uint8_t { kGait, kSet, kComplianceOn, kComplianceOff, kMotion, kHold, kStop, kRelease, kGains, kLifetime };
   Kind kind = Kind::kStop;
+  uint64_t sequence = 0;  // 1, 2, ... in the order the mission sent them
   gaits::GaitParameters gait = gaits::DefaultParameters(gaits::GaitKind::kSlithering);  // kGait; kSet: the target
   double over_s = 0.0;  // kSet: ramp time
   static constexpr int kMaxValues = 8;
@@ -73,7 +76,9 @@ class MissionHost final : public scripting::CommandSink, public scripting::Telem
   MissionHost(const scripting::Schema& schema, const SeqLock<TelemetrySnapshot>& telemetry,
               SpscQueue<ControlCommand>& commands, MissionHostOptions options = {});
 
-  /// Takes this tick's snapshot: call before each Interpreter::Tick().
+  /// Takes this tick's snapshot: call before each Interpreter::Tick(). Until the control thread
+  /// has applied every command sent, the gait the mission sees (for `set`, `compliance`,
+  /// `gait.name`, `gait.<parameter>`) is the one it commanded, not the one still running.
   void Refresh();
   const TelemetrySnapshot& snapshot() const { return snapshot_; }
 
@@ -86,6 +91,7 @@ class MissionHost final : public scripting::CommandSink, public scripting::Telem
  private:
   scripting::SinkResult Refuse(std::string reason);
   scripting::SinkResult Push(const ControlCommand& command);
+  const scripting::ParameterSpec* GaitSpec(gaits::GaitKind kind, std::string_view parameter) const;
 
   const scripting::Schema& schema_;
   const SeqLock<TelemetrySnapshot>& telemetry_;
@@ -93,6 +99,10 @@ class MissionHost final : public scripting::CommandSink, public scripting::Telem
   MissionHostOptions options_;
   TelemetrySnapshot snapshot_;
   std::string reason_;
+  uint64_t sent_ = 0;          // sequence of the last command pushed
+  bool gait_running_ = false;  // the gait as commanded (see Refresh())
+  gaits::GaitParameters gait_ = gaits::DefaultParameters(gaits::GaitKind::kSlithering);
+  bool commanded_view() const { return snapshot_.applied_command < sent_; }
   // The schema's group/field indices, resolved once.
   int module_group_ = -1, chain_group_ = -1, estimate_group_ = -1, bus_group_ = -1, loop_group_ = -1,
       compliance_group_ = -1;

@@ -93,6 +93,7 @@ class Interpreter {
     Wake wake = Wake::kNone;
     double wake_s = 0.0;
     double logical_s = 0.0;  // the mission clock as this context has advanced it
+    bool resync = false;     // set when the body resumes after a handler: its clock catches up
   };
   enum class RunResult : uint8_t { kYield, kEnd, kResume, kAbort, kError };
   struct PendingFault {

@@ -104,6 +104,7 @@ struct FaultHandler {
 struct Program {
   std::string name;  // from the header, or ""
   double timeout_s = 0.0;  // 0: none
+  int64_t max_loop_iterations = 1'000'000;  // CompileOptions'; computed counts are checked against it
   std::vector<Instruction> code;
   std::vector<SourceLocation> locations;  // one per instruction
   std::vector<Value> constants;
