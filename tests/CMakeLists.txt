@@ -32,3 +32,8 @@ endif()
 add_test(NAME tool_snakectl_check
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snakectl_check_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(tool_snakectl_check PROPERTIES LABELS "unit" TIMEOUT 60)
+# snakectl's daemon commands against the fake CLI daemon (tests/daemon/fake_cli_daemon.cc): text
+# and --json output, exit codes (69 no server, 75 lease held, 64 usage, 65 bad statement), the prompt.
+add_test(NAME tool_snakectl_cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snakectl_cli_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(tool_snakectl_cli PROPERTIES LABELS "unit" TIMEOUT 60)

@@ -1,9 +1,13 @@
-// snakectl: snaked's command-line client. So far only `check`, which needs no daemon: it runs
-// the mission language's parser and checker against the robot's schema (issue 7). The commands
-// that talk to a running snaked (status, gait, stop, run, ...) come with the daemon (issue 8).
+// snakectl: snaked's command-line client. `check` needs no daemon: it runs the mission
+// language's parser and checker against the robot's schema (issue 7). The other commands talk
+// to a running snaked over its CLI socket (daemon/CLI.md; the code is snake/daemon/cli_client.h,
+// main() only dispatches).
 //
-// Exit codes (sysexits.h, as clox's main does): 0 ok, 64 usage, 65 a mission has errors,
-// 66 a file cannot be read, 69 a command needs the daemon, which is not built yet.
+// Exit codes (sysexits.h, as clox's main does): 0 ok, 1 other daemon-side error, 64 usage,
+// 65 a mission has errors, 66 a file cannot be read, 69 no daemon answers on the socket,
+// 75 another client holds the command lease, 77 permission denied.
+#include <unistd.h>
+
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -11,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "snake/daemon/cli_client.h"
 #include "snake/daemon/mission_schema.h"
 #include "snake/scripting/compiler.h"
 
@@ -19,7 +24,6 @@ namespace {
 constexpr int kExitUsage = 64;
 constexpr int kExitDataError = 65;
 constexpr int kExitNoInput = 66;
-constexpr int kExitUnavailable = 69;
 
 void Usage(std::ostream& out) {
   out << "usage: snakectl check [--dump] FILE...\n"
@@ -27,6 +31,7 @@ void Usage(std::ostream& out) {
          "          telemetry; print every diagnostic with file:line:col\n"
          "  --dump  also print each mission's bytecode\n"
          "exit codes: 0 ok, 64 usage, 65 a mission has errors, 66 a file cannot be read\n";
+  out << "\n" << snake::daemon::cli::DaemonUsage();
 }
 
 int Check(const std::vector<std::string>& args) {
@@ -73,26 +78,57 @@ int Check(const std::vector<std::string>& args) {
   return status;
 }
 
+// The daemon commands: global options anywhere before or after the command word.
+int Daemon(std::vector<std::string> args) {
+  namespace cli = snake::daemon::cli;
+  cli::ClientOptions options;
+  options.socket_path = cli::DefaultSocketPath(snake::daemon::ConfigEnvironment::FromProcess());
+  std::vector<std::string> rest;
+  for (std::size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    if (a == "--json") {
+      options.json = true;
+    } else if (a == "--socket" || a == "--name") {
+      if (i + 1 >= args.size()) {
+        std::cerr << "snakectl: " << a << " needs a value\n";
+        return kExitUsage;
+      }
+      (a == "--socket" ? options.socket_path : options.name) = args[++i];
+    } else {
+      rest.push_back(a);
+    }
+  }
+  if (options.name.empty()) options.name = cli::DefaultClientName();
+  const std::string command = rest.empty() ? "shell" : rest[0];
+  try {
+    const cli::Command c = cli::BuildCommand(rest, snake::daemon::MissionSchema());
+    switch (c.kind) {
+      case cli::CommandKind::kShell:
+        return cli::RunShell(options, std::cin, std::cout, std::cerr, isatty(STDIN_FILENO) ? "snaked> " : "");
+      case cli::CommandKind::kWatch:
+        return cli::RunWatch(options, c.request, std::cout, std::cerr);
+      case cli::CommandKind::kOneShot:
+        return cli::RunOneShot(options, c.request, std::cout, std::cerr);
+    }
+  } catch (const cli::CommandError& e) {
+    std::cerr << "snakectl " << command << ": " << e.what() << "\n";
+    if (e.exit_code() == kExitUsage) std::cerr << cli::DaemonUsage();
+    return e.exit_code();
+  }
+  return cli::kExitFailure;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
-  if (args.empty() || args[0] == "-h" || args[0] == "--help") {
-    Usage(args.empty() ? std::cerr : std::cout);
-    return args.empty() ? kExitUsage : 0;
+  if (!args.empty() && (args[0] == "-h" || args[0] == "--help")) {
+    Usage(std::cout);
+    return 0;
   }
-  const std::string command = args[0];
-  args.erase(args.begin());
-  if (command == "check") return Check(args);
-  static const char* const kDaemonCommands[] = {"status", "modules", "chain", "gait", "set", "stop", "estop",
-                                                "clear", "run", "abort", "log", "watch"};
-  for (const char* c : kDaemonCommands) {
-    if (command == c) {
-      std::cerr << "snakectl " << command << ": needs a running snaked, which is not built yet (issue 8)\n";
-      return kExitUnavailable;
-    }
+  if (!args.empty() && args[0] == "check") {
+    args.erase(args.begin());
+    return Check(args);
   }
-  std::cerr << "snakectl: unknown command '" << command << "'\n";
-  Usage(std::cerr);
-  return kExitUsage;
+  return Daemon(args);
 }

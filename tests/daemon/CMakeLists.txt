@@ -34,3 +34,16 @@ snake_add_test(NAME daemon_telemetry_crash_test SOURCES telemetry_crash_test.cc
 # The control loop: absolute schedule, statistics, overruns, real-time requests and arming, no
 # allocation per cycle; the seqlock its statistics cross threads through.
 snake_add_test(NAME daemon_control_loop_test SOURCES control_loop_test.cc DEPS snake::daemon snake::tests)
+
+# --- the CLI socket (issue 8) ---------------------------------------------------------------
+# The wire format (JSON lines of cli.proto, golden strings), the command lease, snakectl's
+# request building and printing, and the server on a real socket with a fake handler (peer
+# credentials from a child that drops to uid 65534 when run as root).
+snake_add_test(NAME daemon_cli_protocol_test SOURCES cli_protocol_test.cc DEPS snake::daemon)
+snake_add_test(NAME daemon_lease_test SOURCES lease_test.cc DEPS snake::daemon)
+snake_add_test(NAME daemon_cli_client_test SOURCES cli_client_test.cc DEPS snake::daemon)
+snake_add_test(NAME daemon_cli_server_test SOURCES cli_server_test.cc DEPS snake::daemon Threads::Threads)
+# A CliServer with a scripted handler for tests/tools/snakectl_cli_test.sh (not part of the product).
+add_executable(fake_cli_daemon fake_cli_daemon.cc)
+target_link_libraries(fake_cli_daemon PRIVATE snake::daemon snake_warnings snake_sanitizers)
+# --- end of the CLI socket --------------------------------------------------------------------
