@@ -17,6 +17,7 @@
 #include <boost/asio/streambuf.hpp>
 #include <boost/asio/write.hpp>
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <deque>
 #include <iostream>
@@ -152,6 +153,8 @@ class CliServer::Impl {
 
   void Start();
   void Stop();
+  void SetPermissions(mode_t mode, const std::string& group);
+  gid_t ResolveGroup(const std::string& group) const;
   void Log(std::string_view text) const {
     if (options_.log) options_.log(text);
     else std::cerr << "snaked cli: " << text << "\n";
@@ -177,7 +180,7 @@ class CliServer::Impl {
   std::map<uint64_t, std::shared_ptr<Session>> sessions_;  // I/O thread only
   uint64_t next_connection_ = 1;
   uid_t daemon_uid_ = 0;
-  gid_t socket_gid_ = 0;
+  std::atomic<gid_t> socket_gid_{0};  // read by the I/O thread, changed by SetPermissions
   dev_t socket_dev_ = 0;
   ino_t socket_ino_ = 0;
 };
@@ -197,6 +200,7 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
   std::size_t queued() const { return out_.size(); }
 
   void StartReading() {
+    served_ = true;
     ArmIdle();
     DoRead();
   }
@@ -253,12 +257,14 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
     watch_.reset();
     if (server_.leases_.Disconnected(info_.connection_id))
       server_.Log("command lease of " + info_.name + " released: disconnected");
-    try {
-      server_.handler_.Disconnected(info_);
-    } catch (const std::exception& e) {
-      server_.Log(std::string("handler's Disconnected threw: ") + e.what());
-    } catch (...) {
-      server_.Log("handler's Disconnected threw");
+    if (served_) {
+      try {
+        server_.handler_.Disconnected(info_);
+      } catch (const std::exception& e) {
+        server_.Log(std::string("handler's Disconnected threw: ") + e.what());
+      } catch (...) {
+        server_.Log("handler's Disconnected threw");
+      }
     }
     server_.Erase(info_.connection_id);  // `this` lives on in the pending handlers' pointers
   }
@@ -370,6 +376,7 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
   std::deque<std::string> out_;
   bool close_after_write_ = false;
   bool closed_ = false;
+  bool served_ = false;  // passed the peer and limit checks: the handler knows of it
   std::optional<snaked::v1::Watch> watch_;
   uint32_t watch_id_ = 0;
   uint64_t watch_seq_ = 0;
@@ -383,15 +390,7 @@ void CliServer::Impl::Start() {
     throw std::runtime_error("CLI socket path '" + path + "': empty or longer than " +
                              std::to_string(sizeof(sockaddr_un::sun_path) - 1) + " bytes");
   daemon_uid_ = geteuid();
-  socket_gid_ = getegid();
-  if (!options_.group.empty()) {
-    const auto gid = LookupGroup(options_.group);
-    if (!gid)
-      throw std::runtime_error("CLI socket group '" + options_.group +
-                               "' does not exist (create it, e.g. with systemd-sysusers, or set cli.group to \"\" "
-                               "to keep the daemon's group)");
-    socket_gid_ = *gid;
-  }
+  socket_gid_.store(ResolveGroup(options_.group));
 
   struct stat st{};
   if (lstat(path.c_str(), &st) == 0) {
@@ -425,7 +424,7 @@ void CliServer::Impl::Start() {
     ThrowErrno(what, error);
   };
   if (chmod(path.c_str(), options_.mode) != 0) fail("chmod of the CLI socket '" + path + "'", errno);
-  if (!options_.group.empty() && chown(path.c_str(), static_cast<uid_t>(-1), socket_gid_) != 0)
+  if (!options_.group.empty() && chown(path.c_str(), static_cast<uid_t>(-1), socket_gid_.load()) != 0)
     fail("chown of the CLI socket '" + path + "' to group '" + options_.group + "'", errno);
   if (stat(path.c_str(), &st) != 0) fail("stat of the CLI socket '" + path + "'", errno);
   socket_dev_ = st.st_dev;
@@ -447,6 +446,29 @@ void CliServer::Impl::Start() {
       }
     }
   });
+}
+
+gid_t CliServer::Impl::ResolveGroup(const std::string& group) const {
+  if (group.empty()) return getegid();
+  const auto gid = LookupGroup(group);
+  if (!gid)
+    throw std::runtime_error("CLI socket group '" + group +
+                             "' does not exist (create it, e.g. with systemd-sysusers, or set cli.group to \"\" "
+                             "to keep the daemon's group)");
+  return *gid;
+}
+
+void CliServer::Impl::SetPermissions(mode_t mode, const std::string& group) {
+  if (!running_.load()) throw std::runtime_error("CLI server not running");
+  const std::string& path = options_.socket_path;
+  const gid_t gid = ResolveGroup(group);
+  if (chmod(path.c_str(), mode) != 0) ThrowErrno("chmod of the CLI socket '" + path + "'", errno);
+  if (chown(path.c_str(), static_cast<uid_t>(-1), gid) != 0)
+    ThrowErrno("chown of the CLI socket '" + path + "' to group '" + group + "'", errno);
+  socket_gid_.store(gid);
+  char octal[16];
+  std::snprintf(octal, sizeof octal, "%04o", static_cast<unsigned>(mode));
+  Log(std::string("socket mode now ") + octal + ", group " + (group.empty() ? "the daemon's" : "'" + group + "'"));
 }
 
 void CliServer::Impl::Stop() {
@@ -505,7 +527,7 @@ void CliServer::Impl::OnAccepted(Protocol::socket socket) {
     session->SendAndClose(ErrorReply(0, snaked::v1::ERROR_PERMISSION_DENIED, "peer credentials unavailable"));
     return;
   }
-  const std::string refusal = CheckPeer(info.uid, info.gid, daemon_uid_, socket_gid_);
+  const std::string refusal = CheckPeer(info.uid, info.gid, daemon_uid_, socket_gid_.load());
   if (!refusal.empty()) {
     Log("refused pid " + std::to_string(info.pid) + ": " + refusal);
     session->SendAndClose(ErrorReply(0, snaked::v1::ERROR_PERMISSION_DENIED, refusal));
@@ -613,6 +635,7 @@ CliServer::~CliServer() { Stop(); }
 
 void CliServer::Start() { impl_->Start(); }
 void CliServer::Stop() { impl_->Stop(); }
+void CliServer::SetPermissions(mode_t mode, const std::string& group) { impl_->SetPermissions(mode, group); }
 bool CliServer::running() const { return impl_->running_.load(); }
 const std::string& CliServer::socket_path() const { return impl_->options_.socket_path; }
 LeaseManager& CliServer::leases() { return impl_->leases_; }

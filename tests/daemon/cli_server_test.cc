@@ -68,6 +68,10 @@ class FakeHandler : public CliHandler {
     std::lock_guard lock(mutex_);
     return calls_;
   }
+  int disconnects() {
+    std::lock_guard lock(mutex_);
+    return disconnects_;
+  }
 
  private:
   std::mutex mutex_;
@@ -275,6 +279,7 @@ TEST_F(CliServerTest, DisconnectReleasesTheLease) {
   EXPECT_FALSE(server_->leases().holder());
   EXPECT_TRUE(bob.Ask(Make(2, "bob", "gait")).ok());
   EXPECT_TRUE(Logged("command lease of alice released: disconnected"));
+  EXPECT_EQ(handler_.disconnects(), 1);
 }
 
 TEST_F(CliServerTest, ExplicitLeaseAcquireAndRelease) {
@@ -431,6 +436,20 @@ TEST_F(CliServerTest, SocketModeOnDiskAndRemovedAtStop) {
   EXPECT_EQ(st.st_mode & 07777, 0600u);
 }
 
+TEST_F(CliServerTest, SetPermissionsChangesTheFileInPlace) {
+  StartServer();
+  server_->SetPermissions(0600, "");
+  struct stat st{};
+  ASSERT_EQ(stat(path_.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 07777, 0600u);
+  EXPECT_TRUE(Logged("socket mode now 0600, group the daemon's"));
+  EXPECT_THROW(server_->SetPermissions(0660, "no-such-group-snaked-test"), std::runtime_error);
+  ASSERT_EQ(stat(path_.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 07777, 0600u);  // a missing group changes nothing
+  RawClient c(path_);
+  EXPECT_TRUE(c.Ask(Make(1, "c", "status")).ok());
+}
+
 TEST_F(CliServerTest, AMissingGroupIsAClearError) {
   auto o = Options();
   o.group = "no-such-group-snaked-test";
@@ -570,6 +589,7 @@ TEST_F(CliServerPeerTest, OtherUserIsRefusedWithTheReason) {
       << reply.error().message();
   EXPECT_TRUE(handler_.calls().empty());
   EXPECT_TRUE(Logged("refused pid "));
+  EXPECT_EQ(handler_.disconnects(), 0);  // a refused peer never reached the handler
   RawClient c(path_);  // the server goes on
   EXPECT_TRUE(c.Ask(Make(1, "root", "status")).ok());
 }

@@ -43,7 +43,8 @@ class CliHandler {
   virtual bool WatchSample(const snaked::v1::Watch& watch, const ClientInfo& client,
                            snaked::v1::WatchSample* sample, snaked::v1::Error* error) = 0;
 
-  /// The connection closed (its lease, if it held one, is already released).
+  /// A connection that passed the peer and limit checks closed (its lease, if it held one, is
+  /// already released).
   virtual void Disconnected(const ClientInfo& /*client*/) {}
 };
 
@@ -101,6 +102,13 @@ class CliServer {
   /// Closes every connection (their leases end), stops the thread and removes the socket
   /// file. Idempotent; safe to call from any thread except the I/O thread.
   void Stop();
+
+  /// SIGHUP's live change of `cli.mode` / `cli.group` (config.h's PlanReload): chmod/chown of
+  /// the socket file in place; the peer check uses the new group for connections accepted
+  /// afterwards (open ones stay). Any thread; the server must be running.
+  /// @throws std::runtime_error when the group does not exist or chmod/chown fails (nothing
+  ///   changed then, except a mode set before a chown that failed).
+  void SetPermissions(mode_t mode, const std::string& group);
 
   bool running() const;
   const std::string& socket_path() const;
