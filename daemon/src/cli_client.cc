@@ -38,8 +38,8 @@ double ValueFor(std::string_view what, std::string_view text, const scripting::D
   const auto q = ParseQuantity(text, &error);
   if (!q) Usage(std::string(what) + ": " + error);
   if (q->dim == want || q->dim.dimensionless()) return q->value;
-  Usage(std::string(what) + " needs a " + Dimension(want) + ", got a " + Dimension(q->dim) + " ('" +
-        std::string(text) + "')");
+  Usage(std::string(what) + " needs a " + Dimension(want) + ", got a " + Dimension(q->dim) + " ('" + std::string(text) +
+        "')");
 }
 
 const scripting::GaitSpec* FindGait(const scripting::Schema& schema, std::string_view name) {
@@ -90,7 +90,8 @@ std::string LeaseText(const snaked::v1::LeaseInfo& lease) {
 std::string StateName(snaked::v1::DaemonState s) {
   std::string name = snaked::v1::DaemonState_Name(s);
   if (name.rfind("STATE_", 0) == 0) name = name.substr(6);
-  std::transform(name.begin(), name.end(), name.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  std::transform(name.begin(), name.end(), name.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   return name;
 }
 
@@ -198,7 +199,8 @@ Command BuildCommand(const std::vector<std::string>& args, const scripting::Sche
       (*g->mutable_parameters())[name] = ValueFor("gait " + gait->name + " " + name, rest[i].substr(eq + 1), p->dim);
     }
   } else if (c == "set") {
-    if (rest.size() != 2 && !(rest.size() == 4 && rest[2] == "over")) Usage("set: usage: set PARAMETER VALUE [over DURATION]");
+    if (rest.size() != 2 && !(rest.size() == 4 && rest[2] == "over"))
+      Usage("set: usage: set PARAMETER VALUE [over DURATION]");
     // The running gait is the daemon's to know; the unit must fit the parameter in some gait.
     const scripting::ParameterSpec* spec = nullptr;
     for (const auto& g : schema.gaits)
@@ -261,8 +263,10 @@ Command BuildCommand(const std::vector<std::string>& args, const scripting::Sche
       if (rest[i] == "--since" || rest[i] == "--until") {
         if (i + 1 >= rest.size()) Usage("log export: " + rest[i] + " needs a time in seconds");
         const double t = ParseSeconds("log export " + rest[i], rest[i + 1]);
-        if (rest[i] == "--since") e->set_since_s(t);
-        else e->set_until_s(t);
+        if (rest[i] == "--since")
+          e->set_since_s(t);
+        else
+          e->set_until_s(t);
         ++i;
       } else if (!rest[i].empty() && rest[i][0] == '-') {
         Usage("log export: unknown option '" + rest[i] + "'");
@@ -276,10 +280,14 @@ Command BuildCommand(const std::vector<std::string>& args, const scripting::Sche
   } else if (c == "lease") {
     if (rest.size() > 1) Usage("lease: usage: lease [acquire|release]");
     auto* l = r.mutable_lease();
-    if (rest.empty()) l->set_action(snaked::v1::Lease::ACTION_UNSPECIFIED);
-    else if (rest[0] == "acquire") l->set_action(snaked::v1::Lease::ACQUIRE);
-    else if (rest[0] == "release") l->set_action(snaked::v1::Lease::RELEASE);
-    else Usage("lease: '" + rest[0] + "' is neither acquire nor release");
+    if (rest.empty())
+      l->set_action(snaked::v1::Lease::ACTION_UNSPECIFIED);
+    else if (rest[0] == "acquire")
+      l->set_action(snaked::v1::Lease::ACQUIRE);
+    else if (rest[0] == "release")
+      l->set_action(snaked::v1::Lease::RELEASE);
+    else
+      Usage("lease: '" + rest[0] + "' is neither acquire nor release");
   } else {
     Usage("unknown command '" + c + "'");
   }
@@ -289,11 +297,16 @@ Command BuildCommand(const std::vector<std::string>& args, const scripting::Sche
 int ExitCode(const Reply& reply) {
   if (reply.ok()) return kExitOk;
   switch (reply.error().code()) {
-    case snaked::v1::ERROR_LEASE_HELD: return kExitTempFail;
-    case snaked::v1::ERROR_BAD_MISSION: return kExitDataError;
-    case snaked::v1::ERROR_PERMISSION_DENIED: return kExitNoPerm;
-    case snaked::v1::ERROR_TOO_MANY_CLIENTS: return kExitUnavailable;
-    default: return kExitFailure;
+    case snaked::v1::ERROR_LEASE_HELD:
+      return kExitTempFail;
+    case snaked::v1::ERROR_BAD_MISSION:
+      return kExitDataError;
+    case snaked::v1::ERROR_PERMISSION_DENIED:
+      return kExitNoPerm;
+    case snaked::v1::ERROR_TOO_MANY_CLIENTS:
+      return kExitUnavailable;
+    default:
+      return kExitFailure;
   }
 }
 
@@ -323,9 +336,8 @@ void PrintReply(const Reply& reply, std::ostream& out, std::ostream& err) {
             << "\n";
       }
       if (s.has_estimator()) {
-        out << "estimator: " << (s.estimator().healthy() ? "healthy" : "NOT healthy") << " ("
-            << s.estimator().filter() << ")"
-            << (s.estimator().detail().empty() ? "" : ": " + s.estimator().detail()) << "\n";
+        out << "estimator: " << (s.estimator().healthy() ? "healthy" : "NOT healthy") << " (" << s.estimator().filter()
+            << ")" << (s.estimator().detail().empty() ? "" : ": " + s.estimator().detail()) << "\n";
       }
       if (s.has_mission()) {
         const auto& m = s.mission();
@@ -397,7 +409,8 @@ Connection::Connection(const std::string& socket_path) : path_(socket_path) {
     const std::string why = "cannot connect to snaked at '" + socket_path + "': " + std::strerror(e);
     if (e == EACCES || e == EPERM)
       throw CommandError(kExitNoPerm, why + " (the socket admits root, the daemon's user and its group)");
-    throw CommandError(kExitUnavailable, why + " (every command but check needs a running snaked; --socket PATH names another socket)");
+    throw CommandError(kExitUnavailable,
+                       why + " (every command but check needs a running snaked; --socket PATH names another socket)");
   }
 }
 
@@ -411,7 +424,8 @@ void Connection::Send(const Request& request) {
   while (sent < line.size()) {
     const ssize_t n = ::send(fd_, line.data() + sent, line.size() - sent, MSG_NOSIGNAL);
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) throw CommandError(kExitUnavailable, "snaked closed the connection: " + std::string(std::strerror(errno)));
+    if (n <= 0)
+      throw CommandError(kExitUnavailable, "snaked closed the connection: " + std::string(std::strerror(errno)));
     sent += static_cast<std::size_t>(n);
   }
 }
@@ -431,7 +445,8 @@ bool Connection::Receive(Reply* reply, std::string* line) {
     char chunk[65536];
     const ssize_t n = ::recv(fd_, chunk, sizeof chunk, 0);
     if (n < 0 && errno == EINTR) continue;
-    if (n < 0 && errno != ECONNRESET) throw CommandError(kExitUnavailable, std::string("reading from snaked: ") + std::strerror(errno));
+    if (n < 0 && errno != ECONNRESET)
+      throw CommandError(kExitUnavailable, std::string("reading from snaked: ") + std::strerror(errno));
     if (n <= 0) return false;
     buffer_.append(chunk, static_cast<std::size_t>(n));
   }
@@ -444,14 +459,16 @@ namespace {
 // Prints one reply as asked; returns its exit code.
 int Show(const ClientOptions& options, const Reply& reply, const std::string& line, std::ostream& out,
          std::ostream& err) {
-  if (options.json) out << line << "\n";
-  else PrintReply(reply, out, err);
+  if (options.json)
+    out << line << "\n";
+  else
+    PrintReply(reply, out, err);
   if (options.json && !reply.ok() && !reply.error().diagnostics().empty()) err << reply.error().diagnostics();
   return ExitCode(reply);
 }
 
-int Exchange(const ClientOptions& options, Connection& connection, Request& request, uint32_t id,
-             std::ostream& out, std::ostream& err) {
+int Exchange(const ClientOptions& options, Connection& connection, Request& request, uint32_t id, std::ostream& out,
+             std::ostream& err) {
   request.set_id(id);
   request.set_client(options.name);
   connection.Send(request);
@@ -511,10 +528,14 @@ int RunShell(const ClientOptions& options, std::istream& in, std::ostream& out, 
                "  .status  .lease  .lease acquire  .lease release  .help  .quit\n";
         continue;
       }
-      if (text == ".status") request.mutable_status();
-      else if (text == ".lease") request.mutable_lease();
-      else if (text == ".lease acquire") request.mutable_lease()->set_action(snaked::v1::Lease::ACQUIRE);
-      else if (text == ".lease release") request.mutable_lease()->set_action(snaked::v1::Lease::RELEASE);
+      if (text == ".status")
+        request.mutable_status();
+      else if (text == ".lease")
+        request.mutable_lease();
+      else if (text == ".lease acquire")
+        request.mutable_lease()->set_action(snaked::v1::Lease::ACQUIRE);
+      else if (text == ".lease release")
+        request.mutable_lease()->set_action(snaked::v1::Lease::RELEASE);
       else {
         err << "snakectl: unknown prompt command '" << text << "' (.help lists them)\n";
         status = kExitUsage;

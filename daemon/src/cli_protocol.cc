@@ -70,21 +70,36 @@ Reply ErrorReply(uint32_t id, snaked::v1::ErrorCode code, std::string message, s
 
 std::string_view CommandName(const Request& request) {
   switch (request.command_case()) {
-    case Request::kStatus: return "status";
-    case Request::kModules: return "modules";
-    case Request::kChain: return "chain";
-    case Request::kGait: return "gait";
-    case Request::kSet: return "set";
-    case Request::kStop: return "stop";
-    case Request::kEstop: return "estop";
-    case Request::kClearFaults: return "clear";
-    case Request::kRun: return "run";
-    case Request::kAbort: return "abort";
-    case Request::kStatement: return "statement";
-    case Request::kWatch: return "watch";
-    case Request::kLogExport: return "log export";
-    case Request::kLease: return "lease";
-    case Request::COMMAND_NOT_SET: break;
+    case Request::kStatus:
+      return "status";
+    case Request::kModules:
+      return "modules";
+    case Request::kChain:
+      return "chain";
+    case Request::kGait:
+      return "gait";
+    case Request::kSet:
+      return "set";
+    case Request::kStop:
+      return "stop";
+    case Request::kEstop:
+      return "estop";
+    case Request::kClearFaults:
+      return "clear";
+    case Request::kRun:
+      return "run";
+    case Request::kAbort:
+      return "abort";
+    case Request::kStatement:
+      return "statement";
+    case Request::kWatch:
+      return "watch";
+    case Request::kLogExport:
+      return "log export";
+    case Request::kLease:
+      return "lease";
+    case Request::COMMAND_NOT_SET:
+      break;
   }
   return "none";
 }

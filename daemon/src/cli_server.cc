@@ -67,8 +67,7 @@ std::string GroupName(gid_t gid) {
   std::vector<char> buffer(4096);
   group entry{};
   group* result = nullptr;
-  if (getgrgid_r(gid, &entry, buffer.data(), buffer.size(), &result) == 0 && result != nullptr)
-    return entry.gr_name;
+  if (getgrgid_r(gid, &entry, buffer.data(), buffer.size(), &result) == 0 && result != nullptr) return entry.gr_name;
   return "gid " + std::to_string(gid);
 }
 
@@ -112,10 +111,12 @@ std::string SanitizeName(const std::string& name) {
 }  // namespace
 
 mode_t ParseSocketMode(std::string_view octal) {
-  if (octal.empty() || octal.size() > 5) throw std::invalid_argument("socket mode '" + std::string(octal) + "': not an octal mode such as 0660");
+  if (octal.empty() || octal.size() > 5)
+    throw std::invalid_argument("socket mode '" + std::string(octal) + "': not an octal mode such as 0660");
   unsigned value = 0;
   for (char c : octal) {
-    if (c < '0' || c > '7') throw std::invalid_argument("socket mode '" + std::string(octal) + "': not an octal mode such as 0660");
+    if (c < '0' || c > '7')
+      throw std::invalid_argument("socket mode '" + std::string(octal) + "': not an octal mode such as 0660");
     value = value * 8 + static_cast<unsigned>(c - '0');
   }
   if (value > 07777) throw std::invalid_argument("socket mode '" + std::string(octal) + "': above 07777");
@@ -156,8 +157,10 @@ class CliServer::Impl {
   void SetPermissions(mode_t mode, const std::string& group);
   gid_t ResolveGroup(const std::string& group) const;
   void Log(std::string_view text) const {
-    if (options_.log) options_.log(text);
-    else std::cerr << "snaked cli: " << text << "\n";
+    if (options_.log)
+      options_.log(text);
+    else
+      std::cerr << "snaked cli: " << text << "\n";
   }
 
   void DoAccept();
@@ -229,10 +232,9 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
         return;
       }
       self->server_.Log("closing " + self->info_.name + ": idle");
-      self->SendAndClose(ErrorReply(0, snaked::v1::ERROR_IDLE_TIMEOUT,
-                                    "no request for " +
-                                        std::to_string(self->server_.options_.idle_timeout.count()) +
-                                        " ms; connection closed"));
+      self->SendAndClose(ErrorReply(
+          0, snaked::v1::ERROR_IDLE_TIMEOUT,
+          "no request for " + std::to_string(self->server_.options_.idle_timeout.count()) + " ms; connection closed"));
     });
   }
 
@@ -271,10 +273,9 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
 
  private:
   void DoRead() {
-    asio::async_read_until(socket_, buffer_, '\n',
-                           [self = shared_from_this()](const boost::system::error_code& ec, std::size_t n) {
-                             self->OnRead(ec, n);
-                           });
+    asio::async_read_until(
+        socket_, buffer_, '\n',
+        [self = shared_from_this()](const boost::system::error_code& ec, std::size_t n) { self->OnRead(ec, n); });
   }
 
   void OnRead(const boost::system::error_code& ec, std::size_t n) {
@@ -282,9 +283,9 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
     if (ec == asio::error::not_found) {
       server_.Log("closing " + info_.name + ": request line longer than " +
                   std::to_string(server_.options_.max_line_bytes) + " bytes");
-      SendAndClose(ErrorReply(0, snaked::v1::ERROR_LINE_TOO_LONG,
-                              "request line longer than " + std::to_string(server_.options_.max_line_bytes) +
-                                  " bytes; connection closed"));
+      SendAndClose(ErrorReply(
+          0, snaked::v1::ERROR_LINE_TOO_LONG,
+          "request line longer than " + std::to_string(server_.options_.max_line_bytes) + " bytes; connection closed"));
       return;
     }
     if (ec) {
@@ -312,17 +313,19 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
                           self->Close();
                           return;
                         }
-                        if (!self->out_.empty()) self->DoWrite();
-                        else if (self->close_after_write_) self->Close();
+                        if (!self->out_.empty())
+                          self->DoWrite();
+                        else if (self->close_after_write_)
+                          self->Close();
                       });
   }
 
   void ScheduleWatch() {
-    watch_timer_.async_wait([self = shared_from_this(), generation = watch_generation_](
-                                const boost::system::error_code& ec) {
-      if (ec || self->closed_ || !self->watch_ || generation != self->watch_generation_) return;
-      self->WatchTick();
-    });
+    watch_timer_.async_wait(
+        [self = shared_from_this(), generation = watch_generation_](const boost::system::error_code& ec) {
+          if (ec || self->closed_ || !self->watch_ || generation != self->watch_generation_) return;
+          self->WatchTick();
+        });
   }
 
   void WatchTick() {
@@ -362,8 +365,7 @@ class CliServer::Impl::Session : public std::enable_shared_from_this<Session> {
       }
     }
     const auto period = std::chrono::duration<double>(1.0 / watch.rate_hz());
-    watch_timer_.expires_at(watch_timer_.expiry() +
-                            std::chrono::duration_cast<asio::steady_timer::duration>(period));
+    watch_timer_.expires_at(watch_timer_.expiry() + std::chrono::duration_cast<asio::steady_timer::duration>(period));
     ScheduleWatch();
   }
 
@@ -392,7 +394,7 @@ void CliServer::Impl::Start() {
   daemon_uid_ = geteuid();
   socket_gid_.store(ResolveGroup(options_.group));
 
-  struct stat st{};
+  struct stat st {};
   if (lstat(path.c_str(), &st) == 0) {
     if (!S_ISSOCK(st.st_mode))
       throw std::runtime_error("CLI socket path '" + path + "' exists and is not a socket; not replacing it");
@@ -484,7 +486,7 @@ void CliServer::Impl::Stop() {
   thread_.join();
   running_.store(false);
   acceptor_.reset();
-  struct stat st{};
+  struct stat st {};
   if (stat(options_.socket_path.c_str(), &st) == 0 && st.st_dev == socket_dev_ && st.st_ino == socket_ino_)
     unlink(options_.socket_path.c_str());
 }
@@ -577,8 +579,9 @@ void CliServer::Impl::OnLine(Session& session, const std::string& line) {
         if (!leases_.Release(info.connection_id)) {
           const auto holder = leases_.holder();
           session.Send(ErrorReply(id, snaked::v1::ERROR_UNAVAILABLE,
-                                  holder ? "you do not hold the command lease (" + LeaseManager::RefusalText(*holder) + ")"
-                                         : "the command lease is not held"));
+                                  holder
+                                      ? "you do not hold the command lease (" + LeaseManager::RefusalText(*holder) + ")"
+                                      : "the command lease is not held"));
           return;
         }
         Log("command lease released by " + info.name);

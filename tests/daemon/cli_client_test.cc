@@ -1,12 +1,13 @@
 // snakectl's library side: values with units into base units, command lines into requests
 // (checked against the real schema), exit codes, and replies printed for people.
+#include "snake/daemon/cli_client.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <numbers>
 #include <sstream>
 
-#include "snake/daemon/cli_client.h"
 #include "snake/daemon/mission_schema.h"
 
 namespace snake::daemon::cli {

@@ -1,10 +1,10 @@
 // The CLI socket's wire format: protobuf's JSON mapping of cli.proto, one object per line
 // (daemon/CLI.md). Golden strings pin the exact JSON; bad lines come back with a reason.
+#include "snake/daemon/cli_protocol.h"
+
 #include <gtest/gtest.h>
 
 #include <string>
-
-#include "snake/daemon/cli_protocol.h"
 
 namespace snake::daemon {
 namespace {
@@ -37,7 +37,8 @@ TEST(CliProtocolTest, GaitRequestGoldenInBaseUnits) {
   r.set_client("alice");
   r.mutable_gait()->set_name("slithering");
   (*r.mutable_gait()->mutable_parameters())["amplitude"] = 0.6;
-  EXPECT_EQ(Line(r), "{\"id\":2,\"client\":\"alice\",\"gait\":{\"name\":\"slithering\",\"parameters\":{\"amplitude\":0.6}}}\n");
+  EXPECT_EQ(Line(r),
+            "{\"id\":2,\"client\":\"alice\",\"gait\":{\"name\":\"slithering\",\"parameters\":{\"amplitude\":0.6}}}\n");
   RoundTrip(r);
 }
 
@@ -96,11 +97,13 @@ TEST(CliProtocolTest, ErrorReplyGoldenOmitsOkFalse) {
 
 // protobuf's printer escapes '<' and '>' as \u003c and \u003e (valid JSON; any parser reads them back).
 TEST(CliProtocolTest, BadMissionReplyCarriesDiagnostics) {
-  const Reply r = ErrorReply(3, snaked::v1::ERROR_BAD_MISSION, "1 error",
-                             "<prompt>:1:6: error: 'wait' needs a number in s, got a plain number\n  wait 5\n       ^\n");
+  const Reply r =
+      ErrorReply(3, snaked::v1::ERROR_BAD_MISSION, "1 error",
+                 "<prompt>:1:6: error: 'wait' needs a number in s, got a plain number\n  wait 5\n       ^\n");
   EXPECT_EQ(Line(r),
             "{\"id\":3,\"error\":{\"code\":\"ERROR_BAD_MISSION\",\"message\":\"1 error\",\"diagnostics\":"
-            "\"\\u003cprompt\\u003e:1:6: error: 'wait' needs a number in s, got a plain number\\n  wait 5\\n       ^\\n\"}}\n");
+            "\"\\u003cprompt\\u003e:1:6: error: 'wait' needs a number in s, got a plain number\\n  wait 5\\n       "
+            "^\\n\"}}\n");
   RoundTrip(r);
 }
 

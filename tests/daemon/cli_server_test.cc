@@ -3,16 +3,17 @@
 // long, malformed, no command) after which the server goes on, the socket file (stale file
 // replaced, a live server refused, its mode on disk, a missing group), peer credentials from a
 // child that drops to uid 65534, watch streams, limits.
+#include "snake/daemon/cli_server.h"
+
 #include <fcntl.h>
 #include <grp.h>
+#include <gtest/gtest.h>
 #include <poll.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <gtest/gtest.h>
 
 #include <chrono>
 #include <cstdlib>
@@ -26,7 +27,6 @@
 #include <vector>
 
 #include "snake/daemon/cli_protocol.h"
-#include "snake/daemon/cli_server.h"
 
 namespace snake::daemon {
 namespace {
@@ -43,8 +43,10 @@ class FakeHandler : public CliHandler {
     if (request.has_modules()) throw std::runtime_error("modules exploded");
     Reply reply;
     reply.set_ok(true);
-    if (request.has_status()) reply.mutable_status()->set_state(snaked::v1::STATE_IDLE);
-    else reply.mutable_text()->set_text(std::string(CommandName(request)) + " done");
+    if (request.has_status())
+      reply.mutable_status()->set_state(snaked::v1::STATE_IDLE);
+    else
+      reply.mutable_text()->set_text(std::string(CommandName(request)) + " done");
     return reply;
   }
   bool WatchSample(const snaked::v1::Watch& watch, const ClientInfo&, snaked::v1::WatchSample* sample,
@@ -116,7 +118,8 @@ class RawClient {
         buffer_.erase(0, nl + 1);
         return line;
       }
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      const auto left =
+          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
       if (left.count() <= 0) return "";
       pollfd p{fd_, POLLIN, 0};
       if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) return "";
@@ -147,14 +150,22 @@ Request Make(uint32_t id, const std::string& client, const std::string& command)
   Request r;
   r.set_id(id);
   r.set_client(client);
-  if (command == "status") r.mutable_status();
-  else if (command == "gait") r.mutable_gait()->set_name("slithering");
-  else if (command == "stop") r.mutable_stop();
-  else if (command == "estop") r.mutable_estop();
-  else if (command == "abort") r.mutable_abort();
-  else if (command == "modules") r.mutable_modules();
-  else if (command == "acquire") r.mutable_lease()->set_action(snaked::v1::Lease::ACQUIRE);
-  else if (command == "release") r.mutable_lease()->set_action(snaked::v1::Lease::RELEASE);
+  if (command == "status")
+    r.mutable_status();
+  else if (command == "gait")
+    r.mutable_gait()->set_name("slithering");
+  else if (command == "stop")
+    r.mutable_stop();
+  else if (command == "estop")
+    r.mutable_estop();
+  else if (command == "abort")
+    r.mutable_abort();
+  else if (command == "modules")
+    r.mutable_modules();
+  else if (command == "acquire")
+    r.mutable_lease()->set_action(snaked::v1::Lease::ACQUIRE);
+  else if (command == "release")
+    r.mutable_lease()->set_action(snaked::v1::Lease::RELEASE);
   return r;
 }
 
@@ -421,7 +432,7 @@ TEST_F(CliServerTest, SocketModeOnDiskAndRemovedAtStop) {
   auto o = Options();
   o.mode = 0660;
   StartServer(o);
-  struct stat st{};
+  struct stat st {};
   ASSERT_EQ(stat(path_.c_str(), &st), 0);
   EXPECT_TRUE(S_ISSOCK(st.st_mode));
   EXPECT_EQ(st.st_mode & 07777, 0660u);
@@ -439,7 +450,7 @@ TEST_F(CliServerTest, SocketModeOnDiskAndRemovedAtStop) {
 TEST_F(CliServerTest, SetPermissionsChangesTheFileInPlace) {
   StartServer();
   server_->SetPermissions(0600, "");
-  struct stat st{};
+  struct stat st {};
   ASSERT_EQ(stat(path_.c_str(), &st), 0);
   EXPECT_EQ(st.st_mode & 07777, 0600u);
   EXPECT_TRUE(Logged("socket mode now 0600, group the daemon's"));
@@ -558,8 +569,10 @@ ChildResult ConnectAs(const std::string& path, gid_t gid, uid_t uid) {
   waitpid(pid, &status, 0);
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "child failed to drop privileges";
   ChildResult result;
-  if (!data.empty() && data[0] == 'E' && data.size() == 1 + sizeof(int)) std::memcpy(&result.connect_errno, data.data() + 1, sizeof(int));
-  else if (!data.empty()) result.line = data.substr(1, data.find('\n') == std::string::npos ? std::string::npos : data.find('\n') - 1);
+  if (!data.empty() && data[0] == 'E' && data.size() == 1 + sizeof(int))
+    std::memcpy(&result.connect_errno, data.data() + 1, sizeof(int));
+  else if (!data.empty())
+    result.line = data.substr(1, data.find('\n') == std::string::npos ? std::string::npos : data.find('\n') - 1);
   return result;
 }
 
@@ -590,7 +603,7 @@ TEST_F(CliServerPeerTest, OtherUserIsRefusedWithTheReason) {
   EXPECT_TRUE(handler_.calls().empty());
   EXPECT_TRUE(Logged("refused pid "));
   EXPECT_EQ(handler_.disconnects(), 0);  // a refused peer never reached the handler
-  RawClient c(path_);  // the server goes on
+  RawClient c(path_);                    // the server goes on
   EXPECT_TRUE(c.Ask(Make(1, "root", "status")).ok());
 }
 

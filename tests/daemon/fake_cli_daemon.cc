@@ -73,7 +73,8 @@ class ScriptedHandler : public snake::daemon::CliHandler {
         break;
       }
       case Request::kSet:
-        reply.mutable_text()->set_text("set " + request.set().parameter() + " = " + std::to_string(request.set().value()));
+        reply.mutable_text()->set_text("set " + request.set().parameter() + " = " +
+                                       std::to_string(request.set().value()));
         break;
       case Request::kStop:
         state_ = snaked::v1::STATE_STOPPED;

@@ -1,10 +1,10 @@
 // The command lease on its own: one commanding connection, the refusal text, safety and reads
 // always allowed, release on disconnect, and which requests and statements need it.
+#include "snake/daemon/lease.h"
+
 #include <gtest/gtest.h>
 
 #include <chrono>
-
-#include "snake/daemon/lease.h"
 
 namespace snake::daemon {
 namespace {

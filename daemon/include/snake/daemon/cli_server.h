@@ -40,8 +40,8 @@ class CliHandler {
   /// One sample of a running Watch, polled by the server at the watch's rate (the first at
   /// once). Fill *sample's time_s and values (the server sets seq and last). Return false to
   /// end the watch with *error (e.g. ERROR_INVALID_ARGUMENT naming an unknown field).
-  virtual bool WatchSample(const snaked::v1::Watch& watch, const ClientInfo& client,
-                           snaked::v1::WatchSample* sample, snaked::v1::Error* error) = 0;
+  virtual bool WatchSample(const snaked::v1::Watch& watch, const ClientInfo& client, snaked::v1::WatchSample* sample,
+                           snaked::v1::Error* error) = 0;
 
   /// A connection that passed the peer and limit checks closed (its lease, if it held one, is
   /// already released).
