@@ -562,7 +562,7 @@ std::string_view DaemonUsage() {
          "                               (always accepted, lease or not)\n"
          "  clear [MODULE]               clear latched faults and the e-stop\n"
          "  run FILE                     check and run a mission\n"
-         "  watch [--rate HZ] [--count N] [FIELD ...]   live telemetry (default 10 per second)\n"
+         "  watch [--rate N] [--count N] [FIELD ...]    live telemetry, N samples/s (default 10)\n"
          "  log export TABLE [--since S] [--until S]    a telemetry-log table as CSV\n"
          "  lease [acquire|release]      the command lease (held while this connection lasts)\n"
          "  shell                        the prompt (also: no command): mission-language statements\n"

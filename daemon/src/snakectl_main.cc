@@ -86,7 +86,10 @@ int Daemon(std::vector<std::string> args) {
   std::vector<std::string> rest;
   for (std::size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
-    if (a == "--json") {
+    if (a == "-h" || a == "--help") {
+      Usage(std::cout);
+      return 0;
+    } else if (a == "--json") {
       options.json = true;
     } else if (a == "--socket" || a == "--name") {
       if (i + 1 >= args.size()) {

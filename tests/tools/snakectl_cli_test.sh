@@ -57,6 +57,8 @@ c gait moonwalk >/dev/null 2>&1; rc=$?
 [ $rc = 64 ] || fail "unknown gait: exit $rc, expected 64"
 c frobnicate >/dev/null 2>&1; rc=$?
 [ $rc = 64 ] || fail "unknown command: exit $rc, expected 64"
+out=$(c --help) || fail "--help: exit $?"
+grep -q "^  66 no input file, 69 daemon unavailable, 75 another client holds the command lease,$" <<<"$out" || fail "--help exit codes: $out"
 c --socket >/dev/null 2>&1; rc=$?
 [ $rc = 64 ] || fail "--socket without a path: exit $rc, expected 64"
 

@@ -65,7 +65,8 @@ struct CliServerOptions {
   /// ERROR_IDLE_TIMEOUT and is closed. Zero: never.
   std::chrono::milliseconds idle_timeout = std::chrono::minutes(10);
   /// Where the server's own messages go (a client refused, a handler that threw, I/O errors).
-  /// Called on the I/O thread; default: stderr.
+  /// Called on the I/O thread, and on the caller's by Start() and SetPermissions(): it must be
+  /// thread-safe when those run while the server serves. Default: stderr.
   std::function<void(std::string_view)> log;
 
   /// The configuration's `cli` section (defaults applied): path, mode and group.
