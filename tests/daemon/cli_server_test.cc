@@ -390,6 +390,26 @@ TEST_F(CliServerTest, WatchStreamsCountSamplesAndRejectsBadRatesAndFields) {
   EXPECT_EQ(bad.error().message(), "unknown telemetry field 'no.such'");
 }
 
+TEST_F(CliServerTest, StopClosesEveryConnectionEvenWithAWatchRunning) {
+  StartServer();
+  RawClient watcher(path_);
+  RawClient holder(path_);
+  ASSERT_TRUE(holder.Ask(Make(1, "holder", "gait")).ok());
+  Request w = Make(2, "watcher", "");
+  w.mutable_watch()->set_rate_hz(100);  // count 0: until the connection ends
+  watcher.Send(w);
+  EXPECT_TRUE(watcher.Receive().ok());
+  server_->Stop();
+  EXPECT_FALSE(server_->leases().holder());  // the holder's connection ended
+  EXPECT_FALSE(std::filesystem::exists(path_));
+  // Both see the end of the stream (after any samples already sent).
+  for (int i = 0; i < 1000 && !watcher.ReadLine().empty(); ++i) {
+  }
+  EXPECT_EQ(watcher.ReadLine(), "");
+  EXPECT_EQ(holder.ReadLine(), "");
+  server_->Stop();  // idempotent
+}
+
 TEST_F(CliServerTest, StaleSocketFileIsReplaced) {
   {
     // A socket file nobody listens on, as a killed daemon leaves it.
@@ -543,7 +563,8 @@ ChildResult ConnectAs(const std::string& path, gid_t gid, uid_t uid) {
       n = 1 + sizeof e;
     } else {
       const char request[] = "{\"id\":1,\"status\":{}}\n";
-      (void)!::write(fd, request, sizeof request - 1);
+      // The server may refuse and close before this is sent: no SIGPIPE, the reply is still read.
+      (void)!::send(fd, request, sizeof request - 1, MSG_NOSIGNAL);
       out[0] = 'L';
       n = 1;
       for (;;) {
@@ -567,7 +588,10 @@ ChildResult ConnectAs(const std::string& path, gid_t gid, uid_t uid) {
   ::close(pipe_fds[0]);
   int status = 0;
   waitpid(pid, &status, 0);
-  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "child failed to drop privileges";
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0)
+      << "child: "
+      << (WIFEXITED(status) ? "exit " + std::to_string(WEXITSTATUS(status)) + " (2: could not drop privileges)"
+                            : "signal " + std::to_string(WTERMSIG(status)));
   ChildResult result;
   if (!data.empty() && data[0] == 'E' && data.size() == 1 + sizeof(int))
     std::memcpy(&result.connect_errno, data.data() + 1, sizeof(int));
