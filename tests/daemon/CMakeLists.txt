@@ -49,3 +49,16 @@ snake_add_test(NAME daemon_supervisor_test SOURCES supervisor_test.cc DEPS snake
 # chain, and it stays held after the module cools until an explicit clear.
 snake_add_test(NAME daemon_supervisor_emulator_test SOURCES supervisor_emulator_test.cc DEPS snake::daemon)
 # --- end of safety supervisor and lifecycle ---------------------------------------------------
+
+# --- the CLI socket (issue 8) ---------------------------------------------------------------
+# The wire format (JSON lines of cli.proto, golden strings), the command lease, snakectl's
+# request building and printing, and the server on a real socket with a fake handler (peer
+# credentials from a child that drops to uid 65534 when run as root).
+snake_add_test(NAME daemon_cli_protocol_test SOURCES cli_protocol_test.cc DEPS snake::daemon)
+snake_add_test(NAME daemon_lease_test SOURCES lease_test.cc DEPS snake::daemon)
+snake_add_test(NAME daemon_cli_client_test SOURCES cli_client_test.cc DEPS snake::daemon)
+snake_add_test(NAME daemon_cli_server_test SOURCES cli_server_test.cc DEPS snake::daemon Threads::Threads)
+# A CliServer with a scripted handler for tests/tools/snakectl_cli_test.sh (not part of the product).
+add_executable(fake_cli_daemon fake_cli_daemon.cc)
+target_link_libraries(fake_cli_daemon PRIVATE snake::daemon snake_warnings snake_sanitizers)
+# --- end of the CLI socket --------------------------------------------------------------------
