@@ -202,13 +202,16 @@ TEST(SeqLockTest, ReadersSeeWholeSnapshotsWhileTheWriterRuns) {
   };
   SeqLock<Snapshot> lock;
   std::atomic<bool> done{false};
+  std::atomic<bool> reading{false};
   std::thread writer([&] {
+    while (!reading.load()) std::this_thread::yield();  // overlap the two, even on a loaded machine
     for (uint64_t i = 1; i <= 200'000; ++i) lock.Write(Snapshot{i, i, i});
     done.store(true);
   });
   uint64_t last = 0;
   uint64_t reads = 0;
-  while (!done.load()) {
+  reading.store(true);
+  while (!done.load() || reads == 0) {
     const Snapshot s = lock.Read();
     ASSERT_EQ(s.a, s.b);
     ASSERT_EQ(s.b, s.c);
