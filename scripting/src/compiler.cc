@@ -497,6 +497,10 @@ StaticType Compiler::CompileBinary(const Expr& e, const ast::Binary& b) {
       if (!numbers()) return Poison();
       Emit(op == TokenKind::kStar ? Op::kMultiply : Op::kDivide, e.location);
       StaticType t = Number(op == TokenKind::kStar ? lhs.dim * rhs.dim : lhs.dim / rhs.dim);
+      if (!WithinPowers(lhs.dim) || !WithinPowers(rhs.dim) || !WithinPowers(t.dim)) {
+        Error(e.location, "the unit's powers grow beyond " + std::to_string(kMaxPower));
+        return Poison();
+      }
       if (lhs.constant && rhs.constant && (op == TokenKind::kStar || rhs.value != 0.0)) {
         t.constant = true;
         t.value = op == TokenKind::kStar ? lhs.value * rhs.value : lhs.value / rhs.value;

@@ -101,6 +101,12 @@ std::optional<Unit> ParseUnit(std::string_view text, std::string* error) {
       out.scale *= found->scale;
       out.dim = out.dim * found->dim;
     }
+    for (auto e : out.dim.exponent) {
+      if (e > kMaxPower || e < -kMaxPower) {
+        if (error != nullptr) *error = "unit '" + std::string(text) + "' has a power beyond " + std::to_string(kMaxPower);
+        return std::nullopt;
+      }
+    }
     if (end == text.size()) return out;
     divide = text[end] == '/';
     pos = end + 1;

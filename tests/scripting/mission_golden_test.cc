@@ -3,6 +3,7 @@
 // time. Expectations are comments in the file:
 //   // expect: t=1.000 gait slithering amplitude=0.6        the sink's lines, in order, exactly
 //   // expect error [line 3]: unknown name 'x'               compile diagnostics, exactly, in order
+//   // expect error [line 3:5]: unknown name 'x'             ... and the column too
 //   // expect runtime error [line 7]: division by zero       the runtime error (line optional)
 //   // expect state: aborted                                 completed (default), aborted, failed
 //   // expect reason: operator stop                          the abort reason
@@ -71,6 +72,7 @@ struct Event {
 struct Case {
   std::vector<std::string> expected_lines;
   std::vector<std::pair<int, std::string>> expected_errors;
+  std::vector<int> expected_columns;  // per expected error; 0: not checked
   std::optional<std::pair<int, std::string>> expected_runtime;  // line 0: any
   std::string expected_state;
   std::optional<std::string> expected_reason;
@@ -84,7 +86,7 @@ struct Case {
 Case ParseExpectations(const std::string& text) {
   Case c;
   static const std::regex expect(R"(// expect: ?(.*)$)");
-  static const std::regex error(R"(// expect error \[line (\d+)\]: (.*)$)");
+  static const std::regex error(R"(// expect error \[line (\d+)(?::(\d+))?\]: (.*)$)");
   static const std::regex runtime(R"(// expect runtime error(?: \[line (\d+)\])?: (.*)$)");
   static const std::regex state(R"(// expect state: (\w+))");
   static const std::regex reason(R"(// expect reason: (.*)$)");
@@ -96,7 +98,10 @@ Case ParseExpectations(const std::string& text) {
   while (std::getline(in, line)) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
     std::smatch m;
-    if (std::regex_search(line, m, error)) c.expected_errors.emplace_back(std::stoi(m[1].str()), m[2].str());
+    if (std::regex_search(line, m, error)) {
+      c.expected_errors.emplace_back(std::stoi(m[1].str()), m[3].str());
+      c.expected_columns.push_back(m[2].matched ? std::stoi(m[2].str()) : 0);
+    }
     else if (std::regex_search(line, m, runtime))
       c.expected_runtime = std::pair{m[1].matched ? std::stoi(m[1].str()) : 0, m[2].str()};
     else if (std::regex_search(line, m, state)) c.expected_state = m[1].str();
@@ -169,6 +174,11 @@ TEST_P(MissionGoldenTest, Runs) {
   std::vector<std::pair<int, std::string>> errors;
   for (const auto& d : compiled.diagnostics) errors.emplace_back(d.location.line, d.message);
   EXPECT_EQ(errors, c.expected_errors) << Format(file, compiled.diagnostics);
+  for (std::size_t i = 0; i < c.expected_columns.size() && i < compiled.diagnostics.size(); ++i) {
+    if (c.expected_columns[i] != 0) {
+      EXPECT_EQ(compiled.diagnostics[i].location.column, c.expected_columns[i]) << "error " << i << ": " << errors[i].second;
+    }
+  }
   if (!c.expected_errors.empty() || !compiled.program) {
     EXPECT_EQ(compiled.program == nullptr, !c.expected_errors.empty());
     EXPECT_TRUE(c.expected_lines.empty()) << "a mission with errors cannot have output";

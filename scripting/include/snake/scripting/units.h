@@ -63,6 +63,14 @@ inline constexpr Dim kCurrent = Dim::Of(BaseDimension::kCurrent);
 inline constexpr Dim kAngularRate = kAngle / kTime;
 }  // namespace dims
 
+/// The largest power of a base unit a value may carry (exponents are int8_t: no wrap-around).
+inline constexpr int kMaxPower = 16;
+inline bool WithinPowers(const Dim& d) {
+  for (auto e : d.exponent)
+    if (e > kMaxPower || e < -kMaxPower) return false;
+  return true;
+}
+
 /// "rad/s", "Nm*s/rad", "1/s"; "no unit" for a dimensionless value.
 std::string ToString(const Dim& dim);
 
