@@ -20,7 +20,8 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
-#include <regex>
+#include <cctype>
+#include <optional>
 #include <sstream>
 
 #include "fake_robot.h"
@@ -53,15 +54,93 @@ std::string ReadFile(const fs::path& path) {
   return s.str();
 }
 
+// Plain string parsing, not <regex>: GCC 12 reports false -Wmaybe-uninitialized inside
+// libstdc++'s regex under the asan preset's -O1.
+
+std::string Trim(std::string_view text) {
+  std::size_t a = 0;
+  std::size_t b = text.size();
+  while (a < b && std::isspace(static_cast<unsigned char>(text[a])) != 0) ++a;
+  while (b > a && std::isspace(static_cast<unsigned char>(text[b - 1])) != 0) --b;
+  return std::string(text.substr(a, b - a));
+}
+
+/// The text after `prefix` where it occurs in `line`, or nullopt.
+std::optional<std::string> After(const std::string& line, std::string_view prefix) {
+  const std::size_t at = line.find(prefix);
+  if (at == std::string::npos) return std::nullopt;
+  return line.substr(at + prefix.size());
+}
+
+/// Leading decimal digits of `text` as a number, consuming them; nullopt when there are none.
+std::optional<int> TakeInt(std::string& text) {
+  std::size_t n = 0;
+  while (n < text.size() && std::isdigit(static_cast<unsigned char>(text[n])) != 0) ++n;
+  if (n == 0) return std::nullopt;
+  const int v = std::stoi(text.substr(0, n));
+  text.erase(0, n);
+  return v;
+}
+
+bool TakePrefix(std::string& text, std::string_view prefix) {
+  if (text.compare(0, prefix.size(), prefix) != 0) return false;
+  text.erase(0, prefix.size());
+  return true;
+}
+
+bool IsWord(std::string_view text) {
+  if (text.empty()) return false;
+  for (char ch : text)
+    if (std::isalnum(static_cast<unsigned char>(ch)) == 0 && ch != '_') return false;
+  return true;
+}
+
 /// "1.5s", "150ms", "2min" -> seconds, through the language's own unit table.
-double Duration(const std::string& text) {
-  std::smatch m;
-  static const std::regex re(R"(^\s*([0-9.eE+-]+)\s*([A-Za-z]*)\s*$)");
-  if (!std::regex_match(text, m, re)) throw std::invalid_argument("bad duration '" + text + "'");
+double Duration(const std::string& raw) {
+  const std::string text = Trim(raw);
+  std::size_t split = 0;
+  while (split < text.size() && std::isalpha(static_cast<unsigned char>(text[split])) == 0) ++split;
+  const std::string digits = Trim(text.substr(0, split));
+  const std::string unit_text = text.substr(split);
   std::string why;
-  const auto unit = ParseUnit(m[2].str(), &why);
-  if (!unit || !(unit->dim == dims::kTime)) throw std::invalid_argument("bad duration '" + text + "': " + why);
-  return std::stod(m[1].str()) * unit->scale;
+  const auto unit = ParseUnit(unit_text, &why);
+  if (digits.empty() || !unit || !(unit->dim == dims::kTime)) throw std::invalid_argument("bad duration '" + raw + "': " + why);
+  std::size_t used = 0;
+  const double value = std::stod(digits, &used);
+  if (used != digits.size()) throw std::invalid_argument("bad duration '" + raw + "'");
+  return value * unit->scale;
+}
+
+/// "module[3].temperature" -> {"module", 3, "temperature"}; index 0 when there is none.
+struct PathRef {
+  std::string group;
+  int index = 0;
+  std::string field;
+};
+std::optional<PathRef> ParsePathRef(const std::string& text) {
+  PathRef out;
+  const std::size_t dot = text.find('.');
+  if (dot == std::string::npos) return std::nullopt;
+  std::string head = text.substr(0, dot);
+  out.field = text.substr(dot + 1);
+  const std::size_t bracket = head.find('[');
+  if (bracket != std::string::npos) {
+    if (head.back() != ']') return std::nullopt;
+    std::string number = head.substr(bracket + 1, head.size() - bracket - 2);
+    const auto index = TakeInt(number);
+    if (!index || !number.empty()) return std::nullopt;
+    out.index = *index;
+    head = head.substr(0, bracket);
+  }
+  out.group = head;
+  if (!IsWord(out.group) || !IsWord(out.field)) return std::nullopt;
+  return out;
+}
+
+/// `"text"` at the end of `rest` (after a space): the text between the quotes.
+std::optional<std::string> Quoted(const std::string& rest) {
+  if (rest.size() < 2 || rest.front() != '"' || rest.back() != '"') return std::nullopt;
+  return rest.substr(1, rest.size() - 2);
 }
 
 struct Event {
@@ -85,31 +164,37 @@ struct Case {
 
 Case ParseExpectations(const std::string& text) {
   Case c;
-  static const std::regex expect(R"(// expect: ?(.*)$)");
-  static const std::regex error(R"(// expect error \[line (\d+)(?::(\d+))?\]: (.*)$)");
-  static const std::regex runtime(R"(// expect runtime error(?: \[line (\d+)\])?: (.*)$)");
-  static const std::regex state(R"(// expect state: (\w+))");
-  static const std::regex reason(R"(// expect reason: (.*)$)");
-  static const std::regex note(R"(// expect note: (.*)$)");
-  static const std::regex config(R"(// config: (.*)$)");
-  static const std::regex at(R"(// at ([^:]+): (.*)$)");
   std::istringstream in(text);
   std::string line;
   while (std::getline(in, line)) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
-    std::smatch m;
-    if (std::regex_search(line, m, error)) {
-      c.expected_errors.emplace_back(std::stoi(m[1].str()), m[3].str());
-      c.expected_columns.push_back(m[2].matched ? std::stoi(m[2].str()) : 0);
-    }
-    else if (std::regex_search(line, m, runtime))
-      c.expected_runtime = std::pair{m[1].matched ? std::stoi(m[1].str()) : 0, m[2].str()};
-    else if (std::regex_search(line, m, state)) c.expected_state = m[1].str();
-    else if (std::regex_search(line, m, reason)) c.expected_reason = m[1].str();
-    else if (std::regex_search(line, m, note)) c.expected_notes.push_back(m[1].str());
-    else if (std::regex_search(line, m, expect)) c.expected_lines.push_back(m[1].str());
-    else if (std::regex_search(line, m, config)) {
-      std::istringstream items(m[1].str());
+    if (auto rest = After(line, "// expect error [line ")) {
+      const auto number = TakeInt(*rest);
+      int column = 0;
+      if (TakePrefix(*rest, ":")) column = TakeInt(*rest).value_or(-1);
+      if (!number || column < 0 || !TakePrefix(*rest, "]: ")) throw std::invalid_argument("bad expectation: " + line);
+      c.expected_errors.emplace_back(*number, *rest);
+      c.expected_columns.push_back(column);
+    } else if (auto runtime = After(line, "// expect runtime error")) {
+      int number = 0;
+      if (TakePrefix(*runtime, " [line ")) {
+        const auto n = TakeInt(*runtime);
+        if (!n || !TakePrefix(*runtime, "]")) throw std::invalid_argument("bad expectation: " + line);
+        number = *n;
+      }
+      if (!TakePrefix(*runtime, ": ")) throw std::invalid_argument("bad expectation: " + line);
+      c.expected_runtime = std::pair{number, *runtime};
+    } else if (auto state = After(line, "// expect state: ")) {
+      c.expected_state = Trim(*state);
+    } else if (auto reason = After(line, "// expect reason: ")) {
+      c.expected_reason = *reason;
+    } else if (auto note = After(line, "// expect note: ")) {
+      c.expected_notes.push_back(*note);
+    } else if (auto expect = After(line, "// expect:")) {
+      if (!expect->empty() && expect->front() == ' ') expect->erase(0, 1);
+      c.expected_lines.push_back(*expect);
+    } else if (auto config = After(line, "// config: ")) {
+      std::istringstream items(*config);
       std::string item;
       while (items >> item) {
         const auto eq = item.find('=');
@@ -123,8 +208,10 @@ Case ParseExpectations(const std::string& text) {
         else if (key == "stack") c.options.stack_slots = std::stoi(value);
         else throw std::invalid_argument("unknown config key '" + key + "'");
       }
-    } else if (std::regex_search(line, m, at)) {
-      c.events.push_back({Duration(m[1].str()), m[2].str()});
+    } else if (auto at = After(line, "// at ")) {
+      const std::size_t colon = at->find(": ");
+      if (colon == std::string::npos) throw std::invalid_argument("bad directive: " + line);
+      c.events.push_back({Duration(at->substr(0, colon)), at->substr(colon + 2)});
     }
   }
   std::stable_sort(c.events.begin(), c.events.end(), [](const Event& a, const Event& b) { return a.at_s < b.at_s; });
@@ -134,28 +221,43 @@ Case ParseExpectations(const std::string& text) {
 }
 
 void Apply(const Event& e, FakeRobot& robot, Interpreter& interpreter) {
-  std::smatch m;
-  static const std::regex stop(R"re(^stop "(.*)"$)re");
-  static const std::regex fault(R"(^fault (\w+) (\d+)$)");
-  static const std::regex unavailable(R"re(^(\w+)(?:\[(\d+)\])?\.(\w+) unavailable "(.*)"$)re");
-  static const std::regex assign(R"(^(\w+)(?:\[(\d+)\])?\.(\w+) = (\S+)$)");
-  static const std::regex refuse(R"re(^refuse (\w+) "(.*)"$)re");
-  if (std::regex_match(e.action, m, refuse)) {
-    for (int k = 0; k <= static_cast<int>(CommandKind::kMark); ++k)
-      if (ToString(static_cast<CommandKind>(k)) == m[1].str()) robot.Refuse(static_cast<CommandKind>(k), m[2].str());
-  } else if (std::regex_match(e.action, m, stop)) {
-    interpreter.Stop(m[1].str());
-  } else if (std::regex_match(e.action, m, fault)) {
-    interpreter.Fault(m[1].str(), std::stoi(m[2].str()));
-  } else if (std::regex_match(e.action, m, unavailable)) {
-    ASSERT_TRUE(robot.SetUnavailable(m[1].str(), m[3].str(), m[2].matched ? std::stoi(m[2].str()) : 0, m[4].str()))
-        << e.action;
-  } else if (std::regex_match(e.action, m, assign)) {
-    const int index = m[2].matched ? std::stoi(m[2].str()) : 0;
-    const std::string value = m[4].str();
-    const bool is_number = std::regex_match(value, std::regex(R"(^[-+0-9.eE]+$)"));
-    const bool ok = is_number ? robot.SetNumber(m[1].str(), m[3].str(), index, std::stod(value))
-                              : robot.SetText(m[1].str(), m[3].str(), index, value);
+  std::string action = e.action;
+  if (TakePrefix(action, "refuse ")) {
+    const std::size_t space = action.find(' ');
+    const auto reason = space == std::string::npos ? std::nullopt : Quoted(action.substr(space + 1));
+    ASSERT_TRUE(reason) << "bad action '" << e.action << "'";
+    const std::string kind = action.substr(0, space);
+    bool known = false;
+    for (int k = 0; k <= static_cast<int>(CommandKind::kMark); ++k) {
+      if (ToString(static_cast<CommandKind>(k)) == kind) {
+        robot.Refuse(static_cast<CommandKind>(k), *reason);
+        known = true;
+      }
+    }
+    ASSERT_TRUE(known) << "unknown command kind in '" << e.action << "'";
+  } else if (TakePrefix(action, "stop ")) {
+    const auto reason = Quoted(action);
+    ASSERT_TRUE(reason) << "bad action '" << e.action << "'";
+    interpreter.Stop(*reason);
+  } else if (TakePrefix(action, "fault ")) {
+    const std::size_t space = action.find(' ');
+    ASSERT_NE(space, std::string::npos) << e.action;
+    std::string number = action.substr(space + 1);
+    const auto module = TakeInt(number);
+    ASSERT_TRUE(module && number.empty() && IsWord(action.substr(0, space))) << "bad action '" << e.action << "'";
+    interpreter.Fault(action.substr(0, space), *module);
+  } else if (const std::size_t u = action.find(" unavailable "); u != std::string::npos) {
+    const auto path = ParsePathRef(action.substr(0, u));
+    const auto reason = Quoted(action.substr(u + std::string(" unavailable ").size()));
+    ASSERT_TRUE(path && reason) << "bad action '" << e.action << "'";
+    ASSERT_TRUE(robot.SetUnavailable(path->group, path->field, path->index, *reason)) << e.action;
+  } else if (const std::size_t eq = action.find(" = "); eq != std::string::npos) {
+    const auto path = ParsePathRef(action.substr(0, eq));
+    const std::string value = action.substr(eq + 3);
+    ASSERT_TRUE(path && !value.empty() && value.find(' ') == std::string::npos) << "bad action '" << e.action << "'";
+    const bool is_number = value.find_first_not_of("+-0123456789.eE") == std::string::npos;
+    const bool ok = is_number ? robot.SetNumber(path->group, path->field, path->index, std::stod(value))
+                              : robot.SetText(path->group, path->field, path->index, value);
     ASSERT_TRUE(ok) << "bad telemetry in '" << e.action << "'";
   } else {
     FAIL() << "unknown action '" << e.action << "'";
