@@ -314,31 +314,21 @@ void TelemetryLog::Close() {
   impl_->CloseDb();
 }
 
-bool TelemetryLog::Push(const FeedbackSample& sample) noexcept {
-  if (impl_->feedback.TryPush(sample)) return true;
-  impl_->c_feedback.dropped.fetch_add(1, std::memory_order_relaxed);
+namespace {
+/// A sample into its ring, or counted as dropped: the control thread never waits.
+template <class Queue, class Counter, class T>
+bool PushOrCount(Queue& queue, Counter& counter, const T& sample) noexcept {
+  if (queue.TryPush(sample)) return true;
+  counter.dropped.fetch_add(1, std::memory_order_relaxed);
   return false;
 }
-bool TelemetryLog::Push(const CommandSample& sample) noexcept {
-  if (impl_->commands.TryPush(sample)) return true;
-  impl_->c_commands.dropped.fetch_add(1, std::memory_order_relaxed);
-  return false;
-}
-bool TelemetryLog::Push(const EstimateSample& sample) noexcept {
-  if (impl_->estimates.TryPush(sample)) return true;
-  impl_->c_estimates.dropped.fetch_add(1, std::memory_order_relaxed);
-  return false;
-}
-bool TelemetryLog::Push(const GaitParameterSample& sample) noexcept {
-  if (impl_->gaits.TryPush(sample)) return true;
-  impl_->c_gaits.dropped.fetch_add(1, std::memory_order_relaxed);
-  return false;
-}
-bool TelemetryLog::Push(const LoopStatsSample& sample) noexcept {
-  if (impl_->loop_stats.TryPush(sample)) return true;
-  impl_->c_loop.dropped.fetch_add(1, std::memory_order_relaxed);
-  return false;
-}
+}  // namespace
+
+bool TelemetryLog::Push(const FeedbackSample& sample) noexcept { return PushOrCount(impl_->feedback, impl_->c_feedback, sample); }
+bool TelemetryLog::Push(const CommandSample& sample) noexcept { return PushOrCount(impl_->commands, impl_->c_commands, sample); }
+bool TelemetryLog::Push(const EstimateSample& sample) noexcept { return PushOrCount(impl_->estimates, impl_->c_estimates, sample); }
+bool TelemetryLog::Push(const GaitParameterSample& sample) noexcept { return PushOrCount(impl_->gaits, impl_->c_gaits, sample); }
+bool TelemetryLog::Push(const LoopStatsSample& sample) noexcept { return PushOrCount(impl_->loop_stats, impl_->c_loop, sample); }
 bool TelemetryLog::Push(const CanLogFrame& frame) noexcept {
   if (impl_->candump && impl_->can_frames.TryPush(frame)) return true;
   impl_->c_can.dropped.fetch_add(1, std::memory_order_relaxed);

@@ -19,11 +19,7 @@ namespace {
 using ast::Expr;
 using ast::Stmt;
 
-std::string Num(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.6g", v);
-  return buf;
-}
+std::string Num(double v) { return FormatNumber(v); }
 
 std::string Where(const SourceLocation& at) { return std::to_string(at.line) + ":" + std::to_string(at.column); }
 
@@ -321,6 +317,12 @@ class Compiler {
                         const std::function<std::optional<ParameterSpec>(const ast::NamedArg&)>& spec_of,
                         std::string_view what);
   void CompileAssert(const Stmt& s, const ast::Assert& a);
+  /// "what: 'name' is given twice" when args[i] repeats an earlier argument's name.
+  void CheckGivenOnce(const std::vector<ast::NamedArg>& args, std::size_t i, std::string_view what) {
+    for (std::size_t j = 0; j < i; ++j)
+      if (args[j].name == args[i].name)
+        Error(args[i].location, std::string(what) + ": '" + std::string(args[i].name) + "' is given twice");
+  }
   void EmitCommand(CommandTemplate tmpl, int pushed, const SourceLocation& at) {
     p_.commands.push_back(std::move(tmpl));
     Emit(Op::kCommand, at, static_cast<int32_t>(p_.commands.size()) - 1, pushed);
@@ -819,8 +821,7 @@ void Compiler::CompileNamedArgs(const std::vector<ast::NamedArg>& args, CommandT
                                 std::string_view what) {
   for (std::size_t i = 0; i < args.size(); ++i) {
     const auto& arg = args[i];
-    for (std::size_t j = 0; j < i; ++j)
-      if (args[j].name == arg.name) Error(arg.location, std::string(what) + ": '" + std::string(arg.name) + "' is given twice");
+    CheckGivenOnce(args, i, what);
     const auto spec = spec_of(arg);
     if (!spec) {
       CompileExpr(*arg.value);  // still checked, for its own errors
@@ -1154,8 +1155,7 @@ bool Compiler::CompileStmt(const Stmt& s) {
           // rho has its parameter's unit; its bounds are the host's (it checks them when it runs).
           for (std::size_t i = 0; i < node.rho.size(); ++i) {
             const auto& arg = node.rho[i];
-            for (std::size_t j = 0; j < i; ++j)
-              if (node.rho[j].name == arg.name) Error(arg.location, "compliance rho: '" + std::string(arg.name) + "' is given twice");
+            CheckGivenOnce(node.rho, i, "compliance rho");
             const auto dim = CompileGaitValue(arg.name, arg.location, "compliance rho " + std::string(arg.name), *arg.value, true);
             tmpl.arg_names.push_back(p_.Intern(arg.name));
             tmpl.arg_dims.push_back(dim.value_or(Dim{}));

@@ -113,10 +113,14 @@ std::optional<Unit> ParseUnit(std::string_view text, std::string* error) {
   }
 }
 
-std::string FormatQuantity(double value, const Dim& dim) {
+std::string FormatNumber(double value) {
   char buf[48];
   std::snprintf(buf, sizeof buf, "%.6g", value);
-  std::string out = buf;
+  return buf;
+}
+
+std::string FormatQuantity(double value, const Dim& dim) {
+  std::string out = FormatNumber(value);
   if (!dim.dimensionless()) {
     out.push_back(' ');
     out.append(ToString(dim));

@@ -85,6 +85,9 @@ struct Unit {
 /// sets *error to a one-line reason naming the bad part ("unknown unit 'sec' in '2sec'...").
 std::optional<Unit> ParseUnit(std::string_view text, std::string* error);
 
+/// A number as the language prints it everywhere: %.6g ("0.6", "1e+06").
+std::string FormatNumber(double value);
+
 /// Formats a base-unit value for logs: "0.6 rad", "2 s", "1.5" (dimensionless), "45 degC".
 std::string FormatQuantity(double value, const Dim& dim);
 
