@@ -4,12 +4,16 @@ find_package(SQLite3 REQUIRED)
 snake_add_library(NAME daemon
   SOURCES
     src/candump_log.cc
+    src/chain_connection.cc
     src/cli_client.cc
     src/cli_protocol.cc
     src/cli_server.cc
     src/config.cc
+    src/control_cycle.cc
     src/control_loop.cc
+    src/daemon.cc
     src/lease.cc
+    src/log.cc
     src/loop_health.cc
     src/mission_host.cc
     src/mission_schema.cc
@@ -40,3 +44,5 @@ target_link_libraries(snake_daemon PUBLIC protobuf::libprotobuf PRIVATE Boost::h
 
 # snakectl: `check` (no daemon needed) and the daemon commands over the CLI socket.
 snake_add_executable(NAME snakectl SOURCES src/snakectl_main.cc DEPS snake::daemon)
+# snaked: the daemon.
+snake_add_executable(NAME snaked SOURCES src/snaked_main.cc DEPS snake::daemon)

@@ -237,6 +237,23 @@ void CheckUdpOverlap(Problems& p, const Where& w, Resources* res, const drivers:
   res->udp.push_back({r, w.path()});
 }
 
+// The cyclic PDOs of `modules` at rate / divider must fit 75 % of the bus (protocol/CAN.md 3).
+void CheckCanBudget(Problems& p, const Where& w, uint32_t modules, uint32_t bitrate_bps, uint32_t rate,
+                    uint32_t divider, const char* divider_field) {
+  protocol::pdo::BudgetOptions b;
+  b.num_modules = static_cast<int>(modules);
+  b.bitrate_bps = bitrate_bps;
+  b.rate_hz = static_cast<double>(rate) / divider;
+  const auto budget = protocol::pdo::ComputeCyclicBudget(b);
+  if (b.rate_hz > budget.max_rate_hz) {
+    const auto needed = static_cast<uint32_t>(std::ceil(static_cast<double>(rate) / budget.max_rate_hz));
+    p.Add(w, Num(b.rate_hz) + " Hz (control.rate_hz / " + divider_field + ") is more than " + std::to_string(modules) +
+                 " modules at " + std::to_string(bitrate_bps) + " bit/s carry within 75 % of the bus (at most " +
+                 Num(std::floor(budget.max_rate_hz)) + " Hz); set " + divider_field + " to " + std::to_string(needed) +
+                 " or more");
+  }
+}
+
 void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, std::set<std::string>* names,
                 Resources* res) {
   const Chain& chain = c.chains(index);
@@ -280,6 +297,13 @@ void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, s
         }
       }
       if (s.has_scenario_file() && s.scenario_file().empty()) p.Add(ws.Field("scenario_file"), "empty");
+      if (s.link() == SimTransport::IN_PROCESS) {
+        const uint32_t rate = c.control().rate_hz();
+        if (p.Range(ws.Field("can_cycle_divider"), s.can_cycle_divider(), 1, 100) && modules_ok && rate >= 100 &&
+            rate <= 1000) {
+          CheckCanBudget(p, ws, chain.expected_modules(), 1000000, rate, s.can_cycle_divider(), "can_cycle_divider");
+        }
+      }
       break;
     }
     case Chain::kUdp: {
@@ -320,8 +344,10 @@ void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, s
       const Where wc = w.Field("can");
       const CanTransport& can = chain.can();
       const Where wi = wc.Field("interface");
-      if (can.interface().empty()) {
-        p.Add(wi, "empty; name the SocketCAN interface (e.g. can0)");
+      if (!can.hub_socket().empty()) {
+        if (!can.interface().empty()) p.Add(wi, "'" + can.interface() + "' and hub_socket both given; give one");
+      } else if (can.interface().empty()) {
+        p.Add(wi, "empty; name the SocketCAN interface (e.g. can0), or a vcan_sim hub_socket");
       } else if (can.interface().size() >= IFNAMSIZ || can.interface().find_first_of("/ \t:") != std::string::npos) {
         p.Add(wi, "'" + can.interface() + "' is not a network interface name (at most " + std::to_string(IFNAMSIZ - 1) +
                       " characters, no '/', ':' or spaces)");
@@ -338,18 +364,7 @@ void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, s
       const bool divider_ok = p.Range(wc.Field("cycle_divider"), can.cycle_divider(), 1, 100);
       const uint32_t rate = c.control().rate_hz();
       if (bitrate_ok && divider_ok && modules_ok && rate >= 100 && rate <= 1000) {
-        protocol::pdo::BudgetOptions b;
-        b.num_modules = static_cast<int>(chain.expected_modules());
-        b.bitrate_bps = can.bitrate_bps();
-        b.rate_hz = static_cast<double>(rate) / can.cycle_divider();
-        const auto budget = protocol::pdo::ComputeCyclicBudget(b);
-        if (b.rate_hz > budget.max_rate_hz) {
-          const auto needed = static_cast<uint32_t>(std::ceil(static_cast<double>(rate) / budget.max_rate_hz));
-          p.Add(wc, Num(b.rate_hz) + " Hz (control.rate_hz / cycle_divider) is more than " +
-                        std::to_string(chain.expected_modules()) + " modules at " + std::to_string(can.bitrate_bps()) +
-                        " bit/s carry within 75 % of the bus (at most " + Num(std::floor(budget.max_rate_hz)) +
-                        " Hz); set cycle_divider to " + std::to_string(needed) + " or more");
-        }
+        CheckCanBudget(p, wc, chain.expected_modules(), can.bitrate_bps(), rate, can.cycle_divider(), "cycle_divider");
       }
       break;
     }
@@ -750,7 +765,11 @@ ConfigEnvironment ConfigEnvironment::FromProcess() {
     std::string s = v ? v : "";
     return s.substr(0, s.find(':'));
   };
-  if (const std::string r = first(std::getenv("RUNTIME_DIRECTORY")); !r.empty()) env.runtime_directory = r;
+  if (const std::string r = first(std::getenv("RUNTIME_DIRECTORY")); !r.empty()) {
+    env.runtime_directory = r;
+  } else {
+    env.cli_group = "";
+  }
   if (const std::string s = first(std::getenv("STATE_DIRECTORY")); !s.empty()) env.state_directory = s;
   return env;
 }
@@ -773,7 +792,8 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
         SimTransport* s = ch->mutable_sim();
         SetIfAbsent(s->has_modules(), [&] { s->set_modules(kDefaultSimModules); });
         SetIfAbsent(s->has_seed(), [&] { s->set_seed(1); });
-        if (s->link() == SimTransport::LINK_DEFAULT) s->set_link(SimTransport::IN_PROCESS);
+        if (s->link() == SimTransport::LINK_DEFAULT) s->set_link(SimTransport::UDP);
+        SetIfAbsent(s->has_can_cycle_divider(), [&] { s->set_can_cycle_divider(1); });
         SetIfAbsent(s->has_udp_first_address(), [&] { s->set_udp_first_address("127.0.0.10"); });
         SetIfAbsent(s->has_udp_port(), [&] { s->set_udp_port(7100); });
         SetIfAbsent(ch->has_expected_modules(), [&] { ch->set_expected_modules(s->modules()); });
@@ -857,7 +877,7 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
   auto* cli = c->mutable_cli();
   SetIfAbsent(cli->has_socket_path(), [&] { cli->set_socket_path(env.runtime_directory + "/snaked.sock"); });
   SetIfAbsent(cli->has_mode(), [&] { cli->set_mode("0660"); });
-  SetIfAbsent(cli->has_group(), [&] { cli->set_group("snaked"); });
+  SetIfAbsent(cli->has_group(), [&] { cli->set_group(env.cli_group); });
 }
 
 void ValidateConfig(const DaemonConfig& config, std::string_view source) {

@@ -100,6 +100,12 @@ const scripting::ParameterSpec* MissionHost::GaitSpec(gaits::GaitKind kind, std:
 scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
   using scripting::CommandKind;
   ControlCommand out;
+  const bool moves = c.kind == CommandKind::kGait || c.kind == CommandKind::kSet ||
+                     c.kind == CommandKind::kComplianceOn || c.kind == CommandKind::kMotion ||
+                     c.kind == CommandKind::kGains;
+  if (moves && options_.motion_refusal) {
+    if (std::string why = options_.motion_refusal(); !why.empty()) return Refuse(std::move(why));
+  }
   switch (c.kind) {
     case CommandKind::kLog:
     case CommandKind::kMark:
@@ -148,6 +154,9 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
     case CommandKind::kComplianceOn: {
       if (!gait_running_) return Refuse("compliance needs a running gait");
       const gaits::GaitKind kind = gaits::KindOf(gait_);
+      if (!options_.compliance_any_gait && !HasCompliantModel(kind))
+        return Refuse("snaked has no compliant model for " + std::string(gaits::ToString(kind)) +
+                      " (only rolling_helix, pole_climbing and pipe_crawl)");
       out.kind = ControlCommand::Kind::kComplianceOn;
       for (const auto& a : c.args) {
         const auto p = ToLibraryParameter(kind, a.name);
@@ -164,6 +173,10 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
     }
     case CommandKind::kMotion:
     case CommandKind::kGains: {
+      if (c.kind == CommandKind::kMotion && !options_.torque_motions)
+        return Refuse("snaked does not run the torque motions yet");
+      if (c.kind == CommandKind::kGains && !options_.module_gains)
+        return Refuse("snaked does not send module gains yet");
       out.kind = c.kind == CommandKind::kMotion ? ControlCommand::Kind::kMotion : ControlCommand::Kind::kGains;
       CopyName(out.motion, sizeof out.motion, c.name);
       const std::vector<scripting::ParameterSpec>* specs = &schema_.gains;
@@ -192,6 +205,11 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
     case CommandKind::kLifetime:
       out.kind = ControlCommand::Kind::kLifetime;
       out.value = c.value;
+      if (!(c.value >= 0.01 && c.value <= 60.0))
+        return Refuse("lifetime " + scripting::FormatNumber(c.value * 1e3) + " ms is outside [10 ms, 60 s]");
+      if (options_.rate_hz > 0 && c.value * options_.rate_hz < 3.0)
+        return Refuse("lifetime " + scripting::FormatNumber(c.value * 1e3) + " ms" +
+                      " is shorter than 3 control periods at " + scripting::FormatNumber(options_.rate_hz) + " Hz");
       return Push(out);
   }
   return Refuse("unknown command");

@@ -14,6 +14,7 @@ std::string_view ToString(SignalAction action) {
   switch (action) {
     case SignalAction::kStop: return "stop";
     case SignalAction::kReload: return "reload";
+    case SignalAction::kEStop: return "estop";
     case SignalAction::kReport: return "report";
   }
   return "unknown";
@@ -22,7 +23,7 @@ std::string_view ToString(SignalAction action) {
 SignalSet::SignalSet() {
   sigset_t mask;
   sigemptyset(&mask);
-  for (const int s : {SIGTERM, SIGINT, SIGHUP, SIGUSR1}) sigaddset(&mask, s);
+  for (const int s : {SIGTERM, SIGINT, SIGHUP, SIGUSR1, SIGUSR2}) sigaddset(&mask, s);
   if (const int e = pthread_sigmask(SIG_BLOCK, &mask, &previous_); e != 0) {
     throw std::system_error(e, std::generic_category(), "SignalSet: pthread_sigmask");
   }
@@ -52,7 +53,8 @@ std::optional<SignalEvent> SignalSet::Poll() {
   e.sender_pid = static_cast<pid_t>(info.ssi_pid);
   switch (e.signal) {
     case SIGHUP: e.action = SignalAction::kReload; break;
-    case SIGUSR1: e.action = SignalAction::kReport; break;
+    case SIGUSR1: e.action = SignalAction::kEStop; break;
+    case SIGUSR2: e.action = SignalAction::kReport; break;
     default: e.action = SignalAction::kStop; break;
   }
   return e;

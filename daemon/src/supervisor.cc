@@ -678,6 +678,12 @@ void Supervisor::CheckLimits(int i, const drivers::JointFeedback& fb, drivers::J
   if (clamped != 0) m.flags |= kModuleClamped;
 }
 
+void Supervisor::set_command_lifetime_ns(int64_t lifetime_ns) noexcept {
+  const auto period_ns = static_cast<int64_t>(1e9 / options_.rate_hz);
+  options_.command_lifetime_ns = std::clamp<int64_t>(lifetime_ns, std::max<int64_t>(10'000'000, 3 * period_ns),
+                                                     60'000'000'000);
+}
+
 SupervisorStatus Supervisor::Cycle(std::span<const drivers::JointFeedback> feedback,
                                    std::span<drivers::JointCommand> commands, const CycleInputs& in) noexcept {
   const std::size_t n = modules_.size();

@@ -23,6 +23,10 @@ using snaked::v1::DaemonConfig;
 struct ConfigEnvironment {
   std::string runtime_directory = "snaked-run";
   std::string state_directory = "snaked-state";
+  /// The CLI socket's default group: "snaked" under systemd (snaked.service runs as that
+  /// user, systemd/sysusers.d creates the group), "" (the daemon's own group) in a developer's
+  /// shell, where the group usually does not exist. FromProcess() decides by $RUNTIME_DIRECTORY.
+  std::string cli_group = "snaked";
   /// $RUNTIME_DIRECTORY / $STATE_DIRECTORY when set and not empty, else the relative defaults.
   static ConfigEnvironment FromProcess();
 };

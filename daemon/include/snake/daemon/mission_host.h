@@ -21,6 +21,10 @@ namespace snake::daemon {
 
 inline constexpr int kMaxModules = 64;
 
+/// Gaits the daemon's compliant controller has a model for: the helix gaits (rolling_helix,
+/// pole_climbing) and pipe_crawl, all [gamma, A, nu] (control_cycle.cc).
+bool HasCompliantModel(gaits::GaitKind kind);
+
 /// What the control thread publishes each cycle (trivially copyable, for the seqlock).
 struct TelemetrySnapshot {
   struct Module {
@@ -45,6 +49,9 @@ struct TelemetrySnapshot {
   gaits::GaitParameters gait = gaits::DefaultParameters(gaits::GaitKind::kSlithering);
   /// The sequence number of the last ControlCommand the control thread applied.
   uint64_t applied_command = 0;
+  int lifecycle_state = 0;  // LifecycleState (supervisor.h)
+  int motion_mode = 0;      // MotionMode (control_cycle.h)
+  bool estopped = false;
 };
 
 /// What the mission thread asks of the control thread: already validated.
@@ -68,6 +75,17 @@ struct ControlCommand {
 struct MissionHostOptions {
   /// log/mark lines and mission events, to the daemon's log (any thread but the control one).
   std::function<void(std::string_view kind, std::string_view text)> log;
+  /// What the control thread can run. snaked's ControlCycle runs compliance only for gaits with
+  /// a compliant model (HasCompliantModel) and no torque motions or gain changes yet: it sets
+  /// these false, so such a command is refused here, with the reason, not dropped later.
+  bool compliance_any_gait = true;
+  bool torque_motions = true;
+  bool module_gains = true;
+  /// The control rate: `lifetime` must be at least 3 periods (0: only [10 ms, 60 s]).
+  double rate_hz = 0;
+  /// Asked before every motion command (gait, set, compliance, motion, gains): "" lets it
+  /// through, anything else refuses it with that reason (snaked: the chain is not armed).
+  std::function<std::string()> motion_refusal;
 };
 
 class MissionHost final : public scripting::CommandSink, public scripting::TelemetryView {

@@ -9,7 +9,8 @@
 #include <string_view>
 
 // The daemon's signals as events on a file descriptor (signalfd(2)): SIGTERM and SIGINT stop
-// gracefully, SIGHUP reloads the configuration, SIGUSR1 logs a status report. The signals are
+// gracefully, SIGHUP reloads the configuration, SIGUSR1 engages the e-stop (issue 8: "an e-stop verb, from the CLI and SIGUSR1"), SIGUSR2 logs
+// a status report. The signals are
 // blocked in the constructing thread, so construct the SignalSet in main() BEFORE starting any
 // thread: threads inherit the blocked mask, and a thread that did not block them would take
 // the default action (terminate) instead. The fd can go into poll/epoll or an Asio
@@ -20,7 +21,8 @@ namespace snake::daemon {
 enum class SignalAction : uint8_t {
   kStop,    // SIGTERM, SIGINT: graceful shutdown
   kReload,  // SIGHUP: reload the configuration (PlanReload)
-  kReport,  // SIGUSR1: log a status report
+  kEStop,   // SIGUSR1: e-stop (the supervisor applies it in its next cycle)
+  kReport,  // SIGUSR2: log a status report
 };
 std::string_view ToString(SignalAction action);
 
@@ -32,7 +34,7 @@ struct SignalEvent {
 
 class SignalSet {
  public:
-  /// Blocks SIGTERM, SIGINT, SIGHUP and SIGUSR1 in this thread and opens the signalfd.
+  /// Blocks SIGTERM, SIGINT, SIGHUP, SIGUSR1 and SIGUSR2 in this thread and opens the signalfd.
   /// @throws std::system_error when the mask or the signalfd cannot be set up.
   SignalSet();
   /// Closes the fd and restores this thread's previous signal mask.

@@ -261,6 +261,10 @@ class Supervisor {
   Supervisor& operator=(const Supervisor&) = delete;
 
   const SupervisorOptions& options() const { return options_; }
+  /// A mission's `lifetime`: the commands written from the next cycle on expire this long after
+  /// their deadline, clamped into [10 ms, 60 s] and at least 3 control periods (MissionHost
+  /// refuses values outside that first). Control thread; real-time safe.
+  void set_command_lifetime_ns(int64_t lifetime_ns) noexcept;
 
   // ---- setup thread, before the loop runs (or the control thread) ----
   bool ConfigureDone() noexcept { return lifecycle_.ConfigureDone(); }

@@ -1,0 +1,65 @@
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <thread>
+#include <vector>
+
+#include "snake/daemon/telemetry_log.h"
+#include "snake/drivers/can_bus.h"
+#include "snake/drivers/canopen_master.h"
+#include "snake/drivers/group_io.h"
+#include "snake/drivers/meta_link.h"
+#include "snake/drivers/registry.h"
+#include "snake/vcan_sim/emulator.h"
+#include "snaked/v1/config.pb.h"
+
+// One configured chain, brought up: its transport opened, its modules discovered and numbered
+// in physical order (meta links: drivers::Discover + RefreshRegistry from the neighbour links;
+// CAN: LSS fastscan and renumbering, drivers::CanAutonumber), checked against the accepted
+// manifest, and the cyclic group I/O built over it. A sim chain also owns its emulator: it
+// runs in real time on a thread of its own and serves UDP on loopback (link UDP), or the
+// in-process bit-timed CAN bus (link IN_PROCESS); the daemon then talks to it through exactly
+// the drivers it uses for hardware. Setup code: allocates, throws with context.
+namespace snake::daemon {
+
+struct ChainConnection {
+  ChainConnection() = default;
+  ~ChainConnection();  // the group, then the transport, then the emulator
+  ChainConnection(const ChainConnection&) = delete;
+  ChainConnection& operator=(const ChainConnection&) = delete;
+
+  std::string name;
+  std::string transport;  // "sim/udp", "sim/can", "udp", "tcp", "can", "can-hub", "serial"
+  int expected_modules = 0;
+  drivers::Registry registry;
+  drivers::ManifestCheck manifest;
+  std::string manifest_path;
+  double discovery_s = 0;          // how long discovery and numbering took
+  std::string discovery_report;    // multi-line, for the log
+  /// The group runs every io_divider-th control cycle (CAN's cycle_divider; 1 otherwise).
+  int io_divider = 1;
+
+  // Owned resources, in construction order (destroyed in reverse by the destructor).
+  std::unique_ptr<vcan_sim::Emulator> emulator;
+  std::thread emulator_thread;
+  std::unique_ptr<drivers::MetaLink> link;
+  std::shared_ptr<drivers::CanBus> can_bus;
+  std::unique_ptr<drivers::CanopenMaster> master;
+  std::unique_ptr<drivers::GroupIo> group;
+
+  /// The manifest entries for the telemetry log, in chain order.
+  std::vector<ManifestEntry> ManifestEntries() const;
+  /// "" when discovery agrees with the manifest, else what differs (ArmConditions).
+  std::string ManifestMismatch() const;
+};
+
+/// Brings up chain `index` of a validated configuration. `log` gets progress lines.
+/// @throws std::runtime_error naming the chain when it cannot be opened, discovered or
+/// numbered (the message includes the discovery report).
+std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& config, int index,
+                                           const std::function<void(std::string_view)>& log);
+
+}  // namespace snake::daemon

@@ -1,0 +1,154 @@
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string_view>
+#include <vector>
+
+#include "snake/daemon/mission_host.h"
+#include "snake/daemon/supervisor.h"
+#include "snake/drivers/group_io.h"
+#include "snake/estimators/gait_parameter_ekf.h"
+#include "snake/estimators/pose_filter.h"
+#include "snake/gaits/compliant_controller.h"
+#include "snake/gaits/gait_generator.h"
+#include "snaked/v1/config.pb.h"
+
+// The computation of one control cycle of one chain, between the group I/O's feedback and the
+// commands it writes (issue 8: "read feedback, estimate, run the gait or controller and the
+// safety limits, then write commands"):
+//
+//   feedback -> pose filter (every estimator_divider-th cycle) -> gait generator, or the
+//   compliant controller with its gait-parameter EKF -> Supervisor::Cycle -> commands
+//
+// Everything is allocated in the constructor; Apply() and Step() are real-time safe (no
+// allocation, lock, throw or blocking call; tests/daemon/control_cycle_test.cc runs them under
+// a malloc guard). Control thread only, apart from the constructor.
+namespace snake::daemon {
+
+struct ControlCycleOptions {
+  int module_count = 16;
+  double rate_hz = 500;
+  gaits::GaitGeneratorOptions gait;  // joint_count is set to module_count
+  gaits::GaitParameters initial_gait = gaits::DefaultParameters(gaits::GaitKind::kSerpenoid);
+  SupervisorOptions safety;          // module_count and rate_hz are set from the above
+  bool estimator_enabled = true;
+  estimators::PoseFilterOptions pose;  // module counts are set from module_count
+  int estimator_divider = 1;           // the pose filter runs every N-th cycle
+  /// The estimator counts as unhealthy when its last accepted update is older than this, or a
+  /// divergence reset happened within it.
+  double estimator_stale_s = 0.5;
+};
+
+/// The chain's options from a validated configuration (control, estimator, gaits, safety).
+/// @throws std::invalid_argument as the libraries' Validate().
+ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig& config, int chain_index);
+
+/// What the gait in force is doing.
+enum class MotionMode : uint8_t {
+  kIdle,       // no gait: the chain holds the posture it was last commanded (or is unpowered)
+  kGait,       // the gait generator runs
+  kCompliant,  // the compliant controller runs the gait, with the gait-parameter EKF
+  kReleased,   // zero torque
+};
+std::string_view ToString(MotionMode mode);
+
+struct ControlCycleStatus {
+  SupervisorStatus supervisor;
+  MotionMode mode = MotionMode::kIdle;
+  gaits::GaitStatus gait = gaits::GaitStatus::kOk;
+  estimators::PoseFilterStatus estimator = estimators::PoseFilterStatus::kNotInitialized;
+  bool estimator_ran = false;
+  int fresh_modules = 0;
+};
+
+class ControlCycle {
+ public:
+  /// Setup: allocates everything. @throws std::invalid_argument for bad options.
+  explicit ControlCycle(const ControlCycleOptions& options);
+  ControlCycle(const ControlCycle&) = delete;
+  ControlCycle& operator=(const ControlCycle&) = delete;
+
+  const ControlCycleOptions& options() const { return options_; }
+  Supervisor& supervisor() { return supervisor_; }
+  const Supervisor& supervisor() const { return supervisor_; }
+
+  /// Applies a command validated by MissionHost (or the CLI through it). Real-time safe.
+  /// Returns false, with reason(), when it cannot apply now (e.g. compliance for a gait
+  /// without a compliant model); nothing changed then.
+  bool Apply(const ControlCommand& command) noexcept;
+  std::string_view reason() const { return std::string_view(reason_.data()); }
+
+  /// One cycle at `time_s` (the cycle's deadline on the daemon's clock) with this cycle's
+  /// feedback; writes module_count commands. Real-time safe.
+  ControlCycleStatus Step(double time_s, std::span<const drivers::JointFeedback> feedback,
+                          std::span<drivers::JointCommand> commands, const CycleInputs& inputs) noexcept;
+
+  /// The published view of this cycle (everything but the loop statistics and applied_command,
+  /// which the caller fills in). Real-time safe.
+  void FillSnapshot(std::span<const drivers::JointFeedback> feedback, TelemetrySnapshot* snapshot) const noexcept;
+
+  /// Why the estimator is not healthy ("" when it is), for ArmConditions.
+  bool estimator_healthy() const { return estimator_healthy_; }
+  std::string_view estimator_reason() const { return std::string_view(estimator_reason_); }
+  const estimators::PoseFilter& pose_filter() const { return *pose_; }
+  MotionMode mode() const { return mode_; }
+  /// The gait as published (the ramp's value; the generator low-passes toward it).
+  const gaits::GaitParameters& gait() const { return gait_now_; }
+  bool gait_running() const { return mode_ == MotionMode::kGait || mode_ == MotionMode::kCompliant; }
+  /// The compliant controller's commanded A (etc.) when compliant, for telemetry.
+  const gaits::CompliantController* compliant() const {
+    return mode_ == MotionMode::kCompliant ? active_compliant_ : nullptr;
+  }
+  const estimators::GaitParameterEkf* gait_ekf() const {
+    return mode_ == MotionMode::kCompliant ? active_ekf_ : nullptr;
+  }
+
+ private:
+  void SetReason(const char* a, std::string_view b = {}) noexcept;
+  void RunEstimator(double time_s, std::span<const drivers::JointFeedback> feedback, ControlCycleStatus* st) noexcept;
+  void CaptureHold(std::span<const drivers::JointFeedback> feedback) noexcept;
+  bool StartCompliance(const ControlCommand& c) noexcept;
+  void StopCompliance() noexcept;
+
+  ControlCycleOptions options_;
+  int n_;
+  double dt_s_;
+  Supervisor supervisor_;
+  gaits::GaitGenerator generator_;
+  std::unique_ptr<estimators::PoseFilter> pose_;
+  // One compliant controller and EKF per compliant model (helix, pipe crawl), built here.
+  std::unique_ptr<gaits::CompliantController> helix_ctl_, pipe_ctl_;
+  std::unique_ptr<estimators::GaitParameterEkf> helix_ekf_, pipe_ekf_;
+  gaits::CompliantController* active_compliant_ = nullptr;
+  estimators::GaitParameterEkf* active_ekf_ = nullptr;
+
+  MotionMode mode_ = MotionMode::kIdle;
+  bool reset_pending_ = true;  // the generator starts from the measured pose
+  bool compliance_pending_ = false;
+  ControlCommand pending_compliance_;
+  gaits::GaitParameters gait_now_;
+  // kSet ramp: linear from ramp_from_ to ramp_to_ over ramp_s_.
+  bool ramping_ = false;
+  gaits::GaitParameters ramp_from_, ramp_to_;
+  double ramp_s_ = 0, ramp_elapsed_s_ = 0;
+  std::vector<double> joints_;        // this cycle's joint position commands
+  std::vector<double> measured_;      // feedback positions (0 where missing)
+  std::vector<double> hold_;          // the held posture (kIdle)
+  bool hold_valid_ = false;
+  std::vector<double> prev_cmd_;      // command at the last estimator step, for the rates
+  std::vector<double> rates_;
+  std::vector<estimators::ModuleReading> readings_;
+  bool estimator_healthy_ = false;
+  const char* estimator_reason_ = "not started";
+  double last_good_update_s_ = -1e9;
+  long resets_seen_ = 0;
+  double last_reset_s_ = -1e9;
+  double last_estimator_s_ = 0;
+  uint64_t cycles_ = 0;
+  std::array<char, 160> reason_{};
+};
+
+}  // namespace snake::daemon

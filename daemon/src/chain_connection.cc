@@ -1,0 +1,234 @@
+#include "snake/daemon/chain_connection.h"
+
+#include <arpa/inet.h>
+
+#include <cmath>
+#include <filesystem>
+#include <sstream>
+#include <stdexcept>
+
+#include "snake/drivers/can_autonumber.h"
+#include "snake/drivers/can_group.h"
+#include "snake/drivers/discovery.h"
+#include "snake/drivers/meta_group.h"
+#include "snake/drivers/socketcan_bus.h"
+#include "snake/vcan_sim/transports.h"
+
+namespace snake::daemon {
+namespace {
+
+using snaked::v1::Chain;
+using snaked::v1::SimTransport;
+
+std::runtime_error ChainError(const std::string& chain, const std::string& what) {
+  return std::runtime_error("chain '" + chain + "': " + what);
+}
+
+std::string Hex8(uint32_t v) {
+  char b[16];
+  std::snprintf(b, sizeof b, "%08x", v);
+  return b;
+}
+
+// The emulator of a sim chain, in real time, with the transport the daemon will use.
+std::unique_ptr<vcan_sim::Emulator> StartEmulator(const Chain& chain, ChainConnection* c) {
+  const SimTransport& s = chain.sim();
+  sim::v1::Scenario scenario;
+  if (!s.scenario_file().empty()) scenario = vcan_sim::LoadScenario(s.scenario_file());
+  scenario.set_modules(s.modules());
+  scenario.set_seed(s.seed());
+  scenario.set_realtime(true);
+  // The emulator's status line would interleave with the daemon's log: once a minute.
+  if (!scenario.has_status_period_s()) scenario.set_status_period_s(60);
+  auto* t = scenario.mutable_transports();
+  if (s.link() == SimTransport::UDP) {
+    t->mutable_udp()->set_enabled(true);
+    t->mutable_udp()->set_first_address(s.udp_first_address());
+    t->mutable_udp()->set_port(s.udp_port());
+    t->mutable_udp()->set_discovery_port(s.udp_port() + 1);
+  } else {
+    t->mutable_can()->set_mode("inprocess");
+  }
+  auto emulator = std::make_unique<vcan_sim::Emulator>(scenario);
+  vcan_sim::Emulator* e = emulator.get();
+  c->emulator_thread = std::thread([e] { e->Run(); });
+  return emulator;
+}
+
+void OpenMeta(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainConnection* c,
+              const std::function<void(std::string_view)>& log) {
+  drivers::DiscoveryOptions d;
+  d.expected_count = c->expected_modules;
+  d.timeout_s = chain.discovery_timeout_s();
+  d.groups.clear();
+  if (chain.has_serial()) {
+    c->link = std::make_unique<drivers::SerialLink>(
+        drivers::SerialLink::Options{chain.serial().device(), chain.serial().baud()});
+  } else {
+    drivers::UdpLink::Options lo;
+    if (chain.has_sim()) {
+      lo.local_address = "127.0.0.1";
+      lo.multicast_interface = "127.0.0.1";
+      uint32_t first = 0;
+      if (inet_pton(AF_INET, chain.sim().udp_first_address().c_str(), &first) != 1) {
+        throw ChainError(chain.name(), "sim.udp_first_address '" + chain.sim().udp_first_address() + "' is not IPv4");
+      }
+      drivers::AddressRange r;
+      r.first_ipv4 = ntohl(first);
+      r.last_ipv4 = r.first_ipv4 + static_cast<uint32_t>(c->expected_modules) - 1;
+      r.port = static_cast<uint16_t>(chain.sim().udp_port());
+      d.addresses = {r};
+      d.module_port = static_cast<uint16_t>(chain.sim().udp_port());
+      d.discovery_port = static_cast<uint16_t>(chain.sim().udp_port() + 1);
+    } else {
+      const auto& u = chain.udp();
+      lo.local_address = u.local_address();
+      lo.multicast_interface = u.multicast_interface();
+      for (const auto& a : u.addresses()) d.addresses.push_back(drivers::ParseAddressRange(a));
+      for (const auto& g : u.multicast_groups()) d.groups.push_back(g);
+      d.module_port = static_cast<uint16_t>(u.port());
+      d.discovery_port = static_cast<uint16_t>(u.discovery_port());
+    }
+    c->link = std::make_unique<drivers::UdpLink>(lo);
+  }
+  (void)config;
+  // A sim chain's emulator needs a moment to bind its sockets: discovery retries until its
+  // timeout, so that is covered by the timeout.
+  const drivers::DiscoveryResult found = drivers::Discover(*c->link, d);
+  const drivers::RefreshResult numbered = drivers::RefreshRegistry(c->registry, found, c->expected_modules);
+  c->discovery_s = found.elapsed_s;
+  std::ostringstream report;
+  report << "discovered " << found.modules.size() << " modules over " << c->link->name() << " in "
+         << std::lround(found.elapsed_s * 1e3) << " ms (" << found.rounds << " rounds)";
+  c->discovery_report = report.str();
+  if (!numbered.order.complete()) {
+    throw ChainError(chain.name(), "the chain cannot be numbered: " + c->discovery_report + "\n" + found.Summary());
+  }
+  log(c->discovery_report);
+  drivers::MetaGroup::Options go;
+  c->group = std::make_unique<drivers::MetaGroup>(c->link.get(), drivers::MetaGroup::MembersFrom(c->registry), go);
+}
+
+void OpenCan(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainConnection* c,
+             const std::function<void(std::string_view)>& log) {
+  double bitrate = 1e6;
+  if (chain.has_sim()) {
+    c->can_bus = c->emulator->ConnectCan("snaked");
+    if (!c->can_bus) throw ChainError(chain.name(), "the emulator has no in-process CAN bus");
+    c->io_divider = static_cast<int>(chain.sim().can_cycle_divider());
+  } else if (!chain.can().hub_socket().empty()) {
+    c->can_bus = std::make_shared<vcan_sim::UnixCanClient>(chain.can().hub_socket());
+    bitrate = chain.can().bitrate_bps();
+    c->io_divider = static_cast<int>(chain.can().cycle_divider());
+  } else {
+    drivers::SocketCanBus::Options so;
+    so.interface = chain.can().interface();
+    c->can_bus = std::make_shared<drivers::SocketCanBus>(so);
+    bitrate = chain.can().bitrate_bps();
+    c->io_divider = static_cast<int>(chain.can().cycle_divider());
+  }
+  c->master = std::make_unique<drivers::CanopenMaster>(*c->can_bus, drivers::MonotonicClock::Instance());
+  drivers::CanAutonumber::Options ao;
+  ao.expected_count = c->expected_modules;
+  // Slack for an emulator on a loaded host (snake-chain's --lss-window-ms 4).
+  ao.lss.fastscan_window_s = 0.004;
+  ao.lss.response_timeout_s = 0.02;
+  ao.boot_wait_s *= 2;
+  ao.fastscan_retries = 4;
+  ao.sdo_retries = 3;
+  c->master->set_sdo_timeout(c->master->sdo_timeout_s() * 2);
+  drivers::CanAutonumber numbering(*c->master, c->registry, ao);
+  const drivers::AutonumberReport r = numbering.Run();
+  c->discovery_s = r.duration_s;
+  std::ostringstream report;
+  report << "CAN on " << c->can_bus->name() << ": " << r.found_configured << " configured and " << r.found_by_fastscan
+         << " unconfigured modules found, " << r.lss_requests << " LSS requests, " << r.sdo_transfers
+         << " SDO transfers, " << std::lround(r.duration_s * 1e3) << " ms";
+  c->discovery_report = report.str();
+  if (!r.ok) throw ChainError(chain.name(), "the chain cannot be numbered: " + c->discovery_report + "\n" + r.Summary());
+  log(c->discovery_report);
+  drivers::CanGroup::Options go;
+  go.node_ids = r.node_ids();
+  go.bitrate_bps = bitrate;
+  go.rate_hz = config.control().rate_hz() / static_cast<double>(c->io_divider);
+  go.name = chain.name();
+  auto group = std::make_unique<drivers::CanGroup>(*c->master, go);
+  group->Start();
+  c->group = std::move(group);
+}
+
+}  // namespace
+
+ChainConnection::~ChainConnection() {
+  group.reset();
+  master.reset();
+  can_bus.reset();
+  link.reset();
+  if (emulator) emulator->Stop();
+  if (emulator_thread.joinable()) emulator_thread.join();
+  emulator.reset();
+}
+
+std::vector<ManifestEntry> ChainConnection::ManifestEntries() const {
+  std::vector<ManifestEntry> out;
+  for (const drivers::ModuleRecord* m : registry.Ordered()) {
+    ManifestEntry e;
+    e.module = m->chain_index;
+    e.serial = Hex8(m->identity.serial);
+    e.firmware = m->firmware;
+    e.address = transport + ":" + m->address_text;
+    out.push_back(std::move(e));
+  }
+  return out;
+}
+
+std::string ChainConnection::ManifestMismatch() const {
+  if (manifest.may_arm()) return "";
+  return "chain '" + name + "' differs from its manifest " + manifest_path + ": " + manifest.message +
+         " (accept it with `snakectl chain accept`)";
+}
+
+std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& config, int index,
+                                           const std::function<void(std::string_view)>& log) {
+  const Chain& chain = config.chains(index);
+  auto c = std::make_unique<ChainConnection>();
+  c->name = chain.name();
+  c->expected_modules = static_cast<int>(chain.expected_modules());
+  c->manifest_path = chain.manifest_file();
+  try {
+    switch (chain.transport_case()) {
+      case Chain::kSim:
+        c->emulator = StartEmulator(chain, c.get());
+        if (chain.sim().link() == SimTransport::UDP) {
+          c->transport = "sim/udp";
+          OpenMeta(config, chain, c.get(), log);
+        } else {
+          c->transport = "sim/can";
+          OpenCan(config, chain, c.get(), log);
+        }
+        break;
+      case Chain::kUdp: c->transport = "udp"; OpenMeta(config, chain, c.get(), log); break;
+      case Chain::kSerial: c->transport = "serial"; OpenMeta(config, chain, c.get(), log); break;
+      case Chain::kCan:
+        c->transport = chain.can().hub_socket().empty() ? "can" : "can-hub";
+        OpenCan(config, chain, c.get(), log);
+        break;
+      case Chain::kTcp:
+        throw ChainError(chain.name(), "the TCP transport is not driven by snaked yet (use udp)");
+      case Chain::TRANSPORT_NOT_SET: throw ChainError(chain.name(), "no transport");
+    }
+  } catch (const std::runtime_error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw ChainError(chain.name(), e.what());
+  }
+  std::error_code ec;
+  const std::filesystem::path parent = std::filesystem::path(c->manifest_path).parent_path();
+  if (!parent.empty()) std::filesystem::create_directories(parent, ec);
+  if (ec) throw ChainError(chain.name(), "cannot create the manifest directory " + parent.string() + ": " + ec.message());
+  c->manifest = drivers::CheckManifest(c->registry, c->manifest_path, c->name, c->transport);
+  log("chain '" + c->name + "' manifest " + c->manifest_path + ": " + c->manifest.message);
+  return c;
+}
+
+}  // namespace snake::daemon

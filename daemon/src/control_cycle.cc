@@ -1,0 +1,498 @@
+#include "snake/daemon/control_cycle.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+
+#include <Eigen/Geometry>
+
+namespace snake::daemon {
+namespace {
+
+bool Finite(float v) { return std::isfinite(v); }
+
+gaits::GaitKind GaitKindByLibraryName(const std::string& name) {
+  for (int k = 0; k < gaits::kGaitKindCount; ++k) {
+    const auto kind = static_cast<gaits::GaitKind>(k);
+    if (gaits::ToString(kind) == name) return kind;
+  }
+  throw std::invalid_argument("gaits.default_gait: '" + name + "' is not a gait of the gaits library");
+}
+
+// The compliant models of the gaits the daemon runs compliantly: the helix gaits ([gamma, A,
+// nu] in cycles, rad, cycles/module) and base pipe crawling ([gamma, A, nu] in cycles, rad/SL,
+// cycles/SL). The other gaits have no compliant model in the library (gaits/README.md).
+bool CompliantModelOf(gaits::GaitKind kind, common::GaitModel* model) {
+  switch (kind) {
+    case gaits::GaitKind::kRollingHelix:
+    case gaits::GaitKind::kPoleClimbing: *model = common::GaitModel::kHelix; return true;
+    case gaits::GaitKind::kPipeCrawl: *model = common::GaitModel::kPipeCrawl; return true;
+    default: return false;
+  }
+}
+
+// [gamma, A, nu] and the temporal frequency of a helix or pipe gait.
+void HelixVector(const gaits::GaitParameters& g, double phase_cycles, std::array<double, 3>* alpha, double* omega) {
+  if (const auto* p = std::get_if<gaits::PoleClimbingParameters>(&g)) {
+    *alpha = {phase_cycles, p->amplitude_rad, p->spatial_frequency_cycles_per_module};
+    *omega = p->temporal_frequency_cycles_s;
+  } else if (const auto* h = std::get_if<gaits::RollingHelixParameters>(&g)) {
+    *alpha = {phase_cycles, h->amplitude_rad, h->spatial_frequency_cycles_per_module};
+    *omega = h->temporal_frequency_cycles_s;
+  } else if (const auto* c = std::get_if<gaits::PipeCrawlParameters>(&g)) {
+    *alpha = {phase_cycles, c->amplitude_rad_per_SL, c->spatial_frequency_cycles_per_SL};
+    *omega = c->temporal_frequency_cycles_s;
+  }
+}
+
+// The gait's parameters with the compliant controller's commanded A and nu (for telemetry and
+// for handing back to the generator when compliance ends).
+void WithHelixCommand(gaits::GaitParameters* g, std::span<const double> cmd) {
+  if (auto* p = std::get_if<gaits::PoleClimbingParameters>(g)) {
+    p->amplitude_rad = std::clamp(cmd[1], 0.0, 1.5707963267948966);
+    p->spatial_frequency_cycles_per_module = std::clamp(cmd[2], -0.5, 0.5);
+  } else if (auto* h = std::get_if<gaits::RollingHelixParameters>(g)) {
+    h->amplitude_rad = std::clamp(cmd[1], 0.0, 1.5707963267948966);
+    h->spatial_frequency_cycles_per_module = std::clamp(cmd[2], -0.5, 0.5);
+  } else if (auto* c = std::get_if<gaits::PipeCrawlParameters>(g)) {
+    c->amplitude_rad_per_SL = std::clamp(cmd[1], 0.0, 40.0);
+    c->spatial_frequency_cycles_per_SL = std::clamp(cmd[2], -4.0, 4.0);
+  }
+}
+
+// Library parameter name -> index in [gamma, A, nu] (-1: not a compliant parameter).
+int HelixIndex(std::string_view name) {
+  if (name.rfind("temporal_frequency", 0) == 0) return 0;
+  if (name.rfind("amplitude", 0) == 0) return 1;
+  if (name.rfind("spatial_frequency", 0) == 0) return 2;
+  return -1;
+}
+
+}  // namespace
+
+bool HasCompliantModel(gaits::GaitKind kind) {
+  common::GaitModel model{};
+  return CompliantModelOf(kind, &model);
+}
+
+std::string_view ToString(MotionMode mode) {
+  switch (mode) {
+    case MotionMode::kIdle: return "idle";
+    case MotionMode::kGait: return "gait";
+    case MotionMode::kCompliant: return "compliant";
+    case MotionMode::kReleased: return "released";
+  }
+  return "?";
+}
+
+ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig& config, int chain_index) {
+  const auto& chain = config.chains(chain_index);
+  ControlCycleOptions o;
+  o.module_count = static_cast<int>(chain.expected_modules());
+  o.rate_hz = config.control().rate_hz();
+  o.gait.joint_count = o.module_count;
+  o.gait.blend_time_s = config.gaits().blend_time_s();
+  o.gait.max_joint_velocity_rad_s = config.gaits().max_joint_velocity_rad_s();
+  // The generator keeps inside the safety range itself, so the supervisor's clamp is the
+  // second line, not the only one.
+  o.gait.min_joint_angle_rad = config.safety().joint_position().min_rad();
+  o.gait.max_joint_angle_rad = config.safety().joint_position().max_rad();
+  o.initial_gait = gaits::DefaultParameters(GaitKindByLibraryName(config.gaits().default_gait()));
+  o.safety = FromConfig(config.safety(), o.module_count, o.rate_hz, chain.name());
+  o.pose = estimators::RefinedPoseFilter({});
+  switch (config.estimator().filter()) {
+    case snaked::v1::Estimator::EKF: o.pose.kind = estimators::PoseFilterKind::kEkf; break;
+    case snaked::v1::Estimator::UKF: o.pose.kind = estimators::PoseFilterKind::kUkf; break;
+    default: o.pose.kind = estimators::PoseFilterKind::kSsukf; break;
+  }
+  o.pose.outlier_detection = config.estimator().outlier_detection();
+  o.pose.outlier.threshold = config.estimator().outlier_threshold();
+  o.estimator_divider = static_cast<int>(config.estimator().rate_divider());
+  // The pose filter needs at least 3 modules (the virtual chassis's SVD).
+  o.estimator_enabled = o.module_count >= 3;
+  return o;
+}
+
+ControlCycle::ControlCycle(const ControlCycleOptions& options)
+    : options_(options),
+      n_(options.module_count),
+      dt_s_(1.0 / options.rate_hz),
+      supervisor_([&] {
+        SupervisorOptions s = options.safety;
+        s.module_count = options.module_count;
+        s.rate_hz = options.rate_hz;
+        return s;
+      }()),
+      generator_([&] {
+        gaits::GaitGeneratorOptions g = options.gait;
+        g.joint_count = options.module_count;
+        return g;
+      }(), options.initial_gait),
+      gait_now_(options.initial_gait),
+      ramp_from_(options.initial_gait),
+      ramp_to_(options.initial_gait) {
+  if (options_.estimator_divider < 1 || options_.estimator_divider > 100) {
+    throw std::invalid_argument("ControlCycleOptions::estimator_divider = " + std::to_string(options_.estimator_divider) +
+                                " is outside [1, 100]");
+  }
+  const auto size = static_cast<std::size_t>(n_);
+  joints_.assign(size, 0.0);
+  measured_.assign(size, 0.0);
+  hold_.assign(size, 0.0);
+  prev_cmd_.assign(size, 0.0);
+  rates_.assign(size, 0.0);
+  readings_.assign(size, estimators::ModuleReading{});
+  estimators::PoseFilterOptions p = options_.pose;
+  p.model.kinematics.module_count = n_;
+  p.model.chassis.module_count = n_;
+  if (options_.estimator_enabled) pose_ = std::make_unique<estimators::PoseFilter>(p);
+  // The compliant controllers over the generator's own gait functions, so a switch between
+  // them and the generator is continuous.
+  const auto make = [&](common::GaitModel model, std::unique_ptr<gaits::CompliantController>* ctl,
+                        std::unique_ptr<estimators::GaitParameterEkf>* ekf) {
+    gaits::CompliantControllerOptions c;
+    c.gait = gaits::GaitFunctionOptionsFor(generator_.options(), model);
+    c.operator_slew_per_s = gaits::DefaultOperatorSlew(model);
+    c.limits = generator_.limits();
+    c.initial_command = {0.0, 0.0, 0.0};
+    *ctl = std::make_unique<gaits::CompliantController>(c);
+    estimators::GaitParameterEkfOptions e;
+    e.gait = c.gait;
+    *ekf = std::make_unique<estimators::GaitParameterEkf>(e);
+  };
+  if (n_ >= 2) {
+    make(common::GaitModel::kHelix, &helix_ctl_, &helix_ekf_);
+    make(common::GaitModel::kPipeCrawl, &pipe_ctl_, &pipe_ekf_);
+  }
+}
+
+void ControlCycle::SetReason(const char* a, std::string_view b) noexcept {
+  std::snprintf(reason_.data(), reason_.size(), "%s%.*s", a, static_cast<int>(b.size()), b.data());
+}
+
+bool ControlCycle::Apply(const ControlCommand& c) noexcept {
+  reason_[0] = '\0';
+  using K = ControlCommand::Kind;
+  switch (c.kind) {
+    case K::kGait:
+    case K::kSet: {
+      const bool same_gait = gait_running() && gaits::KindOf(c.gait) == gaits::KindOf(gait_now_);
+      if (mode_ == MotionMode::kCompliant && !same_gait) StopCompliance();
+      try {
+        if (c.kind == K::kSet && same_gait && c.over_s > 0) {
+          ramp_from_ = gait_now_;
+          ramp_to_ = c.gait;
+          ramp_s_ = c.over_s;
+          ramp_elapsed_s_ = 0;
+          ramping_ = true;
+        } else {
+          ramping_ = false;
+          if (mode_ != MotionMode::kCompliant) generator_.SetGait(c.gait);
+          gait_now_ = c.gait;
+        }
+      } catch (const std::exception&) {
+        // MissionHost validated it; a throw here would be a bug, and the cycle must not throw.
+        SetReason("the gait parameters were refused by the generator");
+        return false;
+      }
+      if (mode_ == MotionMode::kIdle || mode_ == MotionMode::kReleased) {
+        mode_ = MotionMode::kGait;
+        reset_pending_ = true;  // start from the measured pose
+      }
+      return true;
+    }
+    case K::kComplianceOn: {
+      common::GaitModel model{};
+      if (!gait_running() || !CompliantModelOf(gaits::KindOf(gait_now_), &model) || !helix_ctl_) {
+        SetReason("compliance has no model for the gait ", gaits::ToString(gaits::KindOf(gait_now_)));
+        return false;
+      }
+      pending_compliance_ = c;
+      compliance_pending_ = true;
+      return true;
+    }
+    case K::kComplianceOff:
+      if (mode_ == MotionMode::kCompliant) StopCompliance();
+      compliance_pending_ = false;
+      return true;
+    case K::kStop:
+    case K::kHold:
+      if (mode_ == MotionMode::kCompliant) StopCompliance();
+      // Hold the posture last commanded: the chain stops where the gait had it.
+      for (int i = 0; i < n_; ++i) hold_[static_cast<std::size_t>(i)] = joints_[static_cast<std::size_t>(i)];
+      hold_valid_ = mode_ != MotionMode::kReleased;
+      mode_ = MotionMode::kIdle;
+      ramping_ = false;
+      compliance_pending_ = false;
+      return true;
+    case K::kRelease:
+      if (mode_ == MotionMode::kCompliant) StopCompliance();
+      mode_ = MotionMode::kReleased;
+      ramping_ = false;
+      hold_valid_ = false;
+      return true;
+    case K::kLifetime:
+      supervisor_.set_command_lifetime_ns(static_cast<int64_t>(std::llround(c.value * 1e9)));
+      return true;
+    case K::kMotion:
+    case K::kGains:
+      SetReason("not run by snaked yet: ", c.kind == K::kMotion ? "torque motions" : "module gains");
+      return false;
+  }
+  return false;
+}
+
+bool ControlCycle::StartCompliance(const ControlCommand& c) noexcept {
+  common::GaitModel model{};
+  if (!CompliantModelOf(gaits::KindOf(gait_now_), &model)) return false;
+  gaits::CompliantController* ctl = model == common::GaitModel::kHelix ? helix_ctl_.get() : pipe_ctl_.get();
+  estimators::GaitParameterEkf* ekf = model == common::GaitModel::kHelix ? helix_ekf_.get() : pipe_ekf_.get();
+  std::array<double, 3> alpha{};
+  double omega = 0;
+  // The controller continues from the generator's current (low-passed) values.
+  HelixVector(generator_.state().current, generator_.state().phase, &alpha, &omega);
+  try {
+    ctl->Reset(alpha, generator_.last_command_rad());
+    // gamma runs at the gait's frequency unless it is made compliant; A and nu stay fixed.
+    std::array<gaits::ParameterControl, 3> controls{};
+    controls[0].manual_rate_per_s = omega;
+    for (int k = 0; k < c.value_count; ++k) {
+      const int index = HelixIndex(c.names[static_cast<std::size_t>(k)].text);
+      if (index < 0) {
+        SetReason("compliance has no compliant parameter ", c.names[static_cast<std::size_t>(k)].text);
+        return false;
+      }
+      controls[static_cast<std::size_t>(index)].mode = gaits::ParameterMode::kCompliant;
+      controls[static_cast<std::size_t>(index)].rho = c.values[static_cast<std::size_t>(k)];
+    }
+    for (int k = 0; k < 3; ++k) ctl->SetControl(k, controls[static_cast<std::size_t>(k)]);
+  } catch (const std::exception&) {
+    SetReason("the compliant controller refused the settings");
+    return false;
+  }
+  std::array<double, 3> rates{omega, 0.0, 0.0};
+  ekf->Reset(last_estimator_s_ > 0 ? last_estimator_s_ : 0.0, alpha, rates);
+  active_compliant_ = ctl;
+  active_ekf_ = ekf;
+  mode_ = MotionMode::kCompliant;
+  return true;
+}
+
+void ControlCycle::StopCompliance() noexcept {
+  if (active_compliant_ == nullptr) return;
+  WithHelixCommand(&gait_now_, active_compliant_->command());
+  try {
+    generator_.SetGait(gait_now_);
+    generator_.Reset(active_compliant_->last_joint_command_rad());
+  } catch (const std::exception&) {
+  }
+  mode_ = MotionMode::kGait;
+  active_compliant_ = nullptr;
+  active_ekf_ = nullptr;
+}
+
+void ControlCycle::CaptureHold(std::span<const drivers::JointFeedback> feedback) noexcept {
+  for (int i = 0; i < n_; ++i) {
+    const auto& f = feedback[static_cast<std::size_t>(i)];
+    hold_[static_cast<std::size_t>(i)] = Finite(f.position_rad) ? static_cast<double>(f.position_rad) : 0.0;
+  }
+  hold_valid_ = true;
+}
+
+void ControlCycle::RunEstimator(double time_s, std::span<const drivers::JointFeedback> feedback,
+                                ControlCycleStatus* st) noexcept {
+  if (!pose_) {
+    estimator_healthy_ = true;
+    estimator_reason_ = "";
+    return;
+  }
+  if (cycles_ % static_cast<uint64_t>(options_.estimator_divider) != 0) return;
+  int present = 0;
+  for (int i = 0; i < n_; ++i) {
+    const auto& f = feedback[static_cast<std::size_t>(i)];
+    estimators::ModuleReading& r = readings_[static_cast<std::size_t>(i)];
+    r.missing = 0;
+    const bool lost = supervisor_.module_lost(i) || !f.fresh;
+    if (lost || !Finite(f.position_rad)) r.missing |= estimators::kMissingEncoder;
+    else r.joint_rad = f.position_rad;
+    if (lost || !Finite(f.accel_m_s2[0]) || !Finite(f.accel_m_s2[1]) || !Finite(f.accel_m_s2[2])) {
+      r.missing |= estimators::kMissingAccel;
+    } else {
+      r.accel_m_s2 = Eigen::Vector3d(f.accel_m_s2[0], f.accel_m_s2[1], f.accel_m_s2[2]);
+    }
+    if (lost || !Finite(f.gyro_rad_s[0]) || !Finite(f.gyro_rad_s[1]) || !Finite(f.gyro_rad_s[2])) {
+      r.missing |= estimators::kMissingGyro;
+    } else {
+      r.gyro_rad_s = Eigen::Vector3d(f.gyro_rad_s[0], f.gyro_rad_s[1], f.gyro_rad_s[2]);
+    }
+    present += r.missing != estimators::kMissingAll;
+  }
+  estimators::PoseFilterStatus s = estimators::PoseFilterStatus::kNotInitialized;
+  if (!pose_->initialized()) {
+    // Start once most modules answer with their IMU (the roll and pitch come from gravity).
+    if (present * 4 >= n_ * 3) s = pose_->Initialize(time_s, readings_);
+    if (s == estimators::PoseFilterStatus::kOk) {
+      last_good_update_s_ = time_s;
+      for (int i = 0; i < n_; ++i) prev_cmd_[static_cast<std::size_t>(i)] = joints_[static_cast<std::size_t>(i)];
+    }
+  } else {
+    const double dt = time_s - last_estimator_s_;
+    for (int i = 0; i < n_; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      rates_[k] = dt > 0 ? (joints_[k] - prev_cmd_[k]) / dt : 0.0;
+      prev_cmd_[k] = joints_[k];
+    }
+    s = pose_->Step(time_s, readings_, gait_running() ? std::span<const double>(rates_) : std::span<const double>{});
+    if (s == estimators::PoseFilterStatus::kOk) last_good_update_s_ = time_s;
+  }
+  last_estimator_s_ = time_s;
+  st->estimator = s;
+  st->estimator_ran = true;
+  if (pose_->resets() != resets_seen_) {
+    resets_seen_ = pose_->resets();
+    last_reset_s_ = time_s;
+  }
+  if (!pose_->initialized()) {
+    estimator_healthy_ = false;
+    estimator_reason_ = "the pose filter has not started (too few modules with IMU data)";
+  } else if (time_s - last_reset_s_ < options_.estimator_stale_s) {
+    estimator_healthy_ = false;
+    estimator_reason_ = "the pose filter diverged and was reset";
+  } else if (time_s - last_good_update_s_ > options_.estimator_stale_s) {
+    estimator_healthy_ = false;
+    estimator_reason_ = "the pose filter has had no accepted update recently";
+  } else {
+    estimator_healthy_ = true;
+    estimator_reason_ = "";
+  }
+}
+
+ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::JointFeedback> feedback,
+                                      std::span<drivers::JointCommand> commands, const CycleInputs& inputs) noexcept {
+  ControlCycleStatus st;
+  const auto n = static_cast<std::size_t>(n_);
+  if (feedback.size() != n || commands.size() != n) {
+    st.supervisor = supervisor_.status();
+    return st;
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    st.fresh_modules += feedback[i].fresh;
+    if (Finite(feedback[i].position_rad)) measured_[i] = feedback[i].position_rad;
+  }
+  RunEstimator(time_s, feedback, &st);
+
+  // Motion runs only while armed; anything else stops the gait (no implicit resume: a new
+  // gait command is needed after a disarm, an e-stop or a fault).
+  const bool armed = supervisor_.state() == LifecycleState::kArmed;
+  if (!armed) {
+    if (mode_ == MotionMode::kCompliant) StopCompliance();
+    if (mode_ != MotionMode::kIdle) mode_ = MotionMode::kIdle;
+    hold_valid_ = false;
+    reset_pending_ = true;
+    ramping_ = false;
+    compliance_pending_ = false;
+  }
+  if (armed && mode_ == MotionMode::kGait && reset_pending_) {
+    try {
+      generator_.Reset(measured_);
+    } catch (const std::exception&) {
+    }
+    reset_pending_ = false;
+  }
+  if (ramping_) {
+    ramp_elapsed_s_ += dt_s_;
+    const double f = std::min(1.0, ramp_elapsed_s_ / ramp_s_);
+    const gaits::GaitKind kind = gaits::KindOf(ramp_to_);
+    gaits::GaitParameters g = ramp_to_;
+    for (const gaits::ParameterRange& r : gaits::Ranges(kind)) {
+      const auto a = gaits::GetParameter(ramp_from_, r.name), b = gaits::GetParameter(ramp_to_, r.name);
+      if (a && b) gaits::SetParameter(g, r.name, *a + (*b - *a) * f);
+    }
+    gait_now_ = g;
+    if (mode_ == MotionMode::kGait) {
+      try {
+        generator_.SetGait(g);
+      } catch (const std::exception&) {
+      }
+    }
+    if (f >= 1.0) ramping_ = false;
+  }
+  if (armed && compliance_pending_ && mode_ == MotionMode::kGait) {
+    compliance_pending_ = false;
+    StartCompliance(pending_compliance_);
+  }
+
+  switch (mode_) {
+    case MotionMode::kIdle:
+      if (!hold_valid_) CaptureHold(feedback);
+      std::copy(hold_.begin(), hold_.end(), joints_.begin());
+      break;
+    case MotionMode::kGait: st.gait = generator_.Evaluate(dt_s_, joints_).status; break;
+    case MotionMode::kCompliant: {
+      estimators::GaitMeasurement z;
+      z.time_s = time_s;
+      z.joint_angles_rad = measured_;
+      estimators::GaitCommand gc;
+      gc.rates_per_s = active_compliant_->commanded_rates_per_s();
+      if (time_s > active_ekf_->time_s()) active_ekf_->Update(z, gc);
+      gaits::CompliantInput in;
+      in.estimate = active_ekf_->params();
+      in.dt_s = dt_s_;
+      st.gait = active_compliant_->Update(in, joints_).status;
+      WithHelixCommand(&gait_now_, active_compliant_->command());
+      break;
+    }
+    case MotionMode::kReleased: break;
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    drivers::JointCommand& c = commands[i];
+    c = drivers::JointCommand{};
+    if (mode_ == MotionMode::kReleased) {
+      c.torque_Nm = 0.0f;
+    } else {
+      c.position_rad = static_cast<float>(joints_[i]);
+    }
+  }
+  st.mode = mode_;
+  st.supervisor = supervisor_.Cycle(feedback, commands, inputs);
+  ++cycles_;
+  return st;
+}
+
+void ControlCycle::FillSnapshot(std::span<const drivers::JointFeedback> feedback,
+                                TelemetrySnapshot* s) const noexcept {
+  s->time_s = 0;
+  s->module_count = n_;
+  s->expected_modules = n_;
+  for (int i = 0; i < n_ && i < kMaxModules; ++i) {
+    const auto& f = feedback[static_cast<std::size_t>(i)];
+    TelemetrySnapshot::Module& m = s->modules[static_cast<std::size_t>(i)];
+    const auto v = [](float x) { return std::isfinite(x) ? static_cast<double>(x) : 0.0; };
+    m.present = !supervisor_.module_lost(i) && (f.fresh || f.missed_cycles < 3) && f.rx_ns != 0;
+    m.position_rad = v(f.position_rad);
+    m.velocity_rad_s = v(f.velocity_rad_s);
+    m.torque_Nm = v(f.torque_Nm);
+    m.current_A = v(f.motor_current_A);
+    m.temperature_degC = v(f.board_temperature_C);
+    m.winding_temperature_degC = v(f.winding_temperature_C);
+    m.faulted = (supervisor_.module_flags(i) & kModuleFaultLatched) != 0 || f.fault_flags != 0;
+  }
+  s->estimator_healthy = estimator_healthy_;
+  s->estimate_valid = pose_ && pose_->initialized();
+  if (s->estimate_valid) {
+    const Eigen::Matrix3d r = pose_->HeadOrientation();
+    // Z-Y-X (yaw, pitch, roll) of the head in the world.
+    s->roll_rad = std::atan2(r(2, 1), r(2, 2));
+    s->pitch_rad = std::asin(std::clamp(-r(2, 0), -1.0, 1.0));
+    s->yaw_rad = std::atan2(r(1, 0), r(0, 0));
+    s->outliers = pose_->last_outlier_count();
+  }
+  s->compliance_on = mode_ == MotionMode::kCompliant;
+  s->gait_running = gait_running();
+  s->gait = gait_now_;
+}
+
+}  // namespace snake::daemon

@@ -1,0 +1,1143 @@
+#include "snake/daemon/daemon.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <optional>
+#include <future>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include <Eigen/Geometry>
+
+#include "snake/daemon/chain_connection.h"
+#include "snake/daemon/cli_protocol.h"
+#include "snake/daemon/cli_server.h"
+#include "snake/daemon/control_cycle.h"
+#include "snake/daemon/control_loop.h"
+#include "snake/daemon/log.h"
+#include "snake/daemon/loop_health.h"
+#include "snake/daemon/mission_host.h"
+#include "snake/daemon/mission_schema.h"
+#include "snake/daemon/signal_set.h"
+#include "snake/daemon/systemd_notify.h"
+#include "snake/daemon/telemetry_log.h"
+#include "snake/protocol/fault_codes.h"
+#include "snake/scripting/compiler.h"
+#include "snake/scripting/diagnostics.h"
+#include "snake/scripting/interpreter.h"
+
+namespace snake::daemon {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using snaked::v1::ErrorCode;
+
+std::string Fixed(double v, int digits) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.*f", digits, v);
+  return b;
+}
+
+// A job for the mission thread.
+struct MissionJob {
+  enum class Kind : uint8_t { kRun, kCommand } kind = Kind::kRun;
+  // kRun
+  scripting::SourceFile file;
+  std::unique_ptr<scripting::Program> program;
+  bool statement = false;
+  std::string who;
+  // kCommand: a CLI gait or set, as the language would send it.
+  scripting::CommandKind command = scripting::CommandKind::kStop;
+  std::string name;
+  std::vector<std::string> arg_names;
+  std::vector<scripting::CommandArg> args;
+  double value = 0, over_s = 0;
+  scripting::Dim value_dim;
+  std::promise<std::string> done;  // "" accepted, else the reason
+};
+
+snaked::v1::DaemonState WireState(LifecycleState s, bool gait_running) {
+  switch (s) {
+    case LifecycleState::kConfiguring:
+    case LifecycleState::kDiscovering: return snaked::v1::STATE_STARTING;
+    case LifecycleState::kReady: return snaked::v1::STATE_IDLE;
+    case LifecycleState::kArmed: return gait_running ? snaked::v1::STATE_MOVING : snaked::v1::STATE_STOPPED;
+    case LifecycleState::kEStopped: return snaked::v1::STATE_ESTOP;
+    case LifecycleState::kFaulted: return snaked::v1::STATE_FAULT;
+    case LifecycleState::kShuttingDown: return snaked::v1::STATE_STOPPED;
+  }
+  return snaked::v1::STATE_UNSPECIFIED;
+}
+
+}  // namespace
+
+struct Daemon::Impl final : CliHandler {
+  explicit Impl(DaemonOptions options) : o(std::move(options)) {}
+
+  DaemonOptions o;
+  Logger log;
+  Notifier notifier;
+  LoopHealth health;
+  int control_beat = -1, mission_beat = -1;
+  const Clock::time_point t0 = Clock::now();
+  double Now() const { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+  std::string db_path;
+  std::unique_ptr<TelemetryLog> tlog;
+  std::unique_ptr<ChainConnection> chain;
+  std::unique_ptr<ControlCycle> cycle;
+  std::unique_ptr<ControlLoop> loop;
+  std::unique_ptr<CliServer> cli;
+  scripting::Schema schema = MissionSchema();
+
+  // ---- control thread <-> the others ----
+  SeqLock<TelemetrySnapshot> telemetry;
+  SpscQueue<ControlCommand> commands{256};
+  std::atomic<bool> stop_motion{false};
+  std::atomic<bool> events_overflowed{false};
+  std::atomic<uint64_t> io_cycles{0}, io_missing{0}, io_send_failed{0};
+  std::atomic<int64_t> last_estop_request_cycle{-1};
+  // Control thread only.
+  std::vector<drivers::JointFeedback> fb;
+  std::vector<drivers::JointCommand> cmd;
+  TelemetrySnapshot snap;
+  uint64_t applied = 0;
+  int64_t start_ns = 0;
+  int log_divider = 1, estimate_divider = 1, gait_divider = 1, stats_divider = 1;
+  bool pending_rt_event = false;
+  RtEvent rt_event;
+
+  // ---- the mission thread ----
+  std::thread mission_thread;
+  std::mutex mission_mutex;
+  std::condition_variable mission_cv;
+  std::deque<std::unique_ptr<MissionJob>> jobs;
+  std::string stop_reason;  // a pending global stop of the running mission
+  struct Fault {
+    std::string kind;
+    int module;
+  };
+  std::deque<Fault> faults;
+  // What status shows of the mission (under mission_mutex).
+  snaked::v1::StatusReply::MissionState::State mission_state = snaked::v1::StatusReply::MissionState::IDLE;
+  std::string mission_name, mission_result;
+  double mission_started_s = 0;
+  bool mission_given_completed = false;
+  bool mission_given_finished = false;
+  std::atomic<bool> mission_running{false};
+  std::atomic<bool> shutting_down{false};
+
+  // ---- main thread ----
+  std::atomic<bool> stop_requested{false};
+  std::string stop_cause = "stopped";
+  bool ready_sent = false;
+  uint64_t events_seen = 0;
+
+  // For the CLI thread's reads (the server runs one thread; the mutex guards it anyway).
+  std::mutex cli_mutex;
+  SpscQueue<ControlCommand> cli_view_queue{1};
+  std::unique_ptr<MissionHost> cli_view;
+
+  // ---------------------------------------------------------------------------------------
+  void LogEvent(EventKind kind, int module, const std::string& text) {
+    if (tlog) tlog->LogEvent(Now(), kind, module, text);
+  }
+
+  // ---------------------------------------------------------------------------------------
+  // The control cycle (real-time: no allocation, lock, throw or blocking beyond the group's
+  // deadline).
+  CycleStatus ControlStep(int64_t deadline_ns, uint64_t index) noexcept {
+    const double t = static_cast<double>(deadline_ns - start_ns) * 1e-9;
+    ControlCommand c;
+    while (commands.TryPop(&c)) {
+      if (!cycle->Apply(c) && !pending_rt_event) {
+        rt_event = MakeRtEvent(t, EventKind::kMissionLine, kNoModule, cycle->reason());
+        pending_rt_event = true;
+      }
+      applied = c.sequence;
+    }
+    if (stop_motion.exchange(false, std::memory_order_acq_rel)) {
+      ControlCommand s;
+      s.kind = ControlCommand::Kind::kStop;
+      cycle->Apply(s);
+    }
+    CycleInputs in;
+    in.deadline_ns = deadline_ns;
+    const LoopStatistics stats = loop->statistics();
+    in.loop_healthy = true;
+    in.telemetry_events_overflowed = events_overflowed.load(std::memory_order_relaxed);
+    in.bus = io_send_failed.load(std::memory_order_relaxed) > 0 && last_io_failed ? BusState::kBusOff : BusState::kOk;
+    const ControlCycleStatus st = cycle->Step(t, fb, cmd, in);
+    const int divider = chain->io_divider;
+    if (index % static_cast<uint64_t>(divider) == 0) {
+      const int64_t period = loop->period_ns() * divider;
+      const drivers::CycleResult r = chain->group->Cycle(cmd, deadline_ns + period * 6 / 10, fb);
+      io_cycles.fetch_add(1, std::memory_order_relaxed);
+      io_missing.fetch_add(static_cast<uint64_t>(r.missing), std::memory_order_relaxed);
+      last_io_failed = r.status == drivers::CycleStatus::kSendFailed;
+      if (last_io_failed) io_send_failed.fetch_add(1, std::memory_order_relaxed);
+    }
+    // Publish.
+    cycle->FillSnapshot(fb, &snap);
+    snap.cycle = static_cast<int64_t>(index);
+    snap.time_s = t;
+    snap.applied_command = applied;
+    snap.lifecycle_state = static_cast<int>(st.supervisor.state);
+    snap.motion_mode = static_cast<int>(st.mode);
+    snap.estopped = st.supervisor.estopped;
+    snap.loop_period_s = static_cast<double>(loop->period_ns()) * 1e-9;
+    snap.loop_period_error_p99_s = static_cast<double>(stats.period_error_p99_ns) * 1e-9;
+    snap.loop_overruns = static_cast<double>(stats.overruns);
+    const uint64_t ioc = io_cycles.load(std::memory_order_relaxed);
+    snap.bus_loss = ioc > 0 ? static_cast<double>(io_missing.load(std::memory_order_relaxed)) /
+                                  (static_cast<double>(ioc) * static_cast<double>(fb.size()))
+                            : 0.0;
+    snap.bus_state = last_io_failed ? 3 : 0;
+    telemetry.Write(snap);
+    if (st.supervisor.estopped && last_estop_request_cycle.load(std::memory_order_relaxed) < 0) {
+      last_estop_request_cycle.store(static_cast<int64_t>(index), std::memory_order_relaxed);
+    }
+    if (!st.supervisor.estopped) last_estop_request_cycle.store(-1, std::memory_order_relaxed);
+    PushTelemetry(t, index, st);
+    health.RtBeat(control_beat, deadline_ns, stats.overruns == last_overruns || index < 2);
+    last_overruns = stats.overruns;
+    return CycleStatus::kOk;
+  }
+  bool last_io_failed = false;
+  uint64_t last_overruns = 0;
+
+  void PushTelemetry(double t, uint64_t index, const ControlCycleStatus& st) noexcept {
+    if (pending_rt_event && tlog->RtPushEvent(rt_event)) pending_rt_event = false;
+    if (index % static_cast<uint64_t>(log_divider) == 0) {
+      for (std::size_t i = 0; i < fb.size(); ++i) {
+        const auto& f = fb[i];
+        const auto v = [](float x) { return static_cast<double>(x); };
+        FeedbackSample s;
+        s.time_s = t;
+        s.module = static_cast<int32_t>(i);
+        s.position_rad = v(f.position_rad);
+        s.velocity_rad_s = v(f.velocity_rad_s);
+        s.torque_Nm = v(f.torque_Nm);
+        s.current_A = v(f.motor_current_A);
+        s.temperature_degC = v(f.winding_temperature_C);
+        s.fault_mask = f.fault_flags;
+        tlog->Push(s);
+        const auto& c = cmd[i];
+        if (c.expires_ns == 0) continue;
+        CommandSample k;
+        k.time_s = t;
+        k.module = static_cast<int32_t>(i);
+        k.mode = std::isfinite(c.position_rad) ? 1 : std::isfinite(c.torque_Nm) ? 3 : 0;
+        k.position_rad = v(c.position_rad);
+        k.velocity_rad_s = v(c.velocity_rad_s);
+        k.torque_Nm = v(c.torque_Nm);
+        tlog->Push(k);
+      }
+    }
+    if (st.estimator_ran && index % static_cast<uint64_t>(estimate_divider) == 0 && snap.estimate_valid) {
+      EstimateSample e;
+      e.time_s = t;
+      const Eigen::Quaterniond q(cycle->pose_filter().HeadOrientation());
+      e.quaternion_wxyz = {q.w(), q.x(), q.y(), q.z()};
+      e.roll_rad = snap.roll_rad;
+      e.pitch_rad = snap.pitch_rad;
+      e.yaw_rad = snap.yaw_rad;
+      e.healthy = snap.estimator_healthy;
+      e.outliers = static_cast<uint32_t>(snap.outliers);
+      tlog->Push(e);
+    }
+    if (snap.gait_running && index % static_cast<uint64_t>(gait_divider) == 0) {
+      GaitParameterSample g;
+      g.time_s = t;
+      const gaits::GaitKind kind = gaits::KindOf(snap.gait);
+      SetGaitName(&g, gaits::ToString(kind));
+      for (const gaits::ParameterRange& r : gaits::Ranges(kind)) {
+        if (g.num_parameters >= kMaxGaitParameters) break;
+        g.parameters[g.num_parameters++] = gaits::GetParameter(snap.gait, r.name).value_or(0.0);
+      }
+      tlog->Push(g);
+    }
+    if (index % static_cast<uint64_t>(stats_divider) == 0 && index > 0) {
+      const LoopStatistics s = loop->statistics();
+      LoopStatsSample l;
+      l.time_s = t;
+      l.period_p50_s = static_cast<double>(s.period_error_p50_ns) * 1e-9;
+      l.period_p99_s = static_cast<double>(s.period_error_p99_ns) * 1e-9;
+      l.period_max_s = static_cast<double>(s.period_error_max_ns) * 1e-9;
+      l.cycles = s.cycles;
+      l.overruns = s.overruns;
+      tlog->Push(l);
+    }
+  }
+
+  // ---------------------------------------------------------------------------------------
+  // Arming.
+  std::string ArmRefusal() {
+    if (!cycle) return "not started";
+    const TelemetrySnapshot s = telemetry.Read();
+    const std::string mismatch = chain->ManifestMismatch();
+    ArmConditions a;
+    a.discovery_mismatch = mismatch;
+    for (int i = 0; i < s.module_count; ++i) {
+      if (s.modules[static_cast<std::size_t>(i)].faulted) {
+        a.faulted_module = i;
+        break;
+      }
+    }
+    a.estimator_healthy = s.estimator_healthy;
+    const std::string est(cycle->estimator_reason());
+    a.estimator_reason = est;
+    std::string why;
+    a.loop_may_arm = loop->MayArm(&why);
+    a.loop_reason = why;
+    return cycle->supervisor().RequestArm(a);
+  }
+
+  // Arms when ready (the motion commands' precondition). "" once armed or arming.
+  std::string EnsureArmed() {
+    const LifecycleState s = static_cast<LifecycleState>(telemetry.Read().lifecycle_state);
+    if (s == LifecycleState::kArmed) return "";
+    if (s == LifecycleState::kEStopped) return "the e-stop is engaged (snakectl clear releases it)";
+    if (s == LifecycleState::kFaulted) {
+      return "a fault is latched: " + std::string(cycle->supervisor().published_status().reason_text()) +
+             " (snakectl clear)";
+    }
+    if (s != LifecycleState::kReady) return std::string("the daemon is ") + ToString(s);
+    std::string r = ArmRefusal();
+    if (!r.empty()) return r;
+    // The next cycle performs the arm.
+    for (int i = 0; i < 100; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      const auto st = static_cast<LifecycleState>(telemetry.Read().lifecycle_state);
+      if (st == LifecycleState::kArmed) {
+        log.Notice("armed");
+        LogEvent(EventKind::kStateChange, kNoModule, "armed");
+        return "";
+      }
+    }
+    return "cannot arm: " + std::string(cycle->supervisor().published_status().reason_text());
+  }
+
+  // ---------------------------------------------------------------------------------------
+  // The mission thread.
+  void MissionLoop() {
+    MissionHostOptions ho;
+    ho.log = [this](std::string_view kind, std::string_view text) {
+      log.Info(std::string(kind) + ": " + std::string(text));
+      LogEvent(EventKind::kMissionLine, kNoModule, std::string(kind) + ": " + std::string(text));
+    };
+    ho.compliance_any_gait = false;
+    ho.torque_motions = false;
+    ho.module_gains = false;
+    ho.rate_hz = o.config.control().rate_hz();
+    ho.motion_refusal = [this] { return EnsureArmed(); };
+    MissionHost host(schema, telemetry, commands, ho);
+    struct Active {
+      std::unique_ptr<MissionJob> job;
+      std::unique_ptr<scripting::Interpreter> interp;
+      int last_line = -1;
+    };
+    std::optional<Active> active;
+    while (true) {
+      std::deque<std::unique_ptr<MissionJob>> todo;
+      std::string stop;
+      std::deque<Fault> new_faults;
+      {
+        std::unique_lock<std::mutex> lock(mission_mutex);
+        mission_cv.wait_for(lock, std::chrono::milliseconds(10),
+                            [&] { return !jobs.empty() || !stop_reason.empty() || shutting_down.load(); });
+        todo.swap(jobs);
+        stop.swap(stop_reason);
+        new_faults.swap(faults);
+        if (shutting_down.load() && !active && todo.empty()) break;
+      }
+      health.RtBeat(mission_beat, static_cast<int64_t>(Now() * 1e9) + 1, true);
+      for (auto& job : todo) {
+        if (job->kind == MissionJob::Kind::kCommand) {
+          host.Refresh();
+          scripting::Command c;
+          c.kind = job->command;
+          c.name = job->name;
+          for (std::size_t i = 0; i < job->args.size(); ++i) job->args[i].name = job->arg_names[i];
+          c.args = job->args;
+          c.value = job->value;
+          c.value_dim = job->value_dim;
+          c.over_s = job->over_s;
+          c.time_s = Now();
+          const scripting::SinkResult r = host.Submit(c);
+          job->done.set_value(r.accepted ? "" : std::string(r.reason));
+          continue;
+        }
+        if (active) {
+          job->done.set_value("mission '" + active->job->file.name + "' is running (snakectl abort ends it)");
+          continue;
+        }
+        Active a;
+        a.interp = std::make_unique<scripting::Interpreter>(*job->program, host, host);
+        host.Refresh();
+        a.interp->Start(Now());
+        job->done.set_value("");
+        {
+          std::lock_guard<std::mutex> lock(mission_mutex);
+          mission_state = snaked::v1::StatusReply::MissionState::RUNNING;
+          mission_name = job->file.name;
+          mission_started_s = Now();
+        }
+        log.Notice("mission " + job->file.name + " started" + (job->who.empty() ? "" : " by " + job->who));
+        LogEvent(EventKind::kMissionLine, kNoModule, "mission " + job->file.name + " started");
+        a.job = std::move(job);
+        active = std::move(a);
+        mission_running = true;
+      }
+      if (!active) continue;
+      if (!stop.empty()) active->interp->Stop(stop);
+      for (const Fault& f : new_faults) active->interp->Fault(f.kind, f.module);
+      host.Refresh();
+      const scripting::TickResult r = active->interp->Tick(Now());
+      const int line = active->interp->location().line;
+      if (line != active->last_line && line > 0) {
+        active->last_line = line;
+        LogEvent(EventKind::kMissionLine, kNoModule,
+                 active->job->file.name + ":" + std::to_string(line) + ": " +
+                     std::string(scripting::LineText(active->job->file.text, line)));
+      }
+      if (!active->interp->finished()) {
+        if (r.phase == scripting::Phase::kAbortHandler) {
+          std::lock_guard<std::mutex> lock(mission_mutex);
+          mission_state = snaked::v1::StatusReply::MissionState::ABORTING;
+        }
+        continue;
+      }
+      std::string result;
+      switch (active->interp->state()) {
+        case scripting::MissionState::kCompleted: result = "completed"; break;
+        case scripting::MissionState::kAborted: result = "aborted: " + active->interp->abort_reason(); break;
+        case scripting::MissionState::kFailed:
+          result = "failed: " + (active->interp->error()
+                                     ? scripting::Format(active->job->file, active->interp->error()->diagnostic)
+                                     : std::string("error"));
+          break;
+        default: result = std::string(scripting::ToString(active->interp->state()));
+      }
+      for (const std::string& n : active->interp->notes()) log.Warning("mission " + active->job->file.name + ": " + n);
+      const bool given = !active->job->statement && active->job->file.name == o.mission_path;
+      log.Notice("mission " + active->job->file.name + " " + result);
+      LogEvent(EventKind::kMissionLine, kNoModule, "mission " + active->job->file.name + " " + result);
+      {
+        std::lock_guard<std::mutex> lock(mission_mutex);
+        mission_state = snaked::v1::StatusReply::MissionState::IDLE;
+        mission_result = result;
+        if (given) {
+          mission_given_finished = true;
+          mission_given_completed = active->interp->state() == scripting::MissionState::kCompleted;
+        }
+      }
+      active.reset();
+      mission_running = false;
+      if (given && o.exit_after_mission) {
+        stop_cause = "the mission ended";
+        stop_requested = true;
+      }
+    }
+  }
+
+  void StopMission(const std::string& reason) {
+    std::lock_guard<std::mutex> lock(mission_mutex);
+    if (mission_running) stop_reason = reason;
+    mission_cv.notify_all();
+  }
+
+  // Compiles a mission; a reply with the diagnostics when it has errors.
+  std::optional<Reply> CompileJob(MissionJob* job, bool interactive) {
+    scripting::CompileOptions co;
+    co.interactive = interactive;
+    scripting::CompileResult r = scripting::Compile(job->file, schema, co);
+    if (!r.program) {
+      const std::size_t n = r.diagnostics.size();
+      return ErrorReply(0, snaked::v1::ERROR_BAD_MISSION,
+                        job->file.name + ": " + std::to_string(n) + (n == 1 ? " error" : " errors"),
+                        scripting::Format(job->file, r.diagnostics));
+    }
+    job->program = std::move(r.program);
+    return std::nullopt;
+  }
+
+  std::string Submit(std::unique_ptr<MissionJob> job) {
+    std::future<std::string> f = job->done.get_future();
+    {
+      std::lock_guard<std::mutex> lock(mission_mutex);
+      jobs.push_back(std::move(job));
+    }
+    mission_cv.notify_all();
+    if (f.wait_for(std::chrono::seconds(5)) != std::future_status::ready) return "the mission thread did not answer";
+    return f.get();
+  }
+
+  // ---------------------------------------------------------------------------------------
+  // The CLI.
+  static Reply Ok(const std::string& text) {
+    Reply r;
+    r.set_ok(true);
+    r.mutable_text()->set_text(text);
+    return r;
+  }
+
+  Reply Handle(const Request& request, const ClientInfo& client) override {
+    const auto* field = Request::GetDescriptor()->FindFieldByNumber(static_cast<int>(request.command_case()));
+    LogEvent(EventKind::kCliCommand, kNoModule, client.name + ": " + (field ? field->name() : std::string("?")));
+    switch (request.command_case()) {
+      case Request::kStatus: return StatusReplyNow();
+      case Request::kModules: return ModulesReply(request.modules().chain());
+      case Request::kChain: return ChainReplyNow();
+      case Request::kGait: return GaitCommand(request.gait(), client);
+      case Request::kSet: return SetCommand(request.set(), client);
+      case Request::kStop:
+        stop_motion = true;
+        StopMission("stopped by " + client.name);
+        log.Notice("stop from " + client.name);
+        return Ok("stopped: the gait ends and the chain holds");
+      case Request::kEstop: {
+        cycle->supervisor().RequestEStop();
+        StopMission("e-stop by " + client.name);
+        log.Warning("e-stop from " + client.name);
+        return Ok("e-stop engaged (snakectl clear releases it)");
+      }
+      case Request::kClearFaults:
+        cycle->supervisor().ReleaseEStop();
+        if (request.clear_faults().has_module()) {
+          if (request.clear_faults().module() >= static_cast<uint32_t>(chain->expected_modules)) {
+            return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT,
+                              "module " + std::to_string(request.clear_faults().module()) + " is not in the chain (0.." +
+                                  std::to_string(chain->expected_modules - 1) + ")");
+          }
+          cycle->supervisor().RequestClear(static_cast<int>(request.clear_faults().module()));
+        } else {
+          cycle->supervisor().RequestClearAll();
+        }
+        log.Notice("clear from " + client.name);
+        return Ok("cleared: the chain is ready, not armed; the next motion command arms it");
+      case Request::kRun: return RunCommand(request.run(), client);
+      case Request::kAbort:
+        if (!mission_running) return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, "no mission is running");
+        StopMission("aborted by " + client.name);
+        return Ok("abort requested: the mission's abort handler runs");
+      case Request::kStatement: return StatementCommand(request.statement(), client);
+      case Request::kLogExport: return LogExport(request.log_export());
+      default: return ErrorReply(0, snaked::v1::ERROR_BAD_REQUEST, "no command");
+    }
+  }
+
+  Reply StatusReplyNow() {
+    const TelemetrySnapshot s = telemetry.Read();
+    Reply r;
+    r.set_ok(true);
+    auto* st = r.mutable_status();
+    st->set_state(WireState(static_cast<LifecycleState>(s.lifecycle_state), s.gait_running));
+    auto* c = st->add_chains();
+    c->set_name(chain->name);
+    c->set_transport(chain->transport);
+    int present = 0;
+    for (int i = 0; i < s.module_count; ++i) present += s.modules[static_cast<std::size_t>(i)].present;
+    c->set_modules(static_cast<uint32_t>(present));
+    c->set_expected_modules(static_cast<uint32_t>(chain->expected_modules));
+    if (s.gait_running) c->set_gait(std::string(gaits::ToString(gaits::KindOf(s.gait))));
+    const LoopStatistics ls = loop->statistics();
+    auto* l = st->mutable_loop();
+    l->set_rate_hz(o.config.control().rate_hz());
+    l->set_cycles(ls.cycles);
+    l->set_overruns(ls.overruns);
+    l->set_max_cycle_us(static_cast<double>(ls.cycle_time_max_ns) * 1e-3);
+    l->set_period_error_p99_us(static_cast<double>(ls.period_error_p99_ns) * 1e-3);
+    l->set_realtime(loop->realtime().fifo);
+    auto* e = st->mutable_estimator();
+    e->set_healthy(s.estimator_healthy);
+    e->set_filter(std::string(estimators::PoseFilterKindName(cycle->options().pose.kind)));
+    e->set_detail(std::string(cycle->estimator_reason()));
+    {
+      std::lock_guard<std::mutex> lock(mission_mutex);
+      auto* m = st->mutable_mission();
+      m->set_state(mission_state);
+      m->set_name(mission_name);
+      if (mission_state != snaked::v1::StatusReply::MissionState::IDLE) m->set_elapsed_s(Now() - mission_started_s);
+      m->set_last_result(mission_result);
+    }
+    st->set_log_path(db_path);
+    return r;
+  }
+
+  Reply ModulesReply(const std::string& which) {
+    if (!which.empty() && which != chain->name) {
+      return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, "no chain '" + which + "' (chains: " + chain->name + ")");
+    }
+    const TelemetrySnapshot s = telemetry.Read();
+    const SupervisorStatus sup = cycle->supervisor().published_status();
+    Reply r;
+    r.set_ok(true);
+    for (const drivers::ModuleRecord* m : chain->registry.Ordered()) {
+      auto* x = r.mutable_modules()->add_modules();
+      x->set_chain(chain->name);
+      x->set_index(static_cast<uint32_t>(m->chain_index));
+      char serial[16];
+      std::snprintf(serial, sizeof serial, "%08x", m->identity.serial);
+      x->set_serial(serial);
+      x->set_type(m->identity.type == 1 ? "head" : m->identity.type == 3 ? "tail" : "body");
+      x->set_address(m->address_text);
+      const auto& t = s.modules[static_cast<std::size_t>(m->chain_index)];
+      x->set_position_rad(t.position_rad);
+      x->set_velocity_rad_s(t.velocity_rad_s);
+      x->set_torque_nm(t.torque_Nm);
+      x->set_temperature_c(t.winding_temperature_degC);
+      if ((sup.lost_mask >> m->chain_index) & 1U) x->add_faults("module_lost");
+      if (t.faulted) x->add_faults("fault");
+    }
+    return r;
+  }
+
+  Reply ChainReplyNow() {
+    const TelemetrySnapshot s = telemetry.Read();
+    Reply r;
+    r.set_ok(true);
+    auto* c = r.mutable_chain()->add_chains();
+    c->set_name(chain->name);
+    c->set_transport(chain->transport);
+    for (const ManifestEntry& e : chain->ManifestEntries()) c->add_serials(e.serial);
+    if (s.gait_running) {
+      const gaits::GaitKind kind = gaits::KindOf(s.gait);
+      c->set_gait(std::string(gaits::ToString(kind)));
+      for (const gaits::ParameterRange& p : gaits::Ranges(kind)) {
+        (*c->mutable_gait_parameters())[std::string(p.name)] = gaits::GetParameter(s.gait, p.name).value_or(0.0);
+      }
+    }
+    c->set_manifest_ok(chain->manifest.may_arm());
+    return r;
+  }
+
+  const scripting::ParameterSpec* SpecOf(std::string_view gait, std::string_view parameter) const {
+    for (const auto& g : schema.gaits) {
+      if (g.name != gait) continue;
+      for (const auto& p : g.parameters)
+        if (p.name == parameter) return &p;
+    }
+    return nullptr;
+  }
+
+  Reply GaitCommand(const snaked::v1::Gait& g, const ClientInfo& client) {
+    const scripting::GaitSpec* spec = nullptr;
+    for (const auto& s : schema.gaits)
+      if (s.name == g.name()) spec = &s;
+    if (spec == nullptr) {
+      std::string names;
+      for (const auto& s : schema.gaits) names += (names.empty() ? "" : ", ") + s.name;
+      return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, "unknown gait '" + g.name() + "' (gaits: " + names + ")");
+    }
+    auto job = std::make_unique<MissionJob>();
+    job->kind = MissionJob::Kind::kCommand;
+    job->command = scripting::CommandKind::kGait;
+    job->name = g.name();
+    for (const auto& [k, v] : g.parameters()) {
+      const scripting::ParameterSpec* p = SpecOf(g.name(), k);
+      if (p == nullptr) {
+        return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, "gait " + g.name() + " has no parameter '" + k + "'");
+      }
+      if (!(v >= p->min && v <= p->max)) {
+        return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT,
+                          k + " = " + scripting::FormatQuantity(v, p->dim) + " is outside [" +
+                              scripting::FormatQuantity(p->min, p->dim) + ", " + scripting::FormatQuantity(p->max, p->dim) +
+                              "]");
+      }
+      job->arg_names.push_back(k);
+      scripting::CommandArg a;
+      a.value = v;
+      a.dim = p->dim;
+      job->args.push_back(a);
+    }
+    job->who = client.name;
+    const std::string why = Submit(std::move(job));
+    if (!why.empty()) return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, "gait " + g.name() + " refused: " + why);
+    log.Notice("gait " + g.name() + " from " + client.name);
+    return Ok("gait " + g.name() + " started");
+  }
+
+  Reply SetCommand(const snaked::v1::Set& s, const ClientInfo& client) {
+    const TelemetrySnapshot t = telemetry.Read();
+    if (!t.gait_running) return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, "no gait is running");
+    const std::string gait(gaits::ToString(gaits::KindOf(t.gait)));
+    const scripting::ParameterSpec* p = SpecOf(gait, s.parameter());
+    if (p == nullptr) {
+      return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT,
+                        "the running gait " + gait + " has no parameter '" + s.parameter() + "'");
+    }
+    if (!(s.over_s() >= 0 && s.over_s() <= 600)) {
+      return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, "over_s = " + Fixed(s.over_s(), 3) + " is outside [0, 600]");
+    }
+    auto job = std::make_unique<MissionJob>();
+    job->kind = MissionJob::Kind::kCommand;
+    job->command = scripting::CommandKind::kSet;
+    job->name = s.parameter();
+    job->value = s.value();
+    job->value_dim = p->dim;
+    job->over_s = s.over_s();
+    job->who = client.name;
+    const std::string why = Submit(std::move(job));
+    if (!why.empty()) return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, "set " + s.parameter() + " refused: " + why);
+    return Ok("set " + s.parameter() + " = " + scripting::FormatQuantity(s.value(), p->dim));
+  }
+
+  Reply RunCommand(const snaked::v1::Run& run, const ClientInfo& client) {
+    auto job = std::make_unique<MissionJob>();
+    if (run.source_case() == snaked::v1::Run::kPath) {
+      std::ifstream in(run.path());
+      if (!in) return ErrorReply(0, snaked::v1::ERROR_NOT_FOUND, run.path() + ": cannot be read");
+      std::ostringstream ss;
+      ss << in.rdbuf();
+      job->file = {run.name().empty() ? run.path() : run.name(), ss.str()};
+    } else {
+      job->file = {run.name().empty() ? "<mission>" : run.name(), run.text()};
+    }
+    if (auto bad = CompileJob(job.get(), false)) return *bad;
+    job->who = client.name;
+    const std::string name = job->file.name;
+    const std::string why = Submit(std::move(job));
+    if (!why.empty()) return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, why);
+    return Ok("mission " + name + " checked and started");
+  }
+
+  Reply StatementCommand(const snaked::v1::Statement& s, const ClientInfo& client) {
+    auto job = std::make_unique<MissionJob>();
+    job->file = {"<prompt>", s.text()};
+    job->statement = true;
+    if (auto bad = CompileJob(job.get(), true)) return *bad;
+    job->who = client.name;
+    const std::string why = Submit(std::move(job));
+    if (!why.empty()) return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, why);
+    // A statement is a mission of its own: wait (briefly) for its result.
+    for (int i = 0; i < 200 && mission_running; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    std::lock_guard<std::mutex> lock(mission_mutex);
+    if (mission_running) return Ok("running (snakectl status shows it)");
+    if (mission_result != "completed") return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, mission_result);
+    return Ok("ok");
+  }
+
+  Reply LogExport(const snaked::v1::LogExport& e) {
+    tlog->Flush();
+    std::optional<TimeRange> range;
+    if (e.has_since_s() || e.has_until_s()) {
+      range = TimeRange{e.has_since_s() ? e.since_s() : -1e300, e.has_until_s() ? e.until_s() : 1e300};
+    }
+    std::ostringstream out;
+    try {
+      ExportCsv(db_path, e.table(), range, out);
+    } catch (const std::invalid_argument& x) {
+      return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, x.what());
+    }
+    return Ok(out.str());
+  }
+
+  bool WatchSample(const snaked::v1::Watch& watch, const ClientInfo&, snaked::v1::WatchSample* sample,
+                   snaked::v1::Error* error) override {
+    std::lock_guard<std::mutex> lock(cli_mutex);
+    cli_view->Refresh();
+    const TelemetrySnapshot& s = cli_view->snapshot();
+    sample->set_time_s(s.time_s);
+    std::vector<std::string> fields(watch.fields().begin(), watch.fields().end());
+    if (fields.empty()) fields = {"chain.count", "estimate.healthy", "estimate.roll", "loop.overruns", "gait.name"};
+    for (const std::string& f : fields) {
+      double v = 0;
+      std::string why;
+      if (!ReadPath(f, &v, &why)) {
+        error->set_code(snaked::v1::ERROR_INVALID_ARGUMENT);
+        error->set_message(f + ": " + why);
+        return false;
+      }
+      (*sample->mutable_values())[f] = v;
+    }
+    return true;
+  }
+
+  // "group.field" or "group[N].field" through the mission language's telemetry view.
+  bool ReadPath(const std::string& path, double* out, std::string* why) {
+    const std::size_t dot = path.rfind('.');
+    if (dot == std::string::npos) {
+      *why = "not a telemetry path (group.field or module[N].field)";
+      return false;
+    }
+    std::string group = path.substr(0, dot);
+    const std::string field = path.substr(dot + 1);
+    int index = 0;
+    if (const std::size_t b = group.find('['); b != std::string::npos) {
+      if (group.back() != ']') {
+        *why = "bad index";
+        return false;
+      }
+      try {
+        index = std::stoi(group.substr(b + 1, group.size() - b - 2));
+      } catch (const std::exception&) {
+        *why = "bad index";
+        return false;
+      }
+      group = group.substr(0, b);
+    }
+    if (group == "gait") {
+      const TelemetrySnapshot& s = cli_view->snapshot();
+      if (field == "name") {
+        *out = s.gait_running ? static_cast<double>(static_cast<int>(gaits::KindOf(s.gait))) : -1;
+        return true;
+      }
+      const scripting::Reading r = cli_view->ReadGaitParameter(field);
+      if (!r.ok) {
+        *why = std::string(r.reason);
+        return false;
+      }
+      *out = r.number;
+      return true;
+    }
+    for (std::size_t g = 0; g < schema.telemetry.size(); ++g) {
+      if (schema.telemetry[g].name != group) continue;
+      for (std::size_t k = 0; k < schema.telemetry[g].fields.size(); ++k) {
+        if (schema.telemetry[g].fields[k].name != field) continue;
+        const scripting::Reading r = cli_view->Read(static_cast<int>(g), static_cast<int>(k), index);
+        if (!r.ok) {
+          *why = std::string(r.reason);
+          return false;
+        }
+        *out = r.enum_index >= 0 ? r.enum_index : r.number != 0 ? r.number : r.boolean ? 1.0 : 0.0;
+        return true;
+      }
+      *why = "group " + group + " has no field '" + field + "'";
+      return false;
+    }
+    *why = "unknown telemetry group '" + group + "'";
+    return false;
+  }
+
+  // ---------------------------------------------------------------------------------------
+  // Supervision.
+  void DrainSupervisorEvents() {
+    SupervisorEvent e;
+    while (cycle->supervisor().PopEvent(&e)) {
+      ++events_seen;
+      std::string text = std::string(ToString(e.kind));
+      const int module = e.module;
+      switch (e.kind) {
+        case SupervisorEventKind::kStateChange:
+          text = std::string("state ") + ToString(static_cast<LifecycleState>(e.value)) + " -> " +
+                 ToString(static_cast<LifecycleState>(e.code));
+          LogEvent(EventKind::kStateChange, kNoModule, text);
+          log.Notice(text);
+          continue;
+        case SupervisorEventKind::kModuleFault: {
+          const std::string kind(protocol::FaultName(static_cast<protocol::FaultCode>(e.code)));
+          text = "module " + std::to_string(module) + ": fault " + kind;
+          Forward(kind, module);
+          break;
+        }
+        case SupervisorEventKind::kModuleLost:
+          text = "module " + std::to_string(module) + " lost after " + std::to_string(static_cast<int>(e.value)) +
+                 " missed cycles";
+          Forward("module_lost", module);
+          break;
+        case SupervisorEventKind::kLimitTripped:
+          text = "module " + std::to_string(module) + ": " + ToString(static_cast<SafetyLimit>(e.code)) +
+                 " limit tripped at " + Fixed(e.value, 3);
+          if (static_cast<SafetyLimit>(e.code) == SafetyLimit::kTemperature) Forward("over_temperature", module);
+          break;
+        case SupervisorEventKind::kEStop:
+          text = "e-stop engaged";
+          StopMission("e-stop");
+          break;
+        default:
+          if (module >= 0) text = "module " + std::to_string(module) + ": " + text;
+          if (e.value != 0) text += " (" + Fixed(e.value, 3) + ")";
+      }
+      LogEvent(EventKind::kFault, module, text);
+      log.Warning(text);
+    }
+  }
+
+  // A module's fault to the running mission's handlers (the language numbers modules from 1).
+  void Forward(const std::string& kind, int module) {
+    std::lock_guard<std::mutex> lock(mission_mutex);
+    if (!mission_running) return;
+    faults.push_back({kind, module + 1});
+    mission_cv.notify_all();
+  }
+
+  void Reload(const std::string& why) {
+    if (o.config_path.empty()) {
+      log.Notice("SIGHUP: no configuration file to reload (started without --config)");
+      return;
+    }
+    notifier.Reloading();
+    try {
+      DaemonConfig next = LoadConfig(o.config_path, o.env);
+      if (o.sim) next = WithEmulatedChain(next, o.env);
+      const ReloadPlan plan = PlanReload(o.config, next);
+      log.Notice(why + ": " + plan.Describe());
+      LogEvent(EventKind::kStateChange, kNoModule, "reload: " + plan.Describe());
+      // What the running daemon applies live: the CLI socket's permissions.
+      if (plan.result.cli().mode() != o.config.cli().mode() || plan.result.cli().group() != o.config.cli().group()) {
+        cli->SetPermissions(ParseSocketMode(plan.result.cli().mode()), plan.result.cli().group());
+      }
+      o.config = plan.result;
+    } catch (const std::exception& e) {
+      log.Error(why + ": the new configuration is refused, the running one stays: " + std::string(e.what()));
+    }
+    notifier.Ready();
+  }
+
+  std::string StatusLine() {
+    const TelemetrySnapshot s = telemetry.Read();
+    const LoopStatistics l = loop->statistics();
+    std::ostringstream out;
+    out << ToString(static_cast<LifecycleState>(s.lifecycle_state)) << ", "
+        << (s.gait_running ? std::string(gaits::ToString(gaits::KindOf(s.gait))) : std::string("no gait")) << ", "
+        << l.cycles << " cycles, " << l.overruns << " overruns, p99 period error "
+        << Fixed(static_cast<double>(l.period_error_p99_ns) * 1e-3, 0) << " us, estimator "
+        << (s.estimator_healthy ? "healthy" : "unhealthy");
+    return out.str();
+  }
+
+  // ---------------------------------------------------------------------------------------
+  int Run() {
+    SignalSet signals;  // before any thread: they all inherit the blocked mask
+    const auto& cfg = o.config;
+    if (cfg.chains_size() != 1) {
+      log.Error("snaked drives one chain so far; the configuration has " + std::to_string(cfg.chains_size()));
+      return 1;
+    }
+    log.Notice("starting: " + std::to_string(cfg.control().rate_hz()) + " Hz, chain '" + cfg.chains(0).name() + "'");
+    notifier.Status("starting: opening the telemetry log");
+    try {
+      std::filesystem::create_directories(cfg.log().directory());
+      db_path = (std::filesystem::path(cfg.log().directory()) / "telemetry.sqlite").string();
+      TelemetryLogOptions to;
+      to.path = db_path;
+      to.retention.max_age_s = cfg.log().max_age_days() * 86400.0;
+      // Size cap as rows per table (about 100 bytes a row with its indexes).
+      to.retention.max_rows = static_cast<uint64_t>(cfg.log().max_size_mb()) * 1024 * 1024 / 100 / 4;
+      if (cfg.log().raw_can()) to.candump_path = (std::filesystem::path(cfg.log().directory()) / "can.log").string();
+      tlog = std::make_unique<TelemetryLog>(to);
+      LogEvent(EventKind::kStateChange, kNoModule, "configuring");
+      notifier.Status("discovering chain '" + cfg.chains(0).name() + "'");
+      chain = OpenChain(cfg, 0, [this](std::string_view line) { log.Notice(std::string(line)); });
+      tlog->WriteManifest(Now(), chain->ManifestEntries());
+      if (!chain->manifest.may_arm()) log.Warning(chain->ManifestMismatch());
+      cycle = std::make_unique<ControlCycle>(ControlCycleOptionsFromConfig(cfg, 0));
+      fb.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointFeedback{});
+      cmd.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointCommand{});
+      ControlLoopOptions lo;
+      lo.rate_hz = cfg.control().rate_hz();
+      lo.realtime_priority = static_cast<int>(cfg.control().realtime_priority());
+      lo.require_realtime_above_hz =
+          cfg.control().require_realtime_above_hz() == 0 ? 1e9 : cfg.control().require_realtime_above_hz();
+      lo.require_realtime_above_hz = std::max(lo.require_realtime_above_hz, 0.0);
+      loop = std::make_unique<ControlLoop>(lo, drivers::MonotonicClock::Instance());
+      const double rate = cfg.control().rate_hz();
+      log_divider = std::max(1, static_cast<int>(std::lround(rate / 100)));  // the log samples at 100 Hz
+      estimate_divider = std::max(1, static_cast<int>(std::lround(rate / 50)));
+      gait_divider = std::max(1, static_cast<int>(std::lround(rate / 10)));
+      stats_divider = std::max(1, static_cast<int>(std::lround(rate)));
+      control_beat = health.Register("control", std::max<int64_t>(100'000'000, 20 * loop->period_ns()));
+      mission_beat = health.Register("mission", 1'000'000'000);
+      cli_view = std::make_unique<MissionHost>(schema, telemetry, cli_view_queue);
+      CliServerOptions co = CliServerOptions::FromConfig(cfg.cli());
+      co.log = [this](std::string_view line) { log.Info("cli: " + std::string(line)); };
+      std::filesystem::create_directories(std::filesystem::path(co.socket_path).parent_path().empty()
+                                              ? std::filesystem::path(".")
+                                              : std::filesystem::path(co.socket_path).parent_path());
+      cli = std::make_unique<CliServer>(co, *this);
+    } catch (const std::exception& e) {
+      log.Error(std::string("start-up failed: ") + e.what());
+      notifier.Status(std::string("start-up failed: ") + e.what());
+      if (tlog) tlog->Close();
+      return 1;
+    }
+    cycle->supervisor().ConfigureDone();
+    cycle->supervisor().DiscoveryDone();
+    start_ns = drivers::MonotonicClock::Instance().NowNs();
+    const RealtimeStatus rt = loop->Start([this](int64_t d, uint64_t i) { return ControlStep(d, i); });
+    log.Notice("control loop: " + rt.scheduler + "; " + rt.memory);
+    mission_thread = std::thread([this] { MissionLoop(); });
+    try {
+      cli->Start();
+      log.Notice("CLI socket " + cli->socket_path());
+    } catch (const std::exception& e) {
+      log.Error(std::string("the CLI socket cannot be opened: ") + e.what());
+      stop_requested = true;
+      stop_cause = "start-up failed";
+    }
+
+    // Arm once the estimator is healthy, then run the mission given.
+    const double arm_deadline = Now() + o.arm_timeout_s;
+    bool arm_tried = false;
+    WatchdogGate gate(&notifier, &health);
+    const auto wd = Notifier::WatchdogInterval();
+    const double wd_period_s = wd ? std::chrono::duration<double>(*wd).count() / 2 : 1.0;
+    double next_wd = 0, next_status = 0;
+    const double run_until = o.run_for_s > 0 ? Now() + o.run_for_s : 1e300;
+    while (!stop_requested) {
+      if (auto sig = signals.Wait(std::chrono::milliseconds(20))) {
+        switch (sig->action) {
+          case SignalAction::kStop:
+            stop_cause = std::string("signal ") + (sig->signal == SIGTERM ? "SIGTERM" : "SIGINT");
+            stop_requested = true;
+            break;
+          case SignalAction::kEStop:
+            cycle->supervisor().RequestEStop();
+            log.Warning("e-stop from SIGUSR1 (pid " + std::to_string(sig->sender_pid) + ")");
+            break;
+          case SignalAction::kReload: Reload("SIGHUP"); break;
+          case SignalAction::kReport: log.Notice("status: " + StatusLine()); break;
+        }
+      }
+      DrainSupervisorEvents();
+      const double now = Now();
+      if (!arm_tried) {
+        const TelemetrySnapshot s = telemetry.Read();
+        if ((s.estimator_healthy && s.cycle > 10) || now > arm_deadline) {
+          arm_tried = true;
+          const std::string why = EnsureArmed();
+          if (why.empty()) {
+            notifier.Ready();
+            ready_sent = true;
+          } else {
+            log.Warning("not armed: " + why);
+            // Ready all the same: the daemon runs and answers; motion waits for the reason to go.
+            notifier.Ready();
+            ready_sent = true;
+          }
+          if (!o.mission_path.empty()) StartGivenMission();
+        }
+      }
+      if (now >= next_wd) {
+        next_wd = now + wd_period_s;
+        if (wd) gate.Tick(drivers::MonotonicClock::Instance().NowNs());
+      }
+      if (now >= next_status) {
+        next_status = now + 5;
+        notifier.Status(StatusLine());
+        const TelemetryStats ts = tlog->stats();
+        events_overflowed = ts.events_overflowed;
+      }
+      if (now >= run_until) {
+        stop_cause = "--run-for elapsed";
+        stop_requested = true;
+      }
+    }
+    return Shutdown();
+  }
+
+  void StartGivenMission() {
+    auto job = std::make_unique<MissionJob>();
+    std::ifstream in(o.mission_path);
+    if (!in) {
+      log.Error(o.mission_path + ": cannot be read");
+      std::lock_guard<std::mutex> lock(mission_mutex);
+      mission_given_finished = true;
+      if (o.exit_after_mission) stop_requested = true;
+      return;
+    }
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    job->file = {o.mission_path, ss.str()};
+    if (auto bad = CompileJob(job.get(), false)) {
+      log.Error(bad->error().message() + "\n" + bad->error().diagnostics());
+      std::fputs(bad->error().diagnostics().c_str(), stderr);
+      std::lock_guard<std::mutex> lock(mission_mutex);
+      mission_given_finished = true;
+      mission_result = "refused: " + bad->error().message();
+      if (o.exit_after_mission) stop_requested = true;
+      return;
+    }
+    job->who = "the command line";
+    const std::string why = Submit(std::move(job));
+    if (!why.empty()) log.Error("mission " + o.mission_path + ": " + why);
+  }
+
+  int Shutdown() {
+    const auto begin = Clock::now();
+    log.Notice("shutting down (" + stop_cause + ")");
+    notifier.Stopping();
+    LogEvent(EventKind::kStateChange, kNoModule, "shutting down: " + stop_cause);
+    // 1. The mission's abort handler (bounded by the interpreter's handler budget).
+    StopMission("shutdown (" + stop_cause + ")");
+    for (int i = 0; i < 300 && mission_running; ++i) {
+      DrainSupervisorEvents();
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    shutting_down = true;
+    mission_cv.notify_all();
+    if (mission_thread.joinable()) mission_thread.join();
+    // 2. Stop the gait and disarm: the modules hold, then their lifetimes run out.
+    stop_motion = true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    cycle->supervisor().RequestDisarm();
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    cycle->supervisor().RequestShutdown();
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    DrainSupervisorEvents();
+    const LoopStatistics stats = loop->statistics();
+    loop->Stop();
+    cli->Stop();
+    // 3. Flush the log.
+    const TelemetryStats ts = tlog->stats();
+    tlog->Close();
+    const double took = std::chrono::duration<double>(Clock::now() - begin).count();
+    log.Notice("stopped in " + Fixed(took, 2) + " s");
+    if (o.print_summary) PrintSummary(stats, ts);
+    chain.reset();
+    std::lock_guard<std::mutex> lock(mission_mutex);
+    if (!o.mission_path.empty() && !mission_given_completed) return 3;
+    return 0;
+  }
+
+  void PrintSummary(const LoopStatistics& l, const TelemetryStats& ts) {
+    const TelemetrySnapshot s = telemetry.Read();
+    int present = 0;
+    for (int i = 0; i < s.module_count; ++i) present += s.modules[static_cast<std::size_t>(i)].present;
+    const uint64_t ioc = io_cycles.load();
+    std::ostringstream out;
+    out << "\n== snaked summary\n";
+    out << "chain '" << chain->name << "' over " << chain->transport << ": " << chain->registry.Ordered().size()
+        << " modules discovered and numbered in " << Fixed(chain->discovery_s * 1e3, 0) << " ms; " << present << " of "
+        << chain->expected_modules << " answering at the end\n";
+    out << "manifest " << chain->manifest_path << ": " << (chain->manifest.may_arm() ? "agrees" : "DIFFERS") << "\n";
+    out << "control loop: " << o.config.control().rate_hz() << " Hz, " << l.cycles << " cycles, " << l.overruns
+        << " overruns; period error p50 " << Fixed(static_cast<double>(l.period_error_p50_ns) * 1e-3, 0) << " us, p99 "
+        << Fixed(static_cast<double>(l.period_error_p99_ns) * 1e-3, 0) << " us, max "
+        << Fixed(static_cast<double>(l.period_error_max_ns) * 1e-3, 0) << " us; cycle time p50 "
+        << Fixed(static_cast<double>(l.cycle_time_p50_ns) * 1e-3, 0) << " us, p99 "
+        << Fixed(static_cast<double>(l.cycle_time_p99_ns) * 1e-3, 0) << " us; " << loop->realtime().scheduler << "\n";
+    out << "feedback missed: "
+        << Fixed(ioc > 0 ? 100.0 * static_cast<double>(io_missing.load()) / (static_cast<double>(ioc) * static_cast<double>(fb.size())) : 0.0, 3)
+        << " % of " << ioc << " group cycles\n";
+    out << "estimator (" << estimators::PoseFilterKindName(cycle->options().pose.kind) << "): "
+        << (s.estimator_healthy ? "healthy" : "unhealthy: " + std::string(cycle->estimator_reason())) << ", "
+        << cycle->pose_filter().resets() << " resets, " << cycle->pose_filter().outliers_flagged() << " outliers flagged\n";
+    {
+      std::lock_guard<std::mutex> lock(mission_mutex);
+      out << "mission: " << (mission_name.empty() ? "none" : mission_name + " " + mission_result) << "\n";
+    }
+    out << "telemetry log " << db_path << ": " << ts.feedback.rows_written << " feedback, " << ts.commands.rows_written
+        << " command, " << ts.estimates.rows_written << " estimate, " << ts.events.rows_written << " event rows; "
+        << (ts.feedback.dropped + ts.commands.dropped + ts.estimates.dropped) << " samples dropped\n";
+    std::fputs(out.str().c_str(), stdout);
+    std::fflush(stdout);
+  }
+};
+
+Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>(std::move(options))) {}
+Daemon::~Daemon() = default;
+int Daemon::Run() { return impl_->Run(); }
+
+}  // namespace snake::daemon
