@@ -62,3 +62,7 @@ snake_add_test(NAME daemon_cli_server_test SOURCES cli_server_test.cc DEPS snake
 add_executable(fake_cli_daemon fake_cli_daemon.cc)
 target_link_libraries(fake_cli_daemon PRIVATE snake::daemon snake_warnings snake_sanitizers)
 # --- end of the CLI socket --------------------------------------------------------------------
+
+# snaked's control cycle: feedback -> estimator -> gait or compliant controller -> supervisor
+# -> commands; no allocation per cycle; closed loop against vcan_sim's chain.
+snake_add_test(NAME daemon_control_cycle_test SOURCES control_cycle_test.cc DEPS snake::daemon snake::tests)

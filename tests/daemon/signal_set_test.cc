@@ -24,7 +24,7 @@ TEST(SignalSetTest, EachSignalBecomesAnEvent) {
   } cases[] = {{SIGTERM, SignalAction::kStop},
                {SIGINT, SignalAction::kStop},
                {SIGHUP, SignalAction::kReload},
-               {SIGUSR1, SignalAction::kReport}};
+               {SIGUSR1, SignalAction::kEStop}, {SIGUSR2, SignalAction::kReport}};
   for (const auto& c : cases) {
     ASSERT_EQ(::raise(c.signal), 0);
     const auto e = dut.Wait(milliseconds(1000));
@@ -77,6 +77,7 @@ TEST(SignalSetTest, ActionNames) {
   EXPECT_EQ(ToString(SignalAction::kStop), "stop");
   EXPECT_EQ(ToString(SignalAction::kReload), "reload");
   EXPECT_EQ(ToString(SignalAction::kReport), "report");
+  EXPECT_EQ(ToString(SignalAction::kEStop), "estop");
 }
 
 }  // namespace

@@ -1,0 +1,349 @@
+// snaked's control cycle (feedback -> estimator -> gait or compliant controller -> supervisor
+// -> commands): motion only while armed, the e-stop in the very next cycle, set ramps, the
+// compliance refusals, lifetimes, and no allocation per cycle (a malloc guard around Apply()
+// and Step() with the SSUKF pose filter running). The closed loop against vcan_sim's chain
+// checks that the commanded gait is what the modules do.
+#include "snake/daemon/control_cycle.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "snake/testing/limit_malloc.h"
+#include "snake/vcan_sim/chain.h"
+
+namespace snake::daemon {
+namespace {
+
+constexpr int kModules = 16;
+constexpr double kRate = 500;
+constexpr int64_t kPeriodNs = 2'000'000;
+
+ControlCycleOptions Options(bool estimator) {
+  ControlCycleOptions o;
+  o.module_count = kModules;
+  o.rate_hz = kRate;
+  o.estimator_enabled = estimator;
+  return o;
+}
+
+ControlCommand Gait(const gaits::GaitParameters& g, uint64_t seq) {
+  ControlCommand c;
+  c.kind = ControlCommand::Kind::kGait;
+  c.gait = g;
+  c.sequence = seq;
+  return c;
+}
+
+// Feedback of a chain that tracks its commands exactly, lying flat (gravity along each
+// module's z), still.
+class Harness {
+ public:
+  explicit Harness(bool estimator = false) : dut_(Options(estimator)), fb_(kModules), cmd_(kModules) {
+    for (auto& f : fb_) {
+      f.fresh = true;
+      f.rx_ns = 1;
+      f.position_rad = 0;
+      f.velocity_rad_s = 0;
+      f.torque_Nm = 0;
+      f.accel_m_s2 = {0.0f, 0.0f, 9.81f};
+      f.gyro_rad_s = {0.0f, 0.0f, 0.0f};
+    }
+    dut_.supervisor().ConfigureDone();
+    dut_.supervisor().DiscoveryDone();
+  }
+  ControlCycleStatus Step() {
+    CycleInputs in;
+    in.deadline_ns = deadline_ns_;
+    const ControlCycleStatus s = dut_.Step(static_cast<double>(deadline_ns_) * 1e-9, fb_, cmd_, in);
+    deadline_ns_ += kPeriodNs;
+    for (int i = 0; i < kModules; ++i) {
+      const auto& c = cmd_[static_cast<std::size_t>(i)];
+      if (c.expires_ns != 0 && std::isfinite(c.position_rad)) fb_[static_cast<std::size_t>(i)].position_rad = c.position_rad;
+    }
+    return s;
+  }
+  void Arm() {
+    ArmConditions a;
+    ASSERT_EQ(dut_.supervisor().RequestArm(a), "");
+    Step();
+    ASSERT_EQ(dut_.supervisor().state(), LifecycleState::kArmed);
+  }
+  ControlCycle& dut() { return dut_; }
+  std::vector<drivers::JointCommand>& cmd() { return cmd_; }
+  std::vector<drivers::JointFeedback>& fb() { return fb_; }
+  int64_t deadline_ns() const { return deadline_ns_; }
+
+ private:
+  ControlCycle dut_;
+  std::vector<drivers::JointFeedback> fb_;
+  std::vector<drivers::JointCommand> cmd_;
+  int64_t deadline_ns_ = 1'000'000'000;
+};
+
+TEST(ControlCycleTest, NothingIsWrittenUntilArmedAndAGaitMovesOnlyWhenArmed) {
+  Harness h;
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 1)));
+  for (int k = 0; k < 50; ++k) h.Step();
+  for (const auto& c : h.cmd()) EXPECT_EQ(c.expires_ns, 0) << "written while ready";
+  // The gait command given while disarmed was dropped, not kept for later: no implicit start.
+  EXPECT_EQ(h.dut().mode(), MotionMode::kIdle);
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 2)));
+  double largest = 0;
+  for (int k = 0; k < 1000; ++k) {
+    h.Step();
+    for (const auto& c : h.cmd()) largest = std::max(largest, std::abs(static_cast<double>(c.position_rad)));
+  }
+  EXPECT_EQ(h.dut().mode(), MotionMode::kGait);
+  // Slithering's default amplitude 0.6 rad, reached after the 1 s blend.
+  EXPECT_NEAR(largest, 0.6, 0.01);
+  for (const auto& c : h.cmd()) EXPECT_EQ(c.expires_ns, h.deadline_ns() - kPeriodNs + 250'000'000);
+}
+
+TEST(ControlCycleTest, TheEStopActsInTheNextCycleOnEveryModule) {
+  Harness h;
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 1)));
+  for (int k = 0; k < 600; ++k) h.Step();
+  std::vector<float> before(kModules);
+  for (int i = 0; i < kModules; ++i) before[static_cast<std::size_t>(i)] = h.fb()[static_cast<std::size_t>(i)].position_rad;
+  h.dut().supervisor().RequestEStop();
+  const ControlCycleStatus s = h.Step();
+  EXPECT_TRUE(s.supervisor.estopped);
+  // ESTOP_HOLD: every module holds where it was measured in that cycle.
+  for (int i = 0; i < kModules; ++i) {
+    const auto& c = h.cmd()[static_cast<std::size_t>(i)];
+    EXPECT_NE(c.expires_ns, 0) << i;
+    EXPECT_FLOAT_EQ(c.position_rad, before[static_cast<std::size_t>(i)]) << i;
+  }
+  // From the next cycle the gait is over (no resume after a clear), and the hold stays.
+  h.Step();
+  EXPECT_EQ(h.dut().mode(), MotionMode::kIdle);
+  for (int i = 0; i < kModules; ++i) {
+    EXPECT_FLOAT_EQ(h.cmd()[static_cast<std::size_t>(i)].position_rad, before[static_cast<std::size_t>(i)]) << i;
+  }
+}
+
+TEST(ControlCycleTest, SetRampsLinearlyOverItsTime) {
+  Harness h;
+  h.Arm();
+  gaits::SlitheringParameters p;
+  p.amplitude_rad = 0.3;
+  ASSERT_TRUE(h.dut().Apply(Gait(p, 1)));
+  h.Step();
+  ControlCommand set;
+  set.kind = ControlCommand::Kind::kSet;
+  p.amplitude_rad = 0.6;
+  set.gait = p;
+  set.over_s = 1.0;
+  ASSERT_TRUE(h.dut().Apply(set));
+  for (int k = 0; k < 250; ++k) h.Step();  // 0.5 s
+  EXPECT_NEAR(std::get<gaits::SlitheringParameters>(h.dut().gait()).amplitude_rad, 0.45, 1e-9);
+  for (int k = 0; k < 300; ++k) h.Step();
+  EXPECT_DOUBLE_EQ(std::get<gaits::SlitheringParameters>(h.dut().gait()).amplitude_rad, 0.6);
+}
+
+TEST(ControlCycleTest, ComplianceNeedsAGaitWithACompliantModel) {
+  Harness h;
+  h.Arm();
+  ControlCommand on;
+  on.kind = ControlCommand::Kind::kComplianceOn;
+  EXPECT_FALSE(h.dut().Apply(on));  // no gait
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 1)));
+  EXPECT_FALSE(h.dut().Apply(on));
+  EXPECT_EQ(h.dut().reason(), "compliance has no model for the gait slithering");
+  EXPECT_FALSE(HasCompliantModel(gaits::GaitKind::kSlithering));
+  EXPECT_TRUE(HasCompliantModel(gaits::GaitKind::kPoleClimbing));
+  EXPECT_TRUE(HasCompliantModel(gaits::GaitKind::kPipeCrawl));
+}
+
+TEST(ControlCycleTest, CompliantPoleClimbingCommandsTheEstimatePlusRho) {
+  // The chain follows its commands exactly (the harness), so the EKF's A_hat follows the
+  // command and the commanded A grows by rho per loop: the C1 law alpha_cmd = alpha_hat + rho
+  // with no pole to stop it. Checked: the law's offset.
+  Harness h;
+  h.Arm();
+  gaits::PoleClimbingParameters p;
+  p.amplitude_rad = 0.8;
+  ASSERT_TRUE(h.dut().Apply(Gait(p, 1)));
+  for (int k = 0; k < 1000; ++k) h.Step();
+  ControlCommand on;
+  on.kind = ControlCommand::Kind::kComplianceOn;
+  std::snprintf(on.names[0].text, sizeof on.names[0].text, "%s", "amplitude_rad");
+  on.values[0] = 0.1;
+  on.value_count = 1;
+  ASSERT_TRUE(h.dut().Apply(on)) << h.dut().reason();
+  for (int k = 0; k < 1500; ++k) h.Step();  // 3 s: the rho slew (0.5 rad/s) is long done
+  ASSERT_EQ(h.dut().mode(), MotionMode::kCompliant);
+  const double a_cmd = h.dut().compliant()->command()[1];
+  const double a_hat = h.dut().gait_ekf()->params()[1];
+  EXPECT_NEAR(a_cmd - a_hat, 0.1, 1e-9);
+  ControlCommand off;
+  off.kind = ControlCommand::Kind::kComplianceOff;
+  ASSERT_TRUE(h.dut().Apply(off));
+  EXPECT_EQ(h.dut().mode(), MotionMode::kGait);
+  EXPECT_NEAR(std::get<gaits::PoleClimbingParameters>(h.dut().gait()).amplitude_rad, std::min(a_cmd, 1.5707963267948966),
+              1e-12);
+}
+
+TEST(ControlCycleTest, StopHoldsTheLastCommandAndReleaseGoesLimp) {
+  Harness h;
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 1)));
+  for (int k = 0; k < 700; ++k) h.Step();
+  std::vector<float> last(kModules);
+  for (int i = 0; i < kModules; ++i) last[static_cast<std::size_t>(i)] = h.cmd()[static_cast<std::size_t>(i)].position_rad;
+  ControlCommand stop;
+  stop.kind = ControlCommand::Kind::kStop;
+  ASSERT_TRUE(h.dut().Apply(stop));
+  for (int k = 0; k < 100; ++k) h.Step();
+  for (int i = 0; i < kModules; ++i) EXPECT_FLOAT_EQ(h.cmd()[static_cast<std::size_t>(i)].position_rad, last[static_cast<std::size_t>(i)]);
+  ControlCommand release;
+  release.kind = ControlCommand::Kind::kRelease;
+  ASSERT_TRUE(h.dut().Apply(release));
+  h.Step();
+  for (const auto& c : h.cmd()) {
+    EXPECT_TRUE(std::isnan(c.position_rad));
+    EXPECT_EQ(c.torque_Nm, 0.0f);
+  }
+}
+
+TEST(ControlCycleTest, LifetimeChangesTheExpiryOfTheNextCommands) {
+  Harness h;
+  h.Arm();
+  ControlCommand l;
+  l.kind = ControlCommand::Kind::kLifetime;
+  l.value = 0.1;
+  ASSERT_TRUE(h.dut().Apply(l));
+  h.Step();
+  const int64_t deadline = h.deadline_ns() - kPeriodNs;
+  for (const auto& c : h.cmd()) EXPECT_EQ(c.expires_ns, deadline + 100'000'000);
+  ControlCommand m;
+  m.kind = ControlCommand::Kind::kMotion;
+  EXPECT_FALSE(h.dut().Apply(m));
+  EXPECT_EQ(h.dut().reason(), "not run by snaked yet: torque motions");
+}
+
+TEST(ControlCycleTest, TheEstimatorStartsFromTheImusAndIsHealthy) {
+  Harness h(true);
+  EXPECT_FALSE(h.dut().estimator_healthy());
+  for (int k = 0; k < 10; ++k) h.Step();
+  EXPECT_TRUE(h.dut().pose_filter().initialized());
+  EXPECT_TRUE(h.dut().estimator_healthy()) << h.dut().estimator_reason();
+  TelemetrySnapshot s;
+  h.dut().FillSnapshot(h.fb(), &s);
+  EXPECT_TRUE(s.estimate_valid);
+  // Flat and still: roll and pitch near 0.
+  EXPECT_NEAR(s.roll_rad, 0.0, 0.05);
+  EXPECT_NEAR(s.pitch_rad, 0.0, 0.05);
+}
+
+TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {
+  Harness h(true);
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 1)));
+  for (int k = 0; k < 20; ++k) h.Step();  // the filter's first steps outside the guard
+  gaits::PoleClimbingParameters pole;
+  ControlCommand on;
+  on.kind = ControlCommand::Kind::kComplianceOn;
+  std::snprintf(on.names[0].text, sizeof on.names[0].text, "%s", "amplitude_rad");
+  on.values[0] = 0.1;
+  on.value_count = 1;
+  ControlCommand set;
+  set.kind = ControlCommand::Kind::kSet;
+  set.gait = pole;
+  set.over_s = 0.2;
+  ControlCommand stop, off, release;
+  stop.kind = ControlCommand::Kind::kStop;
+  off.kind = ControlCommand::Kind::kComplianceOff;
+  release.kind = ControlCommand::Kind::kRelease;
+  TelemetrySnapshot snap;
+  long allocations = 0;
+  {
+    snake::testing::LimitMalloc guard;
+    h.dut().Apply(Gait(pole, 2));
+    for (int k = 0; k < 200; ++k) h.Step();
+    h.dut().Apply(on);
+    for (int k = 0; k < 200; ++k) h.Step();
+    h.dut().Apply(set);
+    for (int k = 0; k < 200; ++k) h.Step();
+    h.dut().Apply(off);
+    h.dut().Apply(stop);
+    for (int k = 0; k < 50; ++k) h.Step();
+    h.dut().Apply(release);
+    for (int k = 0; k < 50; ++k) h.Step();
+    h.dut().supervisor().RequestEStop();
+    for (int k = 0; k < 10; ++k) h.Step();
+    h.dut().FillSnapshot(h.fb(), &snap);
+    allocations = guard.allocations();
+  }
+  EXPECT_EQ(allocations, 0);
+}
+
+// The closed loop: the cycle's commands drive vcan_sim's emulated SEA modules (two 1 ms
+// emulator ticks per 500 Hz cycle), the feedback comes back from their firmware.
+TEST(ControlCycleTest, TheEmulatedChainFollowsTheCommandedGait) {
+  vcan_sim::ChainConfig cc;
+  cc.num_modules = kModules;
+  cc.seed = 3;
+  vcan_sim::Chain chain(cc);
+  ControlCycle dut(Options(false));
+  dut.supervisor().ConfigureDone();
+  dut.supervisor().DiscoveryDone();
+  std::vector<drivers::JointFeedback> fb(kModules);
+  std::vector<drivers::JointCommand> cmd(kModules);
+  ArmConditions a;
+  ASSERT_EQ(dut.supervisor().RequestArm(a), "");
+  gaits::SlitheringParameters p;
+  p.amplitude_rad = 0.5;
+  p.temporal_frequency_rad_s = 3.14159265358979;  // 0.5 Hz
+  int64_t deadline = 1'000'000'000;
+  double worst_error = 0;
+  for (int k = 0; k < 2500; ++k) {  // 5 s
+    if (k == 1) {
+      ASSERT_TRUE(dut.Apply(Gait(p, 1)));
+    }
+    for (int i = 0; i < kModules; ++i) {
+      const vcan_sim::FirmwareStatus s = chain.module(i).firmware_status();
+      drivers::JointFeedback& f = fb[static_cast<std::size_t>(i)];
+      f.fresh = true;
+      f.rx_ns = deadline;
+      f.position_rad = static_cast<float>(s.position_rad);
+      f.velocity_rad_s = static_cast<float>(s.velocity_rad_s);
+      f.torque_Nm = static_cast<float>(s.torque_Nm);
+      f.winding_temperature_C = static_cast<float>(s.winding_C);
+      f.fault_flags = s.fault_mask;
+    }
+    CycleInputs in;
+    in.deadline_ns = deadline;
+    dut.Step(static_cast<double>(deadline) * 1e-9, fb, cmd, in);
+    // After the blend and the SEA's lag settle: the modules track the wave.
+    if (k > 1500) {
+      for (int i = 0; i < kModules; ++i) {
+        const double err = std::abs(static_cast<double>(cmd[static_cast<std::size_t>(i)].position_rad) -
+                                    chain.module(i).firmware_status().position_rad);
+        worst_error = std::max(worst_error, err);
+      }
+    }
+    for (int i = 0; i < kModules; ++i) {
+      const auto& c = cmd[static_cast<std::size_t>(i)];
+      if (c.expires_ns == 0) continue;
+      vcan_sim::CommandUpdate u;
+      u.has_position = true;
+      u.position_rad = static_cast<double>(c.position_rad);
+      chain.module(i).SubmitCommand(u);
+    }
+    chain.Step();
+    chain.Step();
+    deadline += kPeriodNs;
+  }
+  EXPECT_EQ(dut.mode(), MotionMode::kGait);
+  // The SEA position loop lags a 0.5 Hz, 0.5 rad wave (1.57 rad/s peak) by a few tens of ms.
+  EXPECT_LT(worst_error, 0.15);
+  EXPECT_GT(worst_error, 0.0);
+}
+
+}  // namespace
+}  // namespace snake::daemon
