@@ -71,7 +71,8 @@ snaked::v1::DaemonState WireState(LifecycleState s, bool gait_running) {
     case LifecycleState::kConfiguring:
     case LifecycleState::kDiscovering: return snaked::v1::STATE_STARTING;
     case LifecycleState::kReady: return snaked::v1::STATE_IDLE;
-    case LifecycleState::kArmed: return gait_running ? snaked::v1::STATE_MOVING : snaked::v1::STATE_STOPPED;
+    // Armed without a gait holds its posture: not moving (IDLE); STOPPED is the shutdown.
+    case LifecycleState::kArmed: return gait_running ? snaked::v1::STATE_MOVING : snaked::v1::STATE_IDLE;
     case LifecycleState::kEStopped: return snaked::v1::STATE_ESTOP;
     case LifecycleState::kFaulted: return snaked::v1::STATE_FAULT;
     case LifecycleState::kShuttingDown: return snaked::v1::STATE_STOPPED;

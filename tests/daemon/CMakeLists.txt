@@ -66,3 +66,12 @@ target_link_libraries(fake_cli_daemon PRIVATE snake::daemon snake_warnings snake
 # snaked's control cycle: feedback -> estimator -> gait or compliant controller -> supervisor
 # -> commands; no allocation per cycle; closed loop against vcan_sim's chain.
 snake_add_test(NAME daemon_control_cycle_test SOURCES control_cycle_test.cc DEPS snake::daemon snake::tests)
+
+# End to end: the snaked binary with emulators in and out of its process (UDP and the CAN hub),
+# the CLI protocol, the sqlite log, kill -9, a module's death, a fake NOTIFY_SOCKET.
+snake_add_test(NAME daemon_snaked_e2e_test SOURCES snaked_e2e_test.cc LABELS e2e
+  DEPS snake::daemon snake::drivers SQLite::SQLite3)
+target_compile_definitions(daemon_snaked_e2e_test PRIVATE
+  SNAKED_BINARY="$<TARGET_FILE:snaked>" SNAKE_SIM_BINARY="$<TARGET_FILE:snake-sim>"
+  SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(daemon_snaked_e2e_test snaked snake-sim)

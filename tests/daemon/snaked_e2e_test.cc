@@ -1,0 +1,452 @@
+// End to end: the snaked binary, emulator processes (snake-sim) and the CLI protocol (the
+// library snakectl is built on), as issue 8 lists them:
+//   - start, discover, number and arm on UDP (the emulator in the daemon, and in a separate
+//     process) and on the cross-process virtual CAN bus (snake-sim's CAN hub); the demo
+//     mission to its end; the log's contents in sqlite;
+//   - the e-stop from the CLI and from SIGUSR1;
+//   - kill -9 of snaked: the emulated modules' own lifetime watchdogs fire within their
+//     command lifetime (read back from the modules by a fresh discovery), and the sqlite file
+//     passes PRAGMA integrity_check;
+//   - a module dies mid-gait: the loop goes on degraded, the event is logged, the mission's
+//     fault handler runs;
+//   - a second client is refused while a lease is held; bad CLI input and a bad configuration
+//     give clear errors and the daemon keeps running; sd_notify against a fake NOTIFY_SOCKET.
+// Each test uses its own loopback addresses, ports and directory, so they run in parallel.
+#include <fcntl.h>
+#include <signal.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "fake_notify_socket.h"
+#include "snake/daemon/cli_client.h"
+#include "snake/drivers/discovery.h"
+#include "snake/drivers/meta_group.h"
+#include "snake/drivers/registry.h"
+
+namespace snake::daemon {
+namespace {
+
+namespace fs = std::filesystem;
+using snaked::v1::Reply;
+using snaked::v1::Request;
+using namespace std::chrono_literals;
+
+std::string ReadFile(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// A child process with its output in files.
+class Process {
+ public:
+  Process(const std::vector<std::string>& argv, const fs::path& dir, const std::string& tag,
+          const std::vector<std::string>& env = {}) {
+    out_ = dir / (tag + ".out");
+    err_ = dir / (tag + ".err");
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      ::chdir(dir.c_str());
+      const int o = ::open(out_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      const int e = ::open(err_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      ::dup2(o, 1);
+      ::dup2(e, 2);
+      for (const std::string& kv : env) ::putenv(const_cast<char*>(kv.c_str()));
+      std::vector<char*> args;
+      for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+      args.push_back(nullptr);
+      ::execv(args[0], args.data());
+      ::_exit(127);
+    }
+  }
+  ~Process() {
+    if (pid_ > 0 && !exited_) {
+      ::kill(pid_, SIGKILL);
+      int st = 0;
+      ::waitpid(pid_, &st, 0);
+    }
+  }
+  // The exit status, or -1 on timeout; -(signal) + -1000 when killed by a signal.
+  int Wait(std::chrono::seconds timeout) {
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < end) {
+      int st = 0;
+      const pid_t r = ::waitpid(pid_, &st, WNOHANG);
+      if (r == pid_) {
+        exited_ = true;
+        return WIFEXITED(st) ? WEXITSTATUS(st) : -1000 - WTERMSIG(st);
+      }
+      std::this_thread::sleep_for(20ms);
+    }
+    return -1;
+  }
+  void Signal(int s) { ::kill(pid_, s); }
+  std::string out() const { return ReadFile(out_); }
+  std::string err() const { return ReadFile(err_); }
+  pid_t pid() const { return pid_; }
+
+ private:
+  pid_t pid_ = -1;
+  bool exited_ = false;
+  fs::path out_, err_;
+};
+
+class SnakedE2e : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() / ("snaked_e2e_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override {
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
+
+  fs::path Write(const std::string& name, const std::string& text) {
+    std::ofstream(dir_ / name) << text;
+    return dir_ / name;
+  }
+  std::string Socket() const { return (dir_ / "run" / "snaked.sock").string(); }
+  std::string Db() const { return (dir_ / "state" / "log" / "telemetry.sqlite").string(); }
+  std::vector<std::string> Env() const {
+    return {"STATE_DIRECTORY=" + (dir_ / "state").string(), "RUNTIME_DIRECTORY=" + (dir_ / "run").string()};
+  }
+  // The socket's group "" (the test's own): the default "snaked" group does not exist here.
+  static std::string CliSection() { return "cli { group: \"\" }\n"; }
+
+  // Waits for the daemon's socket and its arming (state not STARTING).
+  Reply WaitReady(Process& snaked, std::chrono::seconds timeout = 30s) {
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    Reply last;
+    while (std::chrono::steady_clock::now() < end) {
+      if (fs::exists(Socket())) {
+        try {
+          last = Ask(StatusRequest());
+          if (last.ok() && last.status().state() != snaked::v1::STATE_STARTING &&
+              last.status().estimator().healthy()) {
+            return last;
+          }
+        } catch (const std::exception&) {
+        }
+      }
+      if (snaked.Wait(0s) != -1) break;
+      std::this_thread::sleep_for(100ms);
+    }
+    ADD_FAILURE() << "snaked did not become ready: " << snaked.err();
+    return last;
+  }
+  static Request StatusRequest() {
+    Request r;
+    r.mutable_status();
+    return r;
+  }
+  Reply Ask(Request r, const std::string& client = "test") {
+    cli::Connection c(Socket());
+    return AskOn(c, std::move(r), client);
+  }
+  // On a connection of its own: the lease belongs to the connection that took it.
+  static Reply AskOn(cli::Connection& c, Request r, const std::string& client) {
+    r.set_id(1);
+    r.set_client(client);
+    c.Send(r);
+    Reply reply;
+    EXPECT_TRUE(c.Receive(&reply));
+    return reply;
+  }
+
+  static std::string Query(const std::string& db, const std::string& sql) {
+    sqlite3* h = nullptr;
+    std::string out;
+    if (sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+      sqlite3_close(h);
+      return "cannot open " + db;
+    }
+    sqlite3_stmt* st = nullptr;
+    if (sqlite3_prepare_v2(h, sql.c_str(), -1, &st, nullptr) != SQLITE_OK) {
+      out = std::string("bad sql: ") + sqlite3_errmsg(h);
+    } else {
+      while (sqlite3_step(st) == SQLITE_ROW) {
+        for (int i = 0; i < sqlite3_column_count(st); ++i) {
+          const unsigned char* t = sqlite3_column_text(st, i);
+          out += (i ? "|" : "") + std::string(t ? reinterpret_cast<const char*>(t) : "");
+        }
+        out += "\n";
+      }
+    }
+    sqlite3_finalize(st);
+    sqlite3_close(h);
+    return out;
+  }
+  static double QueryNumber(const std::string& db, const std::string& sql) {
+    const std::string s = Query(db, sql);
+    return s.empty() ? -1e300 : std::stod(s);
+  }
+
+  fs::path dir_;
+};
+
+// The README's demo, through the binary: the emulator in snaked's process over UDP, the pole
+// world, the demo mission to its end, sd_notify to a fake NOTIFY_SOCKET, and the log.
+TEST_F(SnakedE2e, TheDemoMissionRunsToItsEndAndIsInTheLog) {
+  FakeNotifySocket notify;
+  ASSERT_TRUE(notify.bound());
+  const fs::path conf = Write("demo.conf", "chains { name: \"sim\" sim { modules: 16 seed: 1 link: UDP "
+                                          "udp_first_address: \"127.0.1.10\" udp_port: 17110 scenario_file: \"" +
+                                              std::string(SNAKE_SOURCE_DIR) + "/missions/demo.scenario\" } }\n" +
+                                              CliSection());
+  std::vector<std::string> env = Env();
+  env.push_back(std::string("NOTIFY_SOCKET=") + std::getenv("NOTIFY_SOCKET"));
+  Process snaked({SNAKED_BINARY, "--config", conf.string(), "--mission",
+                  std::string(SNAKE_SOURCE_DIR) + "/missions/demo.mission", "--exit-after-mission"},
+                 dir_, "snaked", env);
+  const int status = snaked.Wait(120s);
+  ASSERT_EQ(status, 0) << snaked.err();
+  const std::string out = snaked.out();
+  EXPECT_NE(out.find("16 modules discovered and numbered"), std::string::npos) << out;
+  EXPECT_NE(out.find("demo.mission completed"), std::string::npos) << out;
+  EXPECT_NE(out.find("estimator (ssukf): healthy"), std::string::npos) << out;
+  // sd_notify: READY=1 after discovery, STATUS= lines, STOPPING=1 at the end.
+  std::string all;
+  for (std::string m = notify.TryReceive(); !m.empty(); m = notify.TryReceive()) all += m + "\n";
+  EXPECT_NE(all.find("READY=1"), std::string::npos) << all;
+  EXPECT_NE(all.find("STATUS=discovering chain 'sim'"), std::string::npos) << all;
+  EXPECT_NE(all.find("STOPPING=1"), std::string::npos) << all;
+  EXPECT_LT(all.find("STATUS=discovering"), all.find("READY=1"));
+  // The log.
+  const std::string db = Db();
+  EXPECT_EQ(Query(db, "PRAGMA integrity_check"), "ok\n");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM manifest"), 16);
+  EXPECT_GT(QueryNumber(db, "SELECT COUNT(DISTINCT module) FROM feedback"), 15);
+  // 18 s of mission at the log's 100 Hz, 16 modules.
+  EXPECT_GT(QueryNumber(db, "SELECT COUNT(*) FROM feedback"), 18 * 100 * 16);
+  EXPECT_GT(QueryNumber(db, "SELECT COUNT(*) FROM commands"), 18 * 100 * 16);
+  EXPECT_GT(QueryNumber(db, "SELECT COUNT(*) FROM estimates WHERE healthy = 1"), 100);
+  EXPECT_EQ(Query(db, "SELECT DISTINCT gait FROM gait_parameters ORDER BY gait"),
+            "pole_climbing\nsidewinding\nslithering\n");
+  // Curvature compliance on the 1.2 rad pole: the commanded amplitude settles at A_hat + rho,
+  // about 1.2 + 0.1 (the contact holds A_hat near the pole's amplitude).
+  const double a_end = QueryNumber(db, "SELECT p0 FROM gait_parameters WHERE gait = 'pole_climbing' ORDER BY id DESC LIMIT 1");
+  EXPECT_GT(a_end, 1.2);
+  EXPECT_LT(a_end, 1.4);
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE kind = 'mission_line' AND text LIKE '%demo.mission completed'"), 1);
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE kind = 'state_change' AND text = 'state ready -> armed'"), 1);
+}
+
+// snake-sim in its own process, snaked discovering it over UDP; the lease, bad input, the
+// e-stop from the CLI and SIGUSR1; then kill -9 and the modules' watchdogs.
+TEST_F(SnakedE2e, LeaseEStopBadInputAndKill9AgainstASeparateEmulator) {
+  Process sim({SNAKE_SIM_BINARY, "--modules", "16", "--udp", "127.0.2.10", "--udp-port", "17120", "--discovery-port",
+               "17121", "--status-period", "60"},
+              dir_, "sim");
+  std::this_thread::sleep_for(300ms);
+  const fs::path conf = Write("udp.conf",
+                              "chains { name: \"body\" expected_modules: 16 udp { addresses: \"127.0.2.10-25\" "
+                              "port: 17120 discovery_port: 17121 local_address: \"127.0.0.1\" } }\n" +
+                                  CliSection());
+  Process snaked({SNAKED_BINARY, "--config", conf.string()}, dir_, "snaked", Env());
+  const Reply ready = WaitReady(snaked);
+  ASSERT_TRUE(ready.ok()) << snaked.err();
+  EXPECT_EQ(ready.status().chains(0).modules(), 16u);
+  EXPECT_EQ(ready.status().chains(0).transport(), "udp");
+  EXPECT_EQ(ready.status().state(), snaked::v1::STATE_IDLE);
+
+  // alice starts a gait and holds the lease; bob is refused with her name.
+  Request gait;
+  gait.mutable_gait()->set_name("slithering");
+  (*gait.mutable_gait()->mutable_parameters())["amplitude"] = 0.4;
+  cli::Connection alice(Socket());
+  gait.set_client("alice@bench");
+  alice.Send(gait);
+  Reply r;
+  ASSERT_TRUE(alice.Receive(&r));
+  ASSERT_TRUE(r.ok()) << r.error().message();
+  const Reply refused = Ask(gait, "bob@laptop");
+  EXPECT_FALSE(refused.ok());
+  EXPECT_EQ(refused.error().code(), snaked::v1::ERROR_LEASE_HELD);
+  EXPECT_NE(refused.error().message().find("alice@bench"), std::string::npos) << refused.error().message();
+
+  // Bad input: the daemon says what is wrong and keeps running.
+  Request bad_gait;
+  bad_gait.mutable_gait()->set_name("moonwalk");
+  const Reply bg = AskOn(alice, bad_gait, "alice@bench");
+  EXPECT_EQ(bg.error().code(), snaked::v1::ERROR_INVALID_ARGUMENT);
+  EXPECT_NE(bg.error().message().find("unknown gait 'moonwalk'"), std::string::npos);
+  Request bad_statement;
+  bad_statement.mutable_statement()->set_text("log \"x\" +");
+  const Reply bs = Ask(bad_statement);
+  EXPECT_EQ(bs.error().code(), snaked::v1::ERROR_BAD_MISSION);
+  EXPECT_NE(bs.error().diagnostics().find("<prompt>:1:"), std::string::npos) << bs.error().diagnostics();
+  Request bad_run;
+  bad_run.mutable_run()->set_text("gait slithering amplitude = 3s\n");
+  bad_run.mutable_run()->set_name("bad.mission");
+  const Reply br = AskOn(alice, bad_run, "alice@bench");
+  EXPECT_EQ(br.error().code(), snaked::v1::ERROR_BAD_MISSION);
+  EXPECT_NE(br.error().diagnostics().find("bad.mission:1:"), std::string::npos) << br.error().diagnostics();
+  std::this_thread::sleep_for(1s);
+  Reply moving = Ask(StatusRequest());
+  ASSERT_TRUE(moving.ok());
+  EXPECT_EQ(moving.status().state(), snaked::v1::STATE_MOVING);
+  EXPECT_EQ(moving.status().chains(0).gait(), "slithering");
+
+  // The e-stop is a safety command: bob may give it while alice holds the lease.
+  Request estop;
+  estop.mutable_estop();
+  EXPECT_TRUE(Ask(estop, "bob@laptop").ok());
+  std::this_thread::sleep_for(200ms);
+  EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_ESTOP);
+  Request clear;
+  clear.mutable_clear_faults();
+  // clear needs the lease: bob is refused, alice may.
+  EXPECT_EQ(Ask(clear, "bob@laptop").error().code(), snaked::v1::ERROR_LEASE_HELD);
+  EXPECT_TRUE(AskOn(alice, clear, "alice@bench").ok());
+  std::this_thread::sleep_for(200ms);
+  EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_IDLE);  // ready, not re-armed
+  snaked.Signal(SIGUSR1);
+  std::this_thread::sleep_for(300ms);
+  EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_ESTOP);
+  EXPECT_TRUE(AskOn(alice, clear, "alice@bench").ok());
+  std::this_thread::sleep_for(200ms);
+
+  // Move again (alice still holds the lease), then kill -9 in the middle of the gait.
+  alice.Send(gait);
+  ASSERT_TRUE(alice.Receive(&r));
+  ASSERT_TRUE(r.ok()) << r.error().message();
+  std::this_thread::sleep_for(1500ms);
+  snaked.Signal(SIGKILL);
+  EXPECT_EQ(snaked.Wait(5s), -1000 - SIGKILL);
+  const auto killed = std::chrono::steady_clock::now();
+  // Ask the modules: each reports its own lifetime watchdog fired (250 ms default lifetime).
+  std::this_thread::sleep_for(300ms);
+  drivers::UdpLink::Options lo;
+  lo.local_address = "127.0.0.1";
+  drivers::UdpLink link(lo);
+  drivers::DiscoveryOptions d;
+  d.groups.clear();
+  d.addresses = {drivers::ParseAddressRange("127.0.2.10-25:17120")};
+  d.discovery_port = 17121;
+  d.module_port = 17120;
+  d.expected_count = 16;
+  drivers::Registry registry;
+  const drivers::DiscoveryResult found = drivers::Discover(link, d);
+  drivers::RefreshRegistry(registry, found, 16);
+  drivers::MetaGroup probe(&link, drivers::MetaGroup::MembersFrom(registry));
+  std::vector<drivers::JointCommand> none(16);
+  std::vector<drivers::JointFeedback> fb(16);
+  const int64_t now = drivers::MonotonicClock::Instance().NowNs();
+  const drivers::CycleResult cr = probe.Cycle(none, now + 50'000'000, fb);
+  EXPECT_EQ(cr.fresh, 16);
+  for (int i = 0; i < 16; ++i) EXPECT_TRUE(fb[static_cast<std::size_t>(i)].command_expired) << "module " << i;
+  EXPECT_LT(std::chrono::steady_clock::now() - killed, 2s);
+  // The log survived: integrity, and only the last batch (50 ms) or the rings can be missing.
+  EXPECT_EQ(Query(Db(), "PRAGMA integrity_check"), "ok\n");
+  EXPECT_GT(QueryNumber(Db(), "SELECT COUNT(*) FROM feedback"), 1000);
+  EXPECT_GE(QueryNumber(Db(), "SELECT COUNT(*) FROM events WHERE text LIKE '%e-stop engaged%'"), 2);
+  sim.Signal(SIGTERM);
+  EXPECT_EQ(sim.Wait(10s), 0);
+}
+
+// The cross-process virtual CAN bus: snake-sim's hub, snaked numbering the chain by LSS and
+// running the CAN group every 5th cycle of its 500 Hz loop (100 Hz within the bus budget).
+TEST_F(SnakedE2e, DiscoverNumberAndArmOverTheCrossProcessCanBus) {
+  const std::string hub = (dir_ / "can.hub").string();
+  Process sim({SNAKE_SIM_BINARY, "--modules", "16", "--can-hub", hub, "--status-period", "60"}, dir_, "sim");
+  for (int i = 0; i < 50 && !fs::exists(hub); ++i) std::this_thread::sleep_for(100ms);
+  ASSERT_TRUE(fs::exists(hub)) << sim.err();
+  const fs::path conf = Write("can.conf", "chains { name: \"can\" expected_modules: 16 discovery_timeout_s: 10 can { hub_socket: \"" +
+                                              hub + "\" cycle_divider: 5 } }\n" + CliSection());
+  Process snaked({SNAKED_BINARY, "--config", conf.string()}, dir_, "snaked", Env());
+  const Reply ready = WaitReady(snaked, 60s);
+  ASSERT_TRUE(ready.ok()) << snaked.err();
+  EXPECT_EQ(ready.status().chains(0).transport(), "can-hub");
+  EXPECT_EQ(ready.status().chains(0).modules(), 16u);
+  EXPECT_EQ(ready.status().state(), snaked::v1::STATE_IDLE);
+  Request chain;
+  chain.mutable_chain();
+  const Reply c = Ask(chain);
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c.chain().chains(0).serials_size(), 16);
+  EXPECT_TRUE(c.chain().chains(0).manifest_ok());
+  Request gait;
+  gait.mutable_gait()->set_name("rolling");
+  const Reply g = Ask(gait);
+  ASSERT_TRUE(g.ok()) << g.error().message();
+  std::this_thread::sleep_for(2s);
+  EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_MOVING);
+  snaked.Signal(SIGTERM);
+  EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
+  EXPECT_NE(snaked.err().find("CAN on"), std::string::npos) << snaked.err();
+  EXPECT_EQ(Query(Db(), "PRAGMA integrity_check"), "ok\n");
+  // Rolling moved every module (the log samples at 100 Hz).
+  EXPECT_GT(QueryNumber(Db(), "SELECT MIN(span) FROM (SELECT MAX(position_rad) - MIN(position_rad) AS span FROM "
+                              "feedback GROUP BY module)"),
+            0.3);
+  sim.Signal(SIGTERM);
+  EXPECT_EQ(sim.Wait(10s), 0);
+}
+
+// Module 5 dies mid-gait (the emulator's scheduled fault): with module_loss DEGRADE the loop
+// goes on for the other 15, the loss is an event in the log, and the mission's fault handler runs.
+TEST_F(SnakedE2e, AModuleDiesMidGaitTheLoopDegradesAndTheFaultHandlerRuns) {
+  const fs::path scenario = Write("death.scenario", "faults { at_s: 6 death { modules: 5 } }\n");
+  const fs::path mission = Write("lost.mission", R"(mission "lost" timeout 1min
+on fault module_lost {
+  log "handler: lost module", event.module
+  resume
+}
+gait slithering amplitude = 0.3rad, temporal_frequency = 0.5Hz
+wait 8s
+stop
+)");
+  const fs::path conf = Write("lost.conf",
+                              "chains { name: \"sim\" sim { link: UDP udp_first_address: \"127.0.3.10\" udp_port: 17130 "
+                              "scenario_file: \"" + scenario.string() + "\" } }\n"
+                              "safety { module_loss: DEGRADE }\n" + CliSection());
+  Process snaked({SNAKED_BINARY, "--config", conf.string(), "--mission", mission.string(), "--exit-after-mission"}, dir_,
+                 "snaked", Env());
+  ASSERT_EQ(snaked.Wait(60s), 0) << snaked.err();
+  const std::string db = Db();
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE kind = 'fault' AND text LIKE 'module 5 lost%'"), 1)
+      << Query(db, "SELECT text FROM events");
+  // The language numbers modules from 1.
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text LIKE '%handler: lost module 6%'"), 1)
+      << Query(db, "SELECT text FROM events");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text LIKE '%lost.mission completed'"), 1);
+  // The others kept moving after the loss; module 5 got no command after it.
+  const double lost_at = QueryNumber(db, "SELECT time_s FROM events WHERE text LIKE 'module 5 lost%'");
+  const double t = lost_at + 1;
+  EXPECT_GT(QueryNumber(db, "SELECT MAX(position_rad) - MIN(position_rad) FROM feedback WHERE module = 4 AND time_s > " +
+                                std::to_string(t)),
+            0.2);
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM commands WHERE module = 5 AND time_s > " + std::to_string(t)), 0);
+}
+
+TEST_F(SnakedE2e, ABadConfigurationIsRefusedWithItsPlace) {
+  const fs::path bad = Write("bad.conf", "control {\n  rate_hz: 5000\n}\nchains { nmae: \"x\" }\n");
+  Process check({SNAKED_BINARY, "--check-config", bad.string()}, dir_, "check", Env());
+  EXPECT_EQ(check.Wait(10s), 2);
+  EXPECT_NE(check.err().find("bad.conf:4:"), std::string::npos) << check.err();
+  const fs::path bad2 = Write("bad2.conf", "control {\n  rate_hz: 5000\n}\n");
+  Process run({SNAKED_BINARY, "--config", bad2.string()}, dir_, "run", Env());
+  EXPECT_EQ(run.Wait(10s), 2);
+  EXPECT_NE(run.err().find("bad2.conf:2:"), std::string::npos) << run.err();
+  EXPECT_NE(run.err().find("rate_hz"), std::string::npos) << run.err();
+  Process usage({SNAKED_BINARY, "--frobnicate"}, dir_, "usage", Env());
+  EXPECT_EQ(usage.Wait(10s), 2);
+  EXPECT_NE(usage.err().find("unknown option '--frobnicate'"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace snake::daemon
