@@ -48,15 +48,23 @@ function(snake_add_executable)
   target_link_libraries(${ARG_NAME} PRIVATE ${ARG_DEPS} snake_warnings snake_sanitizers)
 endfunction()
 
-# snake_add_test(NAME <name> SOURCES ... [DEPS ...] [LABELS ...])
-# One GoogleTest executable per unit; every TEST becomes its own CTest test.
+# snake_add_test(NAME <name> SOURCES ... [DEPS ...] [LABELS ...] [SERIAL] [TIMEOUT s])
+# One GoogleTest executable per unit; every TEST becomes its own CTest test. SERIAL: its tests
+# run one at a time, alone (end-to-end tests with real-time loops on a 2-core machine).
 function(snake_add_test)
-  cmake_parse_arguments(ARG "" "NAME" "SOURCES;DEPS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "SERIAL" "NAME;TIMEOUT" "SOURCES;DEPS;LABELS" ${ARGN})
   add_executable(${ARG_NAME} ${ARG_SOURCES})
   target_link_libraries(${ARG_NAME} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main
     snake_warnings snake_sanitizers)
   set(labels unit ${ARG_LABELS})
-  gtest_discover_tests(${ARG_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${labels}")
+  set(extra)
+  if(ARG_SERIAL)
+    list(APPEND extra RUN_SERIAL TRUE)
+  endif()
+  if(ARG_TIMEOUT)
+    list(APPEND extra TIMEOUT ${ARG_TIMEOUT})
+  endif()
+  gtest_discover_tests(${ARG_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${labels}" ${extra})
 endfunction()
 
 # snake_add_protobuf(TARGET <target> ROOT <import root> FILES <paths relative to ROOT>)

@@ -182,7 +182,10 @@ struct Daemon::Impl final : CliHandler {
     const int divider = chain->io_divider;
     if (index % static_cast<uint64_t>(divider) == 0) {
       const int64_t period = loop->period_ns() * divider;
-      const drivers::CycleResult r = chain->group->Cycle(cmd, deadline_ns + period * 6 / 10, fb);
+      // The group sends after the controller ran (the SSUKF takes ~0.4 ms of a 2 ms period)
+      // and collects until 85 % of the period: the modules get the rest of the period to
+      // answer; it returns as soon as every one did.
+      const drivers::CycleResult r = chain->group->Cycle(cmd, deadline_ns + period * 85 / 100, fb);
       io_cycles.fetch_add(1, std::memory_order_relaxed);
       io_missing.fetch_add(static_cast<uint64_t>(r.missing), std::memory_order_relaxed);
       last_io_failed = r.status == drivers::CycleStatus::kSendFailed;

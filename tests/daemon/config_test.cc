@@ -97,7 +97,8 @@ TEST(ConfigTest, EmptyFileRunsTheEmulator) {
   ASSERT_EQ(c.chains_size(), 1);
   EXPECT_EQ(c.chains(0).name(), "sim");
   EXPECT_EQ(c.chains(0).sim().modules(), 16u);
-  EXPECT_EQ(c.chains(0).sim().link(), snaked::v1::SimTransport::IN_PROCESS);
+  // UDP: the in-process CAN bus carries 16 modules at about 110 Hz, under the default 500 Hz.
+  EXPECT_EQ(c.chains(0).sim().link(), snaked::v1::SimTransport::UDP);
 }
 
 TEST(ConfigTest, MissingFileIsNamed) {
@@ -173,11 +174,11 @@ TEST(ConfigTest, CanInterfaceEmptyOrMissing) {
   // Given empty: the place is the value's.
   EXPECT_EQ(ErrorOf("chains { name: \"a\" sim {} }\n"
                     "chains {\n  name: \"b\"\n  can {\n    interface: \"\"\n    cycle_divider: 2\n  }\n  expected_modules: 4\n}\n"),
-            "snaked.conf:5:5: chains[1].can.interface: empty; name the SocketCAN interface (e.g. can0)");
+            "snaked.conf:5:5: chains[1].can.interface: empty; name the SocketCAN interface (e.g. can0), or a vcan_sim hub_socket");
   // Missing: the place is the enclosing block's.
   EXPECT_EQ(ErrorOf("chains { name: \"a\" sim {} }\n"
                     "chains {\n  name: \"b\"\n  can { bitrate_bps: 500000 cycle_divider: 3 }\n  expected_modules: 4\n}\n"),
-            "snaked.conf:4:3: chains[1].can.interface: empty; name the SocketCAN interface (e.g. can0)");
+            "snaked.conf:4:3: chains[1].can.interface: empty; name the SocketCAN interface (e.g. can0), or a vcan_sim hub_socket");
   EXPECT_EQ(ErrorOf("chains { can { interface: \"can_interface_10\" cycle_divider: 2 } expected_modules: 4 }"),
             "snaked.conf:1:16: chains[0].can.interface: 'can_interface_10' is not a network interface name (at most "
             "15 characters, no '/', ':' or spaces)");
@@ -223,7 +224,8 @@ TEST(ConfigTest, EmulatedChainModuleCountsMustAgree) {
 TEST(ConfigTest, ChainNamesAndSharedResources) {
   EXPECT_EQ(ErrorOf("chains { name: \"a b\" }"),
             "snaked.conf:1:10: chains[0].name: 'a b' is not a chain name (1 to 32 letters, digits, '_' or '-')");
-  EXPECT_EQ(ErrorOf("chains { name: \"a\" }\nchains { name: \"a\" }"),
+  // (The second on other loopback addresses: two default sim chains also share 127.0.0.10.)
+  EXPECT_EQ(ErrorOf("chains { name: \"a\" }\nchains { name: \"a\" sim { udp_first_address: \"127.0.1.10\" } }"),
             "snaked.conf:2:10: chains[1].name: 'a' names two chains");
   EXPECT_EQ(ErrorOf("chains { name: \"a\" can { interface: \"can0\" } expected_modules: 2 }\n"
                     "chains { name: \"b\" can { interface: \"can0\" } expected_modules: 2 }"),

@@ -42,9 +42,9 @@ class MissionHostTest : public ::testing::Test {
     auto r = scripting::Compile(file_, schema_);
     EXPECT_TRUE(r.program) << scripting::Format(file_, r.diagnostics);
     program_ = std::move(r.program);
-    host_ = std::make_unique<MissionHost>(schema_, telemetry_, queue_, MissionHostOptions{[this](std::string_view k, std::string_view t) {
-      logged_.push_back(std::string(k) + ": " + std::string(t));
-    }});
+    MissionHostOptions options;
+    options.log = [this](std::string_view k, std::string_view t) { logged_.push_back(std::string(k) + ": " + std::string(t)); };
+    host_ = std::make_unique<MissionHost>(schema_, telemetry_, queue_, options);
     dut_ = std::make_unique<Interpreter>(*program_, *host_, *host_);
     dut_->Start(0.0);
     for (int t = 0; t < 1000 && !dut_->finished(); ++t) {

@@ -125,7 +125,13 @@ class SnakedE2e : public ::testing::Test {
     return {"STATE_DIRECTORY=" + (dir_ / "state").string(), "RUNTIME_DIRECTORY=" + (dir_ / "run").string()};
   }
   // The socket's group "" (the test's own): the default "snaked" group does not exist here.
-  static std::string CliSection() { return "cli { group: \"\" }\n"; }
+  static std::string CliSection() { return "cli { group: \"\" }\n" + SafetySection(); }
+  // A module counts as lost after 50 missed cycles (100 ms) instead of the default 10: the
+  // emulator and snaked share two cores with the rest of the test run, and a loaded machine
+  // stalls a process for tens of milliseconds. Where a test sets safety itself, it says so.
+  static std::string SafetySection(const std::string& more = "") {
+    return "safety { module_loss_cycles: 50 " + more + "}\n";
+  }
 
   // Waits for the daemon's socket and its arming (state not STARTING).
   Reply WaitReady(Process& snaked, std::chrono::seconds timeout = 30s) {
@@ -413,7 +419,7 @@ stop
   const fs::path conf = Write("lost.conf",
                               "chains { name: \"sim\" sim { link: UDP udp_first_address: \"127.0.3.10\" udp_port: 17130 "
                               "scenario_file: \"" + scenario.string() + "\" } }\n"
-                              "safety { module_loss: DEGRADE }\n" + CliSection());
+                              "cli { group: \"\" }\n" + SafetySection("module_loss: DEGRADE "));
   Process snaked({SNAKED_BINARY, "--config", conf.string(), "--mission", mission.string(), "--exit-after-mission"}, dir_,
                  "snaked", Env());
   ASSERT_EQ(snaked.Wait(60s), 0) << snaked.err();

@@ -143,7 +143,7 @@ TEST(SupervisorOptionsTest, FromTheDefaultConfiguration) {
 TEST(SupervisorOptionsTest, FromAConfigurationWithEveryField) {
   const DaemonConfig config = ParseConfig(R"(
     chains { name: "body" sim { modules: 8 } }
-    chains { name: "arm" sim { modules: 4 } }
+    chains { name: "arm" sim { modules: 4 udp_first_address: "127.0.1.10" } }
     gaits { max_joint_velocity_rad_s: 2 }
     safety {
       joint_position { min_rad: -1 max_rad: 1.2 strategy: HOLD }
