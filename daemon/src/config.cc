@@ -838,7 +838,12 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
   if (est->filter() == Estimator::FILTER_DEFAULT) est->set_filter(Estimator::SSUKF);
   SetIfAbsent(est->has_outlier_detection(), [&] { est->set_outlier_detection(true); });
   SetIfAbsent(est->has_outlier_threshold(), [&] { est->set_outlier_threshold(50); });
-  SetIfAbsent(est->has_rate_divider(), [&] { est->set_rate_divider(1); });
+  // The filter at about 50 Hz: its noise model is per second and was tuned at the thesis's
+  // 20 Hz; run every cycle at 500 Hz it costs a fifth of a core and squeezes the group I/O's
+  // window for nothing the gaits use.
+  SetIfAbsent(est->has_rate_divider(), [&] {
+    est->set_rate_divider(std::clamp<uint32_t>((control->rate_hz() + 25) / 50, 1, 100));
+  });
 
   auto* g = c->mutable_gaits();
   SetIfAbsent(g->has_default_gait(), [&] { g->set_default_gait("serpenoid"); });

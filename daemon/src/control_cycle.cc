@@ -383,6 +383,12 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
     if (Finite(feedback[i].position_rad)) measured_[i] = feedback[i].position_rad;
   }
   RunEstimator(time_s, feedback, &st);
+  // The time since the last cycle, not the nominal period: after an overrun the loop skips
+  // deadlines, and the gait's phase and the compliant controller must follow the time that
+  // passed, as the EKF (which is stamped) does.
+  double dt = last_step_s_ > 0 ? time_s - last_step_s_ : dt_s_;
+  if (!(dt > 0) || dt > 0.1) dt = dt_s_;
+  last_step_s_ = time_s;
 
   // Motion runs only while armed; anything else stops the gait (no implicit resume: a new
   // gait command is needed after a disarm, an e-stop or a fault).
@@ -403,7 +409,7 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
     reset_pending_ = false;
   }
   if (ramping_) {
-    ramp_elapsed_s_ += dt_s_;
+    ramp_elapsed_s_ += dt;
     const double f = std::min(1.0, ramp_elapsed_s_ / ramp_s_);
     const gaits::GaitKind kind = gaits::KindOf(ramp_to_);
     gaits::GaitParameters g = ramp_to_;
@@ -430,7 +436,7 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
       if (!hold_valid_) CaptureHold(feedback);
       std::copy(hold_.begin(), hold_.end(), joints_.begin());
       break;
-    case MotionMode::kGait: st.gait = generator_.Evaluate(dt_s_, joints_).status; break;
+    case MotionMode::kGait: st.gait = generator_.Evaluate(dt, joints_).status; break;
     case MotionMode::kCompliant: {
       estimators::GaitMeasurement z;
       z.time_s = time_s;
@@ -440,7 +446,7 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
       if (time_s > active_ekf_->time_s()) active_ekf_->Update(z, gc);
       gaits::CompliantInput in;
       in.estimate = active_ekf_->params();
-      in.dt_s = dt_s_;
+      in.dt_s = dt;
       st.gait = active_compliant_->Update(in, joints_).status;
       WithHelixCommand(&gait_now_, active_compliant_->command());
       break;

@@ -1,5 +1,6 @@
 #include "snake/daemon/daemon.h"
 
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -114,7 +115,7 @@ struct Daemon::Impl final : CliHandler {
   TelemetrySnapshot snap;
   uint64_t applied = 0;
   int64_t start_ns = 0;
-  int log_divider = 1, estimate_divider = 1, gait_divider = 1, stats_divider = 1;
+  int estimate_divider = 1, gait_divider = 1, stats_divider = 1;
   bool pending_rt_event = false;
   RtEvent rt_event;
 
@@ -219,10 +220,14 @@ struct Daemon::Impl final : CliHandler {
   }
   bool last_io_failed = false;
   uint64_t last_overruns = 0;
+  double next_log_s = 0;
 
   void PushTelemetry(double t, uint64_t index, const ControlCycleStatus& st) noexcept {
     if (pending_rt_event && tlog->RtPushEvent(rt_event)) pending_rt_event = false;
-    if (index % static_cast<uint64_t>(log_divider) == 0) {
+    // Feedback and commands at 100 Hz of the loop's time (not every N-th cycle: after an
+    // overrun the loop skips deadlines, and the log's rate stays what it says).
+    if (t >= next_log_s) {
+      next_log_s = std::max(next_log_s + 0.01, t - 0.01);
       for (std::size_t i = 0; i < fb.size(); ++i) {
         const auto& f = fb[i];
         const auto v = [](float x) { return static_cast<double>(x); };
@@ -947,7 +952,6 @@ struct Daemon::Impl final : CliHandler {
       lo.require_realtime_above_hz = std::max(lo.require_realtime_above_hz, 0.0);
       loop = std::make_unique<ControlLoop>(lo, drivers::MonotonicClock::Instance());
       const double rate = cfg.control().rate_hz();
-      log_divider = std::max(1, static_cast<int>(std::lround(rate / 100)));  // the log samples at 100 Hz
       estimate_divider = std::max(1, static_cast<int>(std::lround(rate / 50)));
       gait_divider = std::max(1, static_cast<int>(std::lround(rate / 10)));
       stats_divider = std::max(1, static_cast<int>(std::lround(rate)));
@@ -1122,6 +1126,22 @@ struct Daemon::Impl final : CliHandler {
         << Fixed(static_cast<double>(l.period_error_max_ns) * 1e-3, 0) << " us; cycle time p50 "
         << Fixed(static_cast<double>(l.cycle_time_p50_ns) * 1e-3, 0) << " us, p99 "
         << Fixed(static_cast<double>(l.cycle_time_p99_ns) * 1e-3, 0) << " us; " << loop->realtime().scheduler << "\n";
+    int64_t rt50 = 0, rt99 = 0, rtmax = 0;
+    for (int i = 0; i < chain->group->size(); ++i) {
+      const drivers::LatencyHistogram& h = chain->group->link_stats(i).round_trip;
+      rt50 = std::max(rt50, h.QuantileNs(0.5));
+      rt99 = std::max(rt99, h.QuantileNs(0.99));
+      rtmax = std::max(rtmax, h.max_ns());
+    }
+    out << "command to feedback (request sent to reply received), worst module: p50 "
+        << Fixed(static_cast<double>(rt50) * 1e-3, 0) << " us, p99 " << Fixed(static_cast<double>(rt99) * 1e-3, 0)
+        << " us, max " << Fixed(static_cast<double>(rtmax) * 1e-3, 0) << " us\n";
+    rusage ru{};
+    ::getrusage(RUSAGE_SELF, &ru);
+    const double cpu_s = static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
+                         static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) * 1e-6;
+    out << "CPU: " << Fixed(100.0 * cpu_s / Now(), 1) << " % of one core over " << Fixed(Now(), 1)
+        << " s (the whole process" << (chain->emulator ? ", the emulator included" : "") << ")\n";
     out << "feedback missed: "
         << Fixed(ioc > 0 ? 100.0 * static_cast<double>(io_missing.load()) / (static_cast<double>(ioc) * static_cast<double>(fb.size())) : 0.0, 3)
         << " % of " << ioc << " group cycles\n";

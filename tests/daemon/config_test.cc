@@ -359,7 +359,7 @@ TEST(ConfigTest, DefaultsAreFilledIn) {
   EXPECT_EQ(c.estimator().filter(), snaked::v1::Estimator::SSUKF);
   EXPECT_TRUE(c.estimator().outlier_detection());
   EXPECT_DOUBLE_EQ(c.estimator().outlier_threshold(), 50);
-  EXPECT_EQ(c.estimator().rate_divider(), 1u);
+  EXPECT_EQ(c.estimator().rate_divider(), 10u);  // 50 Hz at the default 500 Hz
   EXPECT_EQ(c.gaits().default_gait(), "serpenoid");
   EXPECT_NEAR(c.gaits().max_joint_velocity_rad_s(), 3.456, 1e-3);
   EXPECT_DOUBLE_EQ(c.gaits().blend_time_s(), 1);

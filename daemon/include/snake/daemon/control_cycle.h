@@ -147,6 +147,7 @@ class ControlCycle {
   long resets_seen_ = 0;
   double last_reset_s_ = -1e9;
   double last_estimator_s_ = 0;
+  double last_step_s_ = 0;
   uint64_t cycles_ = 0;
   std::array<char, 160> reason_{};
 };

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# snaked end to end: snake-sim in its own process (MODULES modules over UDP on loopback, the
+# pole world of missions/demo.scenario), snaked at RATE Hz discovering it like hardware, with
+# the SSUKF pose filter and pole climbing under curvature compliance for DURATION seconds.
+# Prints snaked's summary: the loop's period error p50/p99/max and overruns, the command to
+# feedback round trip, the feedback missed, and snaked's own CPU.
+#   bench/snaked_e2e.sh BUILD_DIR [RATE_HZ=500] [DURATION_S=60] [MODULES=16]
+# BUSY_POLL=1 makes snake-sim's I/O thread spin (answers in microseconds on VMs whose idle
+# CPUs wake slowly; costs a core).
+set -euo pipefail
+build="${1:?usage: bench/snaked_e2e.sh BUILD_DIR [RATE_HZ] [DURATION_S] [MODULES]}"
+rate="${2:-500}"
+duration="${3:-60}"
+modules="${4:-16}"
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+build="$(cd "$build" && pwd)"
+run="$(mktemp -d /tmp/snaked_bench.XXXXXX)"
+port=$((18000 + RANDOM % 1000 * 2))
+extra=()
+[ "${BUSY_POLL:-0}" = 1 ] && extra+=(--io-busy-poll)
+"$build/vcan_sim/snake-sim" --scenario "$root/missions/demo.scenario" --modules "$modules" --udp 127.0.4.10 \
+  --udp-port "$port" --discovery-port $((port + 1)) --status-period 3600 "${extra[@]}" 2> "$run/sim.log" &
+sim=$!
+trap 'kill -TERM "$sim" 2>/dev/null || true; wait "$sim" 2>/dev/null || true; rm -rf "$run"' EXIT
+sleep 0.5
+last=$((10 + modules - 1))
+cat > "$run/bench.conf" <<CONF
+chains { name: "bench" expected_modules: $modules
+  udp { addresses: "127.0.4.10-$last" port: $port discovery_port: $((port + 1)) local_address: "127.0.0.1" } }
+control { rate_hz: $rate }
+cli { group: "" }
+CONF
+cat > "$run/bench.mission" <<MISSION
+mission "bench" timeout $((duration + 60))s
+gait pole_climbing amplitude = 1.1rad, temporal_frequency = 0.2Hz
+compliance on amplitude = 0.1rad
+wait ${duration}s
+stop
+MISSION
+echo "== snaked at $rate Hz, $modules modules over UDP (snake-sim in its own process), pole climbing with compliance, ${duration} s"
+STATE_DIRECTORY="$run/state" RUNTIME_DIRECTORY="$run/run" "$build/daemon/snaked" --config "$run/bench.conf" \
+  --mission "$run/bench.mission" --exit-after-mission 2> "$run/snaked.log" || { tail -20 "$run/snaked.log"; exit 1; }
