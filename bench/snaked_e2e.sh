@@ -5,8 +5,8 @@
 # Prints snaked's summary: the loop's period error p50/p99/max and overruns, the command to
 # feedback round trip, the feedback missed, and snaked's own CPU.
 #   bench/snaked_e2e.sh BUILD_DIR [RATE_HZ=500] [DURATION_S=60] [MODULES=16]
-# BUSY_POLL=1 makes snake-sim's I/O thread spin (answers in microseconds on VMs whose idle
-# CPUs wake slowly; costs a core).
+# BUSY_POLL=1 makes snake-sim's I/O thread spin and snaked spin while collecting feedback
+# (udp.busy_poll): answers in microseconds on VMs whose idle CPUs wake slowly; costs CPU.
 set -euo pipefail
 build="${1:?usage: bench/snaked_e2e.sh BUILD_DIR [RATE_HZ] [DURATION_S] [MODULES]}"
 rate="${2:-500}"
@@ -17,7 +17,8 @@ build="$(cd "$build" && pwd)"
 run="$(mktemp -d /tmp/snaked_bench.XXXXXX)"
 port=$((18000 + RANDOM % 1000 * 2))
 extra=()
-[ "${BUSY_POLL:-0}" = 1 ] && extra+=(--io-busy-poll)
+busy=false
+if [ "${BUSY_POLL:-0}" = 1 ]; then extra+=(--io-busy-poll); busy=true; fi
 "$build/vcan_sim/snake-sim" --scenario "$root/missions/demo.scenario" --modules "$modules" --udp 127.0.4.10 \
   --udp-port "$port" --discovery-port $((port + 1)) --status-period 3600 "${extra[@]}" 2> "$run/sim.log" &
 sim=$!
@@ -26,7 +27,7 @@ sleep 0.5
 last=$((10 + modules - 1))
 cat > "$run/bench.conf" <<CONF
 chains { name: "bench" expected_modules: $modules
-  udp { addresses: "127.0.4.10-$last" port: $port discovery_port: $((port + 1)) local_address: "127.0.0.1" } }
+  udp { addresses: "127.0.4.10-$last" port: $port discovery_port: $((port + 1)) local_address: "127.0.0.1" busy_poll: $busy } }
 control { rate_hz: $rate }
 cli { group: "" }
 CONF

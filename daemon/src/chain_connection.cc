@@ -106,6 +106,7 @@ void OpenMeta(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainC
   }
   log(c->discovery_report);
   drivers::MetaGroup::Options go;
+  go.busy_poll = chain.has_udp() && chain.udp().busy_poll();
   c->group = std::make_unique<drivers::MetaGroup>(c->link.get(), drivers::MetaGroup::MembersFrom(c->registry), go);
 }
 

@@ -176,8 +176,8 @@ Command BuildCommand(const std::vector<std::string>& args, const scripting::Sche
     if (rest.size() > 1) Usage("modules: at most one argument, the chain");
     r.mutable_modules()->set_chain(rest.empty() ? "" : rest[0]);
   } else if (c == "chain") {
-    no_args();
-    r.mutable_chain();
+    if (rest.size() > 1 || (rest.size() == 1 && rest[0] != "accept")) Usage("chain: no argument, or 'accept'");
+    r.mutable_chain()->set_accept(rest.size() == 1);
   } else if (c == "gait") {
     if (rest.empty()) Usage("gait: name a gait (" + GaitNames(schema) + ")");
     const auto* gait = FindGait(schema, rest[0]);
@@ -555,7 +555,8 @@ std::string_view DaemonUsage() {
   return "usage: snakectl [--socket PATH] [--json] [--name NAME] COMMAND [ARGS]\n"
          "  status                       daemon state, chains, loop, estimator, mission, lease\n"
          "  modules [CHAIN]              the modules in physical order\n"
-         "  chain                        the chains, their order and gait\n"
+         "  chain [accept]               the chains, their order and gait; accept: save the chain\n"
+         "                               as discovered as its manifest (then it may be armed)\n"
          "  gait NAME [P=VALUE ...]      start a gait (values with units: amplitude=0.6rad)\n"
          "  set P VALUE [over DURATION]  set a parameter of the running gait\n"
          "  stop | estop | abort         stop the gait / emergency stop / abort the mission\n"

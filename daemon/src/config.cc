@@ -806,6 +806,7 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
         SetIfAbsent(u->has_discovery_port(), [&] { u->set_discovery_port(7101); });
         SetIfAbsent(u->has_local_address(), [&] { u->set_local_address("0.0.0.0"); });
         SetIfAbsent(u->has_multicast_interface(), [&] { u->set_multicast_interface("0.0.0.0"); });
+        SetIfAbsent(u->has_busy_poll(), [&] { u->set_busy_poll(false); });
         break;
       }
       case Chain::kTcp: {

@@ -145,6 +145,8 @@ struct Daemon::Impl final : CliHandler {
   bool ready_sent = false;
   uint64_t events_seen = 0;
 
+  std::mutex manifest_mutex;  // chain->manifest: `chain accept` (CLI) against the arming checks
+
   // For the CLI thread's reads (the server runs one thread; the mutex guards it anyway).
   std::mutex cli_mutex;
   SpscQueue<ControlCommand> cli_view_queue{1};
@@ -294,7 +296,7 @@ struct Daemon::Impl final : CliHandler {
   std::string ArmRefusal() {
     if (!cycle) return "not started";
     const TelemetrySnapshot s = telemetry.Read();
-    const std::string mismatch = chain->ManifestMismatch();
+    const std::string mismatch = ManifestMismatch();
     ArmConditions a;
     a.discovery_mismatch = mismatch;
     for (int i = 0; i < s.module_count; ++i) {
@@ -507,7 +509,9 @@ struct Daemon::Impl final : CliHandler {
     switch (request.command_case()) {
       case Request::kStatus: return StatusReplyNow();
       case Request::kModules: return ModulesReply(request.modules().chain());
-      case Request::kChain: return ChainReplyNow();
+      case Request::kChain:
+        if (request.chain().accept()) return AcceptChain(client);
+        return ChainReplyNow();
       case Request::kGait: return GaitCommand(request.gait(), client);
       case Request::kSet: return SetCommand(request.set(), client);
       case Request::kStop:
@@ -612,6 +616,35 @@ struct Daemon::Impl final : CliHandler {
     return r;
   }
 
+  // `snakectl chain accept`: the chain as discovered becomes its manifest.
+  Reply AcceptChain(const ClientInfo& client) {
+    if (static_cast<LifecycleState>(telemetry.Read().lifecycle_state) == LifecycleState::kArmed) {
+      return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, "the chain is armed; a manifest is accepted only disarmed");
+    }
+    try {
+      std::lock_guard<std::mutex> lock(manifest_mutex);
+      drivers::AcceptManifest(chain->registry, chain->manifest_path, chain->name, chain->transport);
+      chain->manifest = drivers::CheckManifest(chain->registry, chain->manifest_path, chain->name, chain->transport);
+    } catch (const std::exception& e) {
+      return ErrorReply(0, snaked::v1::ERROR_INTERNAL, e.what());
+    }
+    const std::string text = "chain '" + chain->name + "': the current numbering is the manifest now (" +
+                             chain->manifest_path + "), accepted by " + client.name;
+    log.Notice(text);
+    LogEvent(EventKind::kStateChange, kNoModule, text);
+    tlog->WriteManifest(Now(), chain->ManifestEntries());
+    return Ok(text);
+  }
+
+  std::string ManifestMismatch() {
+    std::lock_guard<std::mutex> lock(manifest_mutex);
+    return chain->ManifestMismatch();
+  }
+  bool ManifestOk() {
+    std::lock_guard<std::mutex> lock(manifest_mutex);
+    return chain->manifest.may_arm();
+  }
+
   Reply ChainReplyNow() {
     const TelemetrySnapshot s = telemetry.Read();
     Reply r;
@@ -627,7 +660,7 @@ struct Daemon::Impl final : CliHandler {
         (*c->mutable_gait_parameters())[std::string(p.name)] = gaits::GetParameter(s.gait, p.name).value_or(0.0);
       }
     }
-    c->set_manifest_ok(chain->manifest.may_arm());
+    c->set_manifest_ok(ManifestOk());
     return r;
   }
 
@@ -940,7 +973,7 @@ struct Daemon::Impl final : CliHandler {
       notifier.Status("discovering chain '" + cfg.chains(0).name() + "'");
       chain = OpenChain(cfg, 0, [this](std::string_view line) { log.Notice(std::string(line)); });
       tlog->WriteManifest(Now(), chain->ManifestEntries());
-      if (!chain->manifest.may_arm()) log.Warning(chain->ManifestMismatch());
+      if (!chain->manifest.may_arm()) log.Warning(chain->ManifestMismatch());  // before any other thread
       cycle = std::make_unique<ControlCycle>(ControlCycleOptionsFromConfig(cfg, 0));
       fb.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointFeedback{});
       cmd.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointCommand{});
@@ -1119,7 +1152,7 @@ struct Daemon::Impl final : CliHandler {
     out << "chain '" << chain->name << "' over " << chain->transport << ": " << chain->registry.Ordered().size()
         << " modules discovered and numbered in " << Fixed(chain->discovery_s * 1e3, 0) << " ms; " << present << " of "
         << chain->expected_modules << " answering at the end\n";
-    out << "manifest " << chain->manifest_path << ": " << (chain->manifest.may_arm() ? "agrees" : "DIFFERS") << "\n";
+    out << "manifest " << chain->manifest_path << ": " << (ManifestOk() ? "agrees" : "DIFFERS") << "\n";
     out << "control loop: " << o.config.control().rate_hz() << " Hz, " << l.cycles << " cycles, " << l.overruns
         << " overruns; period error p50 " << Fixed(static_cast<double>(l.period_error_p50_ns) * 1e-3, 0) << " us, p99 "
         << Fixed(static_cast<double>(l.period_error_p99_ns) * 1e-3, 0) << " us, max "

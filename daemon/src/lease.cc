@@ -35,9 +35,10 @@ bool StatementMoves(std::string_view text) {
 CommandClass Classify(const snaked::v1::Request& request) {
   using R = snaked::v1::Request;
   switch (request.command_case()) {
+    case R::kChain:
+      return request.chain().accept() ? CommandClass::kMotion : CommandClass::kRead;
     case R::kStatus:
     case R::kModules:
-    case R::kChain:
     case R::kWatch:
     case R::kLogExport:
       return CommandClass::kRead;

@@ -439,6 +439,45 @@ stop
   EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM commands WHERE module = 5 AND time_s > " + std::to_string(t)), 0);
 }
 
+// A chain that differs from its manifest (other modules: another seed) is never armed, with
+// the reason; `snakectl chain accept` takes the chain as it is, and the next command arms it.
+TEST_F(SnakedE2e, AChainThatDiffersFromItsManifestIsNotArmedUntilAccepted) {
+  const auto conf = [&](int seed) {
+    return Write("seed" + std::to_string(seed) + ".conf",
+                 "chains { name: \"sim\" sim { link: UDP seed: " + std::to_string(seed) +
+                     " udp_first_address: \"127.0.5.10\" udp_port: 17150 } }\n" + CliSection());
+  };
+  Process first({SNAKED_BINARY, "--config", conf(1).string(), "--run-for", "2"}, dir_, "first", Env());
+  ASSERT_EQ(first.Wait(30s), 0) << first.err();
+  ASSERT_TRUE(fs::exists(dir_ / "state" / "manifests" / "sim.manifest"));
+  Process snaked({SNAKED_BINARY, "--config", conf(2).string()}, dir_, "snaked", Env());
+  const Reply ready = WaitReady(snaked);
+  ASSERT_TRUE(ready.ok()) << snaked.err();
+  EXPECT_EQ(ready.status().state(), snaked::v1::STATE_IDLE);
+  Request chain;
+  chain.mutable_chain();
+  EXPECT_FALSE(Ask(chain).chain().chains(0).manifest_ok());
+  cli::Connection op(Socket());
+  Request gait;
+  gait.mutable_gait()->set_name("rolling");
+  const Reply refused = AskOn(op, gait, "operator");
+  EXPECT_FALSE(refused.ok());
+  EXPECT_NE(refused.error().message().find("differs from its manifest"), std::string::npos) << refused.error().message();
+  Request accept;
+  accept.mutable_chain()->set_accept(true);
+  const Reply accepted = AskOn(op, accept, "operator");
+  ASSERT_TRUE(accepted.ok()) << accepted.error().message();
+  EXPECT_TRUE(Ask(chain).chain().chains(0).manifest_ok());
+  const Reply moving = AskOn(op, gait, "operator");
+  ASSERT_TRUE(moving.ok()) << moving.error().message();
+  std::this_thread::sleep_for(1s);
+  EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_MOVING);
+  snaked.Signal(SIGTERM);
+  EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
+  // The log records the chain at each start and at the accept: three versions.
+  EXPECT_EQ(QueryNumber(Db(), "SELECT COUNT(DISTINCT version) FROM manifest"), 3);
+}
+
 TEST_F(SnakedE2e, ABadConfigurationIsRefusedWithItsPlace) {
   const fs::path bad = Write("bad.conf", "control {\n  rate_hz: 5000\n}\nchains { nmae: \"x\" }\n");
   Process check({SNAKED_BINARY, "--check-config", bad.string()}, dir_, "check", Env());
