@@ -1,6 +1,7 @@
 #pragma once
 
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <span>
@@ -92,7 +93,7 @@ class ControlCycle {
 
   /// Why the estimator is not healthy ("" when it is), for ArmConditions.
   bool estimator_healthy() const { return estimator_healthy_; }
-  std::string_view estimator_reason() const { return std::string_view(estimator_reason_); }
+  std::string_view estimator_reason() const { return std::string_view(estimator_reason_.load(std::memory_order_relaxed)); }
   const estimators::PoseFilter& pose_filter() const { return *pose_; }
   MotionMode mode() const { return mode_; }
   /// The gait as published (the ramp's value; the generator low-passes toward it).
@@ -142,7 +143,8 @@ class ControlCycle {
   std::vector<double> rates_;
   std::vector<estimators::ModuleReading> readings_;
   bool estimator_healthy_ = false;
-  const char* estimator_reason_ = "not started";
+  // Read by other threads (status, arming): a static string, swapped atomically.
+  std::atomic<const char*> estimator_reason_{"not started"};
   double last_good_update_s_ = -1e9;
   long resets_seen_ = 0;
   double last_reset_s_ = -1e9;
