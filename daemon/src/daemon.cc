@@ -108,7 +108,16 @@ struct Daemon::Impl final : CliHandler {
   std::atomic<bool> stop_motion{false};
   std::atomic<bool> events_overflowed{false};
   std::atomic<uint64_t> io_cycles{0}, io_missing{0}, io_send_failed{0};
-  std::atomic<int64_t> last_estop_request_cycle{-1};
+  // The e-stop's path, measured: when it was requested (CLOCK_MONOTONIC) and, in the cycle that
+  // engaged it, how many modules got their e-stop command and how long after the request.
+  std::atomic<int64_t> estop_request_ns{0};
+  bool was_estopped = false;
+  bool pending_estop_event = false;
+  RtEvent estop_event;
+  void RequestEStop() {
+    estop_request_ns.store(drivers::MonotonicClock::Instance().NowNs(), std::memory_order_relaxed);
+    cycle->supervisor().RequestEStop();
+  }
   // Control thread only.
   std::vector<drivers::JointFeedback> fb;
   std::vector<drivers::JointCommand> cmd;
@@ -142,6 +151,7 @@ struct Daemon::Impl final : CliHandler {
   // ---- main thread ----
   std::atomic<bool> stop_requested{false};
   std::string stop_cause = "stopped";
+  bool startup_failed = false;
   bool ready_sent = false;
   uint64_t events_seen = 0;
 
@@ -183,6 +193,7 @@ struct Daemon::Impl final : CliHandler {
     in.bus = io_send_failed.load(std::memory_order_relaxed) > 0 && last_io_failed ? BusState::kBusOff : BusState::kOk;
     const ControlCycleStatus st = cycle->Step(t, fb, cmd, in);
     const int divider = chain->io_divider;
+    const int64_t io_start_ns = drivers::MonotonicClock::Instance().NowNs();  // the commands leave now
     if (index % static_cast<uint64_t>(divider) == 0) {
       const int64_t period = loop->period_ns() * divider;
       // The group sends after the controller ran (the SSUKF takes ~0.4 ms of a 2 ms period)
@@ -211,10 +222,18 @@ struct Daemon::Impl final : CliHandler {
                             : 0.0;
     snap.bus_state = last_io_failed ? 3 : 0;
     telemetry.Write(snap);
-    if (st.supervisor.estopped && last_estop_request_cycle.load(std::memory_order_relaxed) < 0) {
-      last_estop_request_cycle.store(static_cast<int64_t>(index), std::memory_order_relaxed);
+    if (st.supervisor.estopped && !was_estopped) {
+      int written = 0;
+      for (const auto& k : cmd) written += k.expires_ns != 0;
+      const int64_t requested = estop_request_ns.load(std::memory_order_relaxed);
+      const int64_t sent_ns = io_start_ns;
+      char text[kRtEventTextSize];
+      std::snprintf(text, sizeof text, "e-stop written to %d of %zu modules %.0f us after the request", written,
+                    cmd.size(), requested > 0 ? static_cast<double>(sent_ns - requested) * 1e-3 : -1.0);
+      estop_event = MakeRtEvent(t, EventKind::kFault, kNoModule, text);
+      pending_estop_event = true;
     }
-    if (!st.supervisor.estopped) last_estop_request_cycle.store(-1, std::memory_order_relaxed);
+    was_estopped = st.supervisor.estopped;
     PushTelemetry(t, index, st);
     health.RtBeat(control_beat, deadline_ns, stats.overruns == last_overruns || index < 2);
     last_overruns = stats.overruns;
@@ -226,6 +245,7 @@ struct Daemon::Impl final : CliHandler {
 
   void PushTelemetry(double t, uint64_t index, const ControlCycleStatus& st) noexcept {
     if (pending_rt_event && tlog->RtPushEvent(rt_event)) pending_rt_event = false;
+    if (pending_estop_event && tlog->RtPushEvent(estop_event)) pending_estop_event = false;
     // Feedback and commands at 100 Hz of the loop's time (not every N-th cycle: after an
     // overrun the loop skips deadlines, and the log's rate stays what it says).
     if (t >= next_log_s) {
@@ -520,7 +540,7 @@ struct Daemon::Impl final : CliHandler {
         log.Notice("stop from " + client.name);
         return Ok("stopped: the gait ends and the chain holds");
       case Request::kEstop: {
-        cycle->supervisor().RequestEStop();
+        RequestEStop();
         StopMission("e-stop by " + client.name);
         log.Warning("e-stop from " + client.name);
         return Ok("e-stop engaged (snakectl clear releases it)");
@@ -1016,6 +1036,7 @@ struct Daemon::Impl final : CliHandler {
       log.Error(std::string("the CLI socket cannot be opened: ") + e.what());
       stop_requested = true;
       stop_cause = "start-up failed";
+      startup_failed = true;
     }
 
     // Arm once the estimator is healthy, then run the mission given.
@@ -1034,7 +1055,7 @@ struct Daemon::Impl final : CliHandler {
             stop_requested = true;
             break;
           case SignalAction::kEStop:
-            cycle->supervisor().RequestEStop();
+            RequestEStop();
             log.Warning("e-stop from SIGUSR1 (pid " + std::to_string(sig->sender_pid) + ")");
             break;
           case SignalAction::kReload: Reload("SIGHUP"); break;
@@ -1137,6 +1158,7 @@ struct Daemon::Impl final : CliHandler {
     log.Notice("stopped in " + Fixed(took, 2) + " s");
     if (o.print_summary) PrintSummary(stats, ts);
     chain.reset();
+    if (startup_failed) return 1;
     std::lock_guard<std::mutex> lock(mission_mutex);
     if (!o.mission_path.empty() && !mission_given_completed) return 3;
     return 0;

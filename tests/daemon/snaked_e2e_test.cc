@@ -360,6 +360,16 @@ TEST_F(SnakedE2e, LeaseEStopBadInputAndKill9AgainstASeparateEmulator) {
   EXPECT_EQ(Query(Db(), "PRAGMA integrity_check"), "ok\n");
   EXPECT_GT(QueryNumber(Db(), "SELECT COUNT(*) FROM feedback"), 1000);
   EXPECT_GE(QueryNumber(Db(), "SELECT COUNT(*) FROM events WHERE text LIKE '%e-stop engaged%'"), 2);
+  // Both e-stops (CLI and SIGUSR1) reached all 16 modules in the cycle that engaged them,
+  // within two 2 ms periods of the request (the request lands anywhere in a period, then the
+  // controller and supervisor run; the time is taken as that cycle's group I/O starts sending).
+  const std::string estops = Query(Db(), "SELECT text FROM events WHERE text LIKE 'e-stop written to%'");
+  EXPECT_EQ(QueryNumber(Db(), "SELECT COUNT(*) FROM events WHERE text LIKE 'e-stop written to 16 of 16 modules%'"), 2)
+      << estops;
+  for (std::size_t at = estops.find(" us after"); at != std::string::npos; at = estops.find(" us after", at + 1)) {
+    const std::size_t from = estops.rfind(' ', at - 1) + 1;
+    EXPECT_LT(std::stod(estops.substr(from, at - from)), 4000.0) << estops;
+  }
   sim.Signal(SIGTERM);
   EXPECT_EQ(sim.Wait(10s), 0);
 }
