@@ -131,13 +131,17 @@ void OpenCan(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainCo
   c->master = std::make_unique<drivers::CanopenMaster>(*c->can_bus, drivers::MonotonicClock::Instance());
   drivers::CanAutonumber::Options ao;
   ao.expected_count = c->expected_modules;
-  // Slack for an emulator on a loaded host (snake-chain's --lss-window-ms 4).
-  ao.lss.fastscan_window_s = 0.004;
-  ao.lss.response_timeout_s = 0.02;
-  ao.boot_wait_s *= 2;
+  // The fastscan window, and the answer timeouts scaled with it (as snake-chain's
+  // --lss-window-ms): the defaults are for 2 ms. The in-process bus is bit-timed in the
+  // emulator's thread: 4 ms.
+  const double window_ms = chain.has_sim() ? 4.0 : chain.can().lss_window_ms();
+  const double scale = window_ms / 2;
+  ao.lss.fastscan_window_s = window_ms * 1e-3;
+  ao.lss.response_timeout_s = 0.01 * scale;
+  ao.boot_wait_s *= scale;
   ao.fastscan_retries = 4;
   ao.sdo_retries = 3;
-  c->master->set_sdo_timeout(c->master->sdo_timeout_s() * 2);
+  c->master->set_sdo_timeout(c->master->sdo_timeout_s() * scale);
   drivers::CanAutonumber numbering(*c->master, c->registry, ao);
   const drivers::AutonumberReport r = numbering.Run();
   c->discovery_s = r.duration_s;

@@ -362,6 +362,7 @@ void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, s
                                            " is not one of 125000, 250000, 500000, 800000, 1000000");
       }
       const bool divider_ok = p.Range(wc.Field("cycle_divider"), can.cycle_divider(), 1, 100);
+      p.Range(wc.Field("lss_window_ms"), can.lss_window_ms(), 0.5, 100.0);
       const uint32_t rate = c.control().rate_hz();
       if (bitrate_ok && divider_ok && modules_ok && rate >= 100 && rate <= 1000) {
         CheckCanBudget(p, wc, chain.expected_modules(), can.bitrate_bps(), rate, can.cycle_divider(), "cycle_divider");
@@ -819,6 +820,7 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
         SetIfAbsent(can->has_bitrate_bps(), [&] { can->set_bitrate_bps(1000000); });
         SetIfAbsent(can->has_cycle_divider(), [&] { can->set_cycle_divider(1); });
         SetIfAbsent(can->has_fd(), [&] { can->set_fd(false); });
+        SetIfAbsent(can->has_lss_window_ms(), [&] { can->set_lss_window_ms(can->hub_socket().empty() ? 2.0 : 10.0); });
         break;
       }
       case Chain::kSerial: {
