@@ -417,13 +417,15 @@ struct Daemon::Impl final : CliHandler {
         a.interp = std::make_unique<scripting::Interpreter>(*job->program, host, host);
         host.Refresh();
         a.interp->Start(Now());
-        job->done.set_value("");
         {
           std::lock_guard<std::mutex> lock(mission_mutex);
           mission_state = snaked::v1::StatusReply::MissionState::RUNNING;
           mission_name = job->file.name;
           mission_started_s = Now();
+          mission_result.clear();
         }
+        mission_running = true;  // before the reply: a statement's caller waits on it
+        job->done.set_value("");
         log.Notice("mission " + job->file.name + " started" + (job->who.empty() ? "" : " by " + job->who));
         LogEvent(EventKind::kMissionLine, kNoModule, "mission " + job->file.name + " started");
         a.job = std::move(job);
@@ -816,7 +818,11 @@ struct Daemon::Impl final : CliHandler {
     for (const std::string& f : fields) {
       double v = 0;
       std::string why;
-      if (!ReadPath(f, &v, &why)) {
+      bool known = true;
+      if (!ReadPath(f, &v, &why, &known)) {
+        // A field that exists but has no value now (a module not answering) is left out of
+        // this sample; a path that names nothing ends the watch.
+        if (known) continue;
         error->set_code(snaked::v1::ERROR_INVALID_ARGUMENT);
         error->set_message(f + ": " + why);
         return false;
@@ -827,7 +833,9 @@ struct Daemon::Impl final : CliHandler {
   }
 
   // "group.field" or "group[N].field" through the mission language's telemetry view.
-  bool ReadPath(const std::string& path, double* out, std::string* why) {
+  // *known: false when the path names no telemetry (as opposed to a value unavailable now).
+  bool ReadPath(const std::string& path, double* out, std::string* why, bool* known) {
+    *known = false;
     const std::size_t dot = path.rfind('.');
     if (dot == std::string::npos) {
       *why = "not a telemetry path (group.field or module[N].field)";
@@ -852,10 +860,12 @@ struct Daemon::Impl final : CliHandler {
     if (group == "gait") {
       const TelemetrySnapshot& s = cli_view->snapshot();
       if (field == "name") {
+        *known = true;
         *out = s.gait_running ? static_cast<double>(static_cast<int>(gaits::KindOf(s.gait))) : -1;
         return true;
       }
       const scripting::Reading r = cli_view->ReadGaitParameter(field);
+      *known = true;
       if (!r.ok) {
         *why = std::string(r.reason);
         return false;
@@ -868,6 +878,8 @@ struct Daemon::Impl final : CliHandler {
       for (std::size_t k = 0; k < schema.telemetry[g].fields.size(); ++k) {
         if (schema.telemetry[g].fields[k].name != field) continue;
         const scripting::Reading r = cli_view->Read(static_cast<int>(g), static_cast<int>(k), index);
+        *known = !(g < schema.telemetry.size() && schema.telemetry[g].name == "module" &&
+                   (index < 1 || index > chain->expected_modules));
         if (!r.ok) {
           *why = std::string(r.reason);
           return false;

@@ -482,6 +482,52 @@ TEST_F(SnakedE2e, AChainThatDiffersFromItsManifestIsNotArmedUntilAccepted) {
   ASSERT_TRUE(moving.ok()) << moving.error().message();
   std::this_thread::sleep_for(1s);
   EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_MOVING);
+
+  // The other reads and the prompt, while it rolls.
+  Request modules;
+  modules.mutable_modules();
+  const Reply m = Ask(modules);
+  ASSERT_EQ(m.modules().modules_size(), 16);
+  for (int i = 0; i < 16; ++i) EXPECT_EQ(m.modules().modules(i).index(), static_cast<uint32_t>(i));
+  {
+    cli::Connection w(Socket());
+    Request watch;
+    watch.mutable_watch()->set_rate_hz(20);
+    watch.mutable_watch()->set_count(3);
+    watch.mutable_watch()->add_fields("chain.count");
+    watch.mutable_watch()->add_fields("module[1].position");
+    watch.set_client("watcher");
+    w.Send(watch);
+    for (int k = 1; k <= 3; ++k) {
+      Reply s;
+      ASSERT_TRUE(w.Receive(&s));
+      ASSERT_TRUE(s.ok()) << s.error().message();
+      EXPECT_EQ(s.sample().seq(), static_cast<uint64_t>(k));
+      EXPECT_EQ(s.sample().values().at("chain.count"), 16.0);
+      EXPECT_EQ(s.sample().last(), k == 3);
+    }
+    Request bad_watch = watch;
+    bad_watch.mutable_watch()->clear_fields();
+    bad_watch.mutable_watch()->add_fields("module[1].temprature");
+    w.Send(bad_watch);
+    Reply b;
+    ASSERT_TRUE(w.Receive(&b));
+    EXPECT_EQ(b.error().code(), snaked::v1::ERROR_INVALID_ARGUMENT);
+    EXPECT_NE(b.error().message().find("temprature"), std::string::npos) << b.error().message();
+  }
+  Request say;
+  say.mutable_statement()->set_text("log \"hello from the prompt\", chain.count");
+  const Reply said = Ask(say);
+  EXPECT_TRUE(said.ok()) << said.error().message();
+  Request csv;
+  csv.mutable_log_export()->set_table("events");
+  const Reply exported = Ask(csv);
+  ASSERT_TRUE(exported.ok()) << exported.error().message();
+  EXPECT_EQ(exported.text().text().rfind("id,time_s,kind,module,text", 0), 0u) << exported.text().text().substr(0, 80);
+  EXPECT_NE(exported.text().text().find("hello from the prompt 16"), std::string::npos);
+  csv.mutable_log_export()->set_table("nosuch");
+  EXPECT_EQ(Ask(csv).error().code(), snaked::v1::ERROR_INVALID_ARGUMENT);
+
   snaked.Signal(SIGTERM);
   EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
   // The log records the chain at each start and at the accept: three versions.
