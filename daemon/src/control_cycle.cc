@@ -6,6 +6,7 @@
 #include <cstring>
 #include <stdexcept>
 #include <string>
+#include <chrono>
 
 #include <Eigen/Geometry>
 
@@ -149,6 +150,7 @@ ControlCycle::ControlCycle(const ControlCycleOptions& options)
   p.model.kinematics.module_count = n_;
   p.model.chassis.module_count = n_;
   if (options_.estimator_enabled) pose_ = std::make_unique<estimators::PoseFilter>(p);
+  if (pose_ && options_.estimator_thread) estimator_queue_ = std::make_unique<SpscQueue<EstimatorInput>>(8);
   // The compliant controllers over the generator's own gait functions, so a switch between
   // them and the generator is continuous.
   const auto make = [&](common::GaitModel model, std::unique_ptr<gaits::CompliantController>* ctl,
@@ -274,7 +276,7 @@ bool ControlCycle::StartCompliance(const ControlCommand& c) noexcept {
     return false;
   }
   std::array<double, 3> rates{omega, 0.0, 0.0};
-  ekf->Reset(last_estimator_s_ > 0 ? last_estimator_s_ : 0.0, alpha, rates);
+  ekf->Reset(last_step_s_, alpha, rates);  // this cycle: its Update starts with the next one
   active_compliant_ = ctl;
   active_ekf_ = ekf;
   mode_ = MotionMode::kCompliant;
@@ -309,66 +311,134 @@ void ControlCycle::RunEstimator(double time_s, std::span<const drivers::JointFee
     estimator_reason_ = "";
     return;
   }
-  if (cycles_ % static_cast<uint64_t>(options_.estimator_divider) != 0) return;
+  if (cycles_ % static_cast<uint64_t>(options_.estimator_divider) == 0) {
+    in_.time_s = time_s;
+    const double dt = time_s - last_estimator_s_;
+    in_.use_rates = gait_running() && last_estimator_s_ > 0 && dt > 0;
+    for (int i = 0; i < n_; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      const auto& f = feedback[k];
+      uint8_t missing = 0;
+      const bool lost = supervisor_.module_lost(i) || !f.fresh;
+      if (lost || !Finite(f.position_rad)) missing |= estimators::kMissingEncoder;
+      if (lost || !Finite(f.accel_m_s2[0]) || !Finite(f.accel_m_s2[1]) || !Finite(f.accel_m_s2[2]))
+        missing |= estimators::kMissingAccel;
+      if (lost || !Finite(f.gyro_rad_s[0]) || !Finite(f.gyro_rad_s[1]) || !Finite(f.gyro_rad_s[2]))
+        missing |= estimators::kMissingGyro;
+      in_.missing[k] = missing;
+      in_.joint_rad[k] = Finite(f.position_rad) ? static_cast<double>(f.position_rad) : 0.0;
+      for (std::size_t a = 0; a < 3; ++a) {
+        in_.accel_m_s2[k][a] = Finite(f.accel_m_s2[a]) ? static_cast<double>(f.accel_m_s2[a]) : 0.0;
+        in_.gyro_rad_s[k][a] = Finite(f.gyro_rad_s[a]) ? static_cast<double>(f.gyro_rad_s[a]) : 0.0;
+      }
+      in_.rates_rad_s[k] = in_.use_rates ? (joints_[k] - prev_cmd_[k]) / dt : 0.0;
+      prev_cmd_[k] = joints_[k];
+    }
+    last_estimator_s_ = time_s;
+    if (estimator_queue_) {
+      if (!estimator_queue_->TryPush(in_)) ++inputs_dropped_;
+    } else {
+      st->estimator = StepFilter(in_);
+      st->estimator_ran = true;
+    }
+  }
+  // The cycle's verdict from the latest estimate (the thread's, or the step just made).
+  const EstimateView v = estimate_.Read();
+  if (estimator_queue_ && v.valid && time_s - v.time_s > options_.estimator_stale_s) {
+    estimator_healthy_ = false;
+    estimator_reason_ = "the pose filter's thread is behind the control loop";
+  } else {
+    estimator_healthy_ = v.healthy;
+    estimator_reason_ = v.reason;
+  }
+}
+
+estimators::PoseFilterStatus ControlCycle::StepFilter(const EstimatorInput& in) noexcept {
   int present = 0;
   for (int i = 0; i < n_; ++i) {
-    const auto& f = feedback[static_cast<std::size_t>(i)];
-    estimators::ModuleReading& r = readings_[static_cast<std::size_t>(i)];
-    r.missing = 0;
-    const bool lost = supervisor_.module_lost(i) || !f.fresh;
-    if (lost || !Finite(f.position_rad)) r.missing |= estimators::kMissingEncoder;
-    else r.joint_rad = f.position_rad;
-    if (lost || !Finite(f.accel_m_s2[0]) || !Finite(f.accel_m_s2[1]) || !Finite(f.accel_m_s2[2])) {
-      r.missing |= estimators::kMissingAccel;
-    } else {
-      r.accel_m_s2 = Eigen::Vector3d(f.accel_m_s2[0], f.accel_m_s2[1], f.accel_m_s2[2]);
-    }
-    if (lost || !Finite(f.gyro_rad_s[0]) || !Finite(f.gyro_rad_s[1]) || !Finite(f.gyro_rad_s[2])) {
-      r.missing |= estimators::kMissingGyro;
-    } else {
-      r.gyro_rad_s = Eigen::Vector3d(f.gyro_rad_s[0], f.gyro_rad_s[1], f.gyro_rad_s[2]);
-    }
+    const auto k = static_cast<std::size_t>(i);
+    estimators::ModuleReading& r = readings_[k];
+    r.missing = in.missing[k];
+    r.joint_rad = in.joint_rad[k];
+    r.accel_m_s2 = Eigen::Vector3d(in.accel_m_s2[k][0], in.accel_m_s2[k][1], in.accel_m_s2[k][2]);
+    r.gyro_rad_s = Eigen::Vector3d(in.gyro_rad_s[k][0], in.gyro_rad_s[k][1], in.gyro_rad_s[k][2]);
+    rates_[k] = in.rates_rad_s[k];
     present += r.missing != estimators::kMissingAll;
   }
   estimators::PoseFilterStatus s = estimators::PoseFilterStatus::kNotInitialized;
+  const double time_s = in.time_s;
   if (!pose_->initialized()) {
     // Start once most modules answer with their IMU (the roll and pitch come from gravity).
     if (present * 4 >= n_ * 3) s = pose_->Initialize(time_s, readings_);
-    if (s == estimators::PoseFilterStatus::kOk) {
-      last_good_update_s_ = time_s;
-      for (int i = 0; i < n_; ++i) prev_cmd_[static_cast<std::size_t>(i)] = joints_[static_cast<std::size_t>(i)];
-    }
+    if (s == estimators::PoseFilterStatus::kOk) last_good_update_s_ = time_s;
   } else {
-    const double dt = time_s - last_estimator_s_;
-    for (int i = 0; i < n_; ++i) {
-      const auto k = static_cast<std::size_t>(i);
-      rates_[k] = dt > 0 ? (joints_[k] - prev_cmd_[k]) / dt : 0.0;
-      prev_cmd_[k] = joints_[k];
-    }
-    s = pose_->Step(time_s, readings_, gait_running() ? std::span<const double>(rates_) : std::span<const double>{});
+    s = pose_->Step(time_s, readings_, in.use_rates ? std::span<const double>(rates_) : std::span<const double>{});
     if (s == estimators::PoseFilterStatus::kOk) last_good_update_s_ = time_s;
   }
-  last_estimator_s_ = time_s;
-  st->estimator = s;
-  st->estimator_ran = true;
   if (pose_->resets() != resets_seen_) {
     resets_seen_ = pose_->resets();
     last_reset_s_ = time_s;
   }
-  if (!pose_->initialized()) {
-    estimator_healthy_ = false;
-    estimator_reason_ = "the pose filter has not started (too few modules with IMU data)";
+  EstimateView& v = view_;
+  v.valid = pose_->initialized();
+  v.time_s = time_s;
+  if (!v.valid) {
+    v.healthy = false;
+    v.reason = "the pose filter has not started (too few modules with IMU data)";
   } else if (time_s - last_reset_s_ < options_.estimator_stale_s) {
-    estimator_healthy_ = false;
-    estimator_reason_ = "the pose filter diverged and was reset";
+    v.healthy = false;
+    v.reason = "the pose filter diverged and was reset";
   } else if (time_s - last_good_update_s_ > options_.estimator_stale_s) {
-    estimator_healthy_ = false;
-    estimator_reason_ = "the pose filter has had no accepted update recently";
+    v.healthy = false;
+    v.reason = "the pose filter has had no accepted update recently";
   } else {
-    estimator_healthy_ = true;
-    estimator_reason_ = "";
+    v.healthy = true;
+    v.reason = "";
+  }
+  if (v.valid) {
+    const Eigen::Matrix3d r = pose_->HeadOrientation();
+    // Z-Y-X (yaw, pitch, roll) of the head in the world.
+    v.roll_rad = std::atan2(r(2, 1), r(2, 2));
+    v.pitch_rad = std::asin(std::clamp(-r(2, 0), -1.0, 1.0));
+    v.yaw_rad = std::atan2(r(1, 0), r(0, 0));
+    const Eigen::Quaterniond q(r);
+    v.quaternion_wxyz = {q.w(), q.x(), q.y(), q.z()};
+    v.outliers = pose_->last_outlier_count();
+  }
+  v.outliers_total = pose_->outliers_flagged();
+  v.resets = pose_->resets();
+  ++v.steps;
+  v.inputs_dropped = inputs_dropped_;
+  estimate_.Write(v);
+  return s;
+}
+
+void ControlCycle::EstimatorLoop() {
+  EstimatorInput in;
+  while (!estimator_stop_.load(std::memory_order_acquire)) {
+    bool any = false;
+    while (estimator_queue_->TryPop(&in)) {
+      StepFilter(in);
+      any = true;
+    }
+    // The cycle never signals (no system call on the control thread): poll at 1 kHz, well
+    // above the filter's 50 Hz.
+    if (!any) std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
 }
+
+void ControlCycle::StartEstimatorThread() {
+  if (!options_.estimator_thread || !pose_ || estimator_thread_.joinable()) return;
+  estimator_stop_ = false;
+  estimator_thread_ = std::thread([this] { EstimatorLoop(); });
+}
+
+void ControlCycle::StopEstimatorThread() {
+  estimator_stop_ = true;
+  if (estimator_thread_.joinable()) estimator_thread_.join();
+}
+
+ControlCycle::~ControlCycle() { StopEstimatorThread(); }
 
 ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::JointFeedback> feedback,
                                       std::span<drivers::JointCommand> commands, const CycleInputs& inputs) noexcept {
@@ -487,14 +557,13 @@ void ControlCycle::FillSnapshot(std::span<const drivers::JointFeedback> feedback
     m.faulted = (supervisor_.module_flags(i) & kModuleFaultLatched) != 0 || f.fault_flags != 0;
   }
   s->estimator_healthy = estimator_healthy_;
-  s->estimate_valid = pose_ && pose_->initialized();
-  if (s->estimate_valid) {
-    const Eigen::Matrix3d r = pose_->HeadOrientation();
-    // Z-Y-X (yaw, pitch, roll) of the head in the world.
-    s->roll_rad = std::atan2(r(2, 1), r(2, 2));
-    s->pitch_rad = std::asin(std::clamp(-r(2, 0), -1.0, 1.0));
-    s->yaw_rad = std::atan2(r(1, 0), r(0, 0));
-    s->outliers = pose_->last_outlier_count();
+  const EstimateView v = estimate_.Read();
+  s->estimate_valid = v.valid;
+  if (v.valid) {
+    s->roll_rad = v.roll_rad;
+    s->pitch_rad = v.pitch_rad;
+    s->yaw_rad = v.yaw_rad;
+    s->outliers = v.outliers;
   }
   s->compliance_on = mode_ == MotionMode::kCompliant;
   s->gait_running = gait_running();

@@ -124,7 +124,7 @@ struct Daemon::Impl final : CliHandler {
   TelemetrySnapshot snap;
   uint64_t applied = 0;
   int64_t start_ns = 0;
-  int estimate_divider = 1, gait_divider = 1, stats_divider = 1;
+  int gait_divider = 1, stats_divider = 1;
   bool pending_rt_event = false;
   RtEvent rt_event;
 
@@ -234,7 +234,7 @@ struct Daemon::Impl final : CliHandler {
       pending_estop_event = true;
     }
     was_estopped = st.supervisor.estopped;
-    PushTelemetry(t, index, st);
+    PushTelemetry(t, index);
     health.RtBeat(control_beat, deadline_ns, stats.overruns == last_overruns || index < 2);
     last_overruns = stats.overruns;
     return CycleStatus::kOk;
@@ -242,8 +242,9 @@ struct Daemon::Impl final : CliHandler {
   bool last_io_failed = false;
   uint64_t last_overruns = 0;
   double next_log_s = 0;
+  uint64_t last_estimate_step = 0;
 
-  void PushTelemetry(double t, uint64_t index, const ControlCycleStatus& st) noexcept {
+  void PushTelemetry(double t, uint64_t index) noexcept {
     if (pending_rt_event && tlog->RtPushEvent(rt_event)) pending_rt_event = false;
     if (pending_estop_event && tlog->RtPushEvent(estop_event)) pending_estop_event = false;
     // Feedback and commands at 100 Hz of the loop's time (not every N-th cycle: after an
@@ -275,16 +276,17 @@ struct Daemon::Impl final : CliHandler {
         tlog->Push(k);
       }
     }
-    if (st.estimator_ran && index % static_cast<uint64_t>(estimate_divider) == 0 && snap.estimate_valid) {
+    // Every new estimate (the filter runs at about 50 Hz, on its own thread).
+    if (const EstimateView v = cycle->estimate(); v.valid && v.steps != last_estimate_step) {
+      last_estimate_step = v.steps;
       EstimateSample e;
-      e.time_s = t;
-      const Eigen::Quaterniond q(cycle->pose_filter().HeadOrientation());
-      e.quaternion_wxyz = {q.w(), q.x(), q.y(), q.z()};
-      e.roll_rad = snap.roll_rad;
-      e.pitch_rad = snap.pitch_rad;
-      e.yaw_rad = snap.yaw_rad;
+      e.time_s = v.time_s;
+      e.quaternion_wxyz = v.quaternion_wxyz;
+      e.roll_rad = v.roll_rad;
+      e.pitch_rad = v.pitch_rad;
+      e.yaw_rad = v.yaw_rad;
       e.healthy = snap.estimator_healthy;
-      e.outliers = static_cast<uint32_t>(snap.outliers);
+      e.outliers = static_cast<uint32_t>(v.outliers);
       tlog->Push(e);
     }
     if (snap.gait_running && index % static_cast<uint64_t>(gait_divider) == 0) {
@@ -1006,7 +1008,9 @@ struct Daemon::Impl final : CliHandler {
       chain = OpenChain(cfg, 0, [this](std::string_view line) { log.Notice(std::string(line)); });
       tlog->WriteManifest(Now(), chain->ManifestEntries());
       if (!chain->manifest.may_arm()) log.Warning(chain->ManifestMismatch());  // before any other thread
-      cycle = std::make_unique<ControlCycle>(ControlCycleOptionsFromConfig(cfg, 0));
+      ControlCycleOptions cco = ControlCycleOptionsFromConfig(cfg, 0);
+      cco.estimator_thread = true;
+      cycle = std::make_unique<ControlCycle>(cco);
       fb.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointFeedback{});
       cmd.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointCommand{});
       ControlLoopOptions lo;
@@ -1017,7 +1021,6 @@ struct Daemon::Impl final : CliHandler {
       lo.require_realtime_above_hz = std::max(lo.require_realtime_above_hz, 0.0);
       loop = std::make_unique<ControlLoop>(lo, drivers::MonotonicClock::Instance());
       const double rate = cfg.control().rate_hz();
-      estimate_divider = std::max(1, static_cast<int>(std::lround(rate / 50)));
       gait_divider = std::max(1, static_cast<int>(std::lround(rate / 10)));
       stats_divider = std::max(1, static_cast<int>(std::lround(rate)));
       control_beat = health.Register("control", std::max<int64_t>(100'000'000, 20 * loop->period_ns()));
@@ -1038,6 +1041,7 @@ struct Daemon::Impl final : CliHandler {
     cycle->supervisor().ConfigureDone();
     cycle->supervisor().DiscoveryDone();
     start_ns = drivers::MonotonicClock::Instance().NowNs();
+    cycle->StartEstimatorThread();
     const RealtimeStatus rt = loop->Start([this](int64_t d, uint64_t i) { return ControlStep(d, i); });
     log.Notice("control loop: " + rt.scheduler + "; " + rt.memory);
     mission_thread = std::thread([this] { MissionLoop(); });
@@ -1162,6 +1166,7 @@ struct Daemon::Impl final : CliHandler {
     DrainSupervisorEvents();
     const LoopStatistics stats = loop->statistics();
     loop->Stop();
+    cycle->StopEstimatorThread();
     cli->Stop();
     // 3. Flush the log.
     const TelemetryStats ts = tlog->stats();
@@ -1214,7 +1219,8 @@ struct Daemon::Impl final : CliHandler {
         << " % of " << ioc << " group cycles\n";
     out << "estimator (" << estimators::PoseFilterKindName(cycle->options().pose.kind) << "): "
         << (s.estimator_healthy ? "healthy" : "unhealthy: " + std::string(cycle->estimator_reason())) << ", "
-        << cycle->pose_filter().resets() << " resets, " << cycle->pose_filter().outliers_flagged() << " outliers flagged\n";
+        << cycle->estimate().resets << " resets, " << cycle->estimate().outliers_total << " outliers flagged, "
+        << cycle->estimate().inputs_dropped << " inputs dropped (its thread was busy)\n";
     {
       std::lock_guard<std::mutex> lock(mission_mutex);
       out << "mission: " << (mission_name.empty() ? "none" : mission_name + " " + mission_result) << "\n";

@@ -7,7 +7,9 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
+#include <thread>
 #include <vector>
 
 #include "snake/testing/limit_malloc.h"
@@ -230,7 +232,7 @@ TEST(ControlCycleTest, TheEstimatorStartsFromTheImusAndIsHealthy) {
   Harness h(true);
   EXPECT_FALSE(h.dut().estimator_healthy());
   for (int k = 0; k < 10; ++k) h.Step();
-  EXPECT_TRUE(h.dut().pose_filter().initialized());
+  EXPECT_TRUE(h.dut().estimate().valid);
   EXPECT_TRUE(h.dut().estimator_healthy()) << h.dut().estimator_reason();
   TelemetrySnapshot s;
   h.dut().FillSnapshot(h.fb(), &s);
@@ -238,6 +240,49 @@ TEST(ControlCycleTest, TheEstimatorStartsFromTheImusAndIsHealthy) {
   // Flat and still: roll and pitch near 0.
   EXPECT_NEAR(s.roll_rad, 0.0, 0.05);
   EXPECT_NEAR(s.pitch_rad, 0.0, 0.05);
+}
+
+TEST(ControlCycleTest, TheEstimatorThreadFeedsTheCycleWithoutAllocatingOnIt) {
+  ControlCycleOptions o = Options(true);
+  o.estimator_thread = true;
+  o.estimator_divider = 5;
+  ControlCycle dut(o);
+  dut.supervisor().ConfigureDone();
+  dut.supervisor().DiscoveryDone();
+  dut.StartEstimatorThread();
+  std::vector<drivers::JointFeedback> fb(kModules);
+  std::vector<drivers::JointCommand> cmd(kModules);
+  for (auto& f : fb) {
+    f.fresh = true;
+    f.rx_ns = 1;
+    f.position_rad = 0;
+    f.accel_m_s2 = {0.0f, 0.0f, 9.81f};
+    f.gyro_rad_s = {0.0f, 0.0f, 0.0f};
+  }
+  long allocations = 0;
+  double t = 1.0;
+  {
+    snake::testing::LimitMalloc guard;  // this thread's: the control side of the queue
+    for (int k = 0; k < 200; ++k) {
+      CycleInputs in;
+      in.deadline_ns = static_cast<int64_t>(t * 1e9);
+      dut.Step(t, fb, cmd, in);
+      t += 0.002;
+      {
+        snake::testing::UncountedScope pace;  // real time for the filter's thread
+        std::this_thread::sleep_for(std::chrono::microseconds(500));
+      }
+    }
+    allocations = guard.allocations();
+  }
+  EXPECT_EQ(allocations, 0);
+  const EstimateView v = dut.estimate();
+  EXPECT_TRUE(v.valid);
+  EXPECT_GE(v.steps, 30u);  // 200 cycles / 5, less what the thread had not yet taken
+  EXPECT_EQ(v.inputs_dropped, 0u);
+  EXPECT_TRUE(dut.estimator_healthy()) << dut.estimator_reason();
+  EXPECT_NEAR(v.roll_rad, 0.0, 0.05);
+  dut.StopEstimatorThread();
 }
 
 TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {

@@ -6,6 +6,7 @@
 #include <memory>
 #include <span>
 #include <string_view>
+#include <thread>
 #include <vector>
 
 #include "snake/daemon/mission_host.h"
@@ -41,6 +42,26 @@ struct ControlCycleOptions {
   /// The estimator counts as unhealthy when its last accepted update is older than this, or a
   /// divergence reset happened within it.
   double estimator_stale_s = 0.5;
+  /// Run the pose filter on a thread of its own (StartEstimatorThread()): the cycle hands it
+  /// each divider-th cycle's readings through an SPSC queue and uses its latest estimate from a
+  /// seqlock, so a filter step (0.35 ms for 16 modules, 1.6 ms for 32) never lengthens a
+  /// cycle. false: the cycle steps the filter itself (tests in simulated time).
+  bool estimator_thread = false;
+};
+
+/// The pose estimate as the cycle uses and publishes it (trivially copyable, for the seqlock).
+struct EstimateView {
+  bool valid = false;  // the filter has started
+  bool healthy = false;
+  const char* reason = "not started";  // a static string: why not healthy ("" when healthy)
+  double time_s = 0;
+  double roll_rad = 0, pitch_rad = 0, yaw_rad = 0;
+  std::array<double, 4> quaternion_wxyz{1, 0, 0, 0};  // the head in the world
+  int outliers = 0;        // of the last update
+  long outliers_total = 0;
+  long resets = 0;
+  uint64_t steps = 0;
+  uint64_t inputs_dropped = 0;  // threaded: readings the estimator thread had no room for
 };
 
 /// The chain's options from a validated configuration (control, estimator, gaits, safety).
@@ -69,6 +90,7 @@ class ControlCycle {
  public:
   /// Setup: allocates everything. @throws std::invalid_argument for bad options.
   explicit ControlCycle(const ControlCycleOptions& options);
+  ~ControlCycle();
   ControlCycle(const ControlCycle&) = delete;
   ControlCycle& operator=(const ControlCycle&) = delete;
 
@@ -94,7 +116,11 @@ class ControlCycle {
   /// Why the estimator is not healthy ("" when it is), for ArmConditions.
   bool estimator_healthy() const { return estimator_healthy_; }
   std::string_view estimator_reason() const { return std::string_view(estimator_reason_.load(std::memory_order_relaxed)); }
-  const estimators::PoseFilter& pose_filter() const { return *pose_; }
+  /// The latest estimate (the cycle's view; any thread may call it).
+  EstimateView estimate() const { return estimate_.Read(); }
+  /// With options.estimator_thread: starts the filter's thread (setup, after construction).
+  void StartEstimatorThread();
+  void StopEstimatorThread();
   MotionMode mode() const { return mode_; }
   /// The gait as published (the ramp's value; the generator low-passes toward it).
   const gaits::GaitParameters& gait() const { return gait_now_; }
@@ -110,6 +136,19 @@ class ControlCycle {
  private:
   void SetReason(const char* a, std::string_view b = {}) noexcept;
   void RunEstimator(double time_s, std::span<const drivers::JointFeedback> feedback, ControlCycleStatus* st) noexcept;
+  // One filter input: plain arrays (the SPSC queue holds trivially copyable values).
+  struct EstimatorInput {
+    double time_s = 0;
+    bool use_rates = false;
+    std::array<double, kMaxModules> joint_rad{};
+    std::array<std::array<double, 3>, kMaxModules> accel_m_s2{};
+    std::array<std::array<double, 3>, kMaxModules> gyro_rad_s{};
+    std::array<uint8_t, kMaxModules> missing{};
+    std::array<double, kMaxModules> rates_rad_s{};
+  };
+  // One filter step and the health verdict (the cycle's thread or the estimator's).
+  estimators::PoseFilterStatus StepFilter(const EstimatorInput& in) noexcept;
+  void EstimatorLoop();
   void CaptureHold(std::span<const drivers::JointFeedback> feedback) noexcept;
   bool StartCompliance(const ControlCommand& c) noexcept;
   void StopCompliance() noexcept;
@@ -141,7 +180,15 @@ class ControlCycle {
   bool hold_valid_ = false;
   std::vector<double> prev_cmd_;      // command at the last estimator step, for the rates
   std::vector<double> rates_;
-  std::vector<estimators::ModuleReading> readings_;
+  std::vector<estimators::ModuleReading> readings_;  // the filter's side
+  EstimatorInput in_;                                // the cycle's side
+  std::unique_ptr<SpscQueue<EstimatorInput>> estimator_queue_;
+  SeqLock<EstimateView> estimate_;
+  EstimateView view_;  // the filter's side
+  std::thread estimator_thread_;
+  std::atomic<bool> estimator_stop_{false};
+  uint64_t inputs_dropped_ = 0;
+  double filter_last_s_ = 0;
   bool estimator_healthy_ = false;
   // Read by other threads (status, arming): a static string, swapped atomically.
   std::atomic<const char*> estimator_reason_{"not started"};
