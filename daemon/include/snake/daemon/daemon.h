@@ -15,6 +15,8 @@
 //               controller, supervisor) -> GroupIo::Cycle; commands arrive through an SPSC
 //               queue, the telemetry snapshot leaves through a seqlock, samples through the
 //               telemetry log's rings; it never waits on another thread;
+//   estimator   the pose filter (ControlCycle::StartEstimatorThread): readings in through an
+//               SPSC queue, the estimate out through a seqlock;
 //   mission     the interpreter, ticked every 10 ms, over MissionHost (the snapshot and the
 //               command queue); CLI motion commands go through it too, so the command queue
 //               has one producer;
