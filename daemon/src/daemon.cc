@@ -162,6 +162,12 @@ struct Daemon::Impl final : CliHandler {
   SpscQueue<ControlCommand> cli_view_queue{1};
   std::unique_ptr<MissionHost> cli_view;
 
+  // The size cap as rows per sample table: about 100 bytes a row with its indexes, the cap
+  // shared by the four large tables (0: no cap).
+  static uint64_t RetentionRows(uint32_t max_size_mb) {
+    return static_cast<uint64_t>(max_size_mb) * 1024 * 1024 / 100 / 4;
+  }
+
   // ---------------------------------------------------------------------------------------
   void LogEvent(EventKind kind, int module, const std::string& text) {
     if (tlog) tlog->LogEvent(Now(), kind, module, text);
@@ -960,10 +966,19 @@ struct Daemon::Impl final : CliHandler {
       const ReloadPlan plan = PlanReload(o.config, next);
       log.Notice(why + ": " + plan.Describe());
       LogEvent(EventKind::kStateChange, kNoModule, "reload: " + plan.Describe());
-      // What the running daemon applies live: the CLI socket's permissions.
+      // What the running daemon applies live: the log's retention and the CLI socket's
+      // permissions. The plan's other live-safe changes are kept as the running configuration
+      // and take effect at the next start; the log says which.
       if (plan.result.cli().mode() != o.config.cli().mode() || plan.result.cli().group() != o.config.cli().group()) {
         cli->SetPermissions(ParseSocketMode(plan.result.cli().mode()), plan.result.cli().group());
       }
+      tlog->SetRetention(plan.result.log().max_age_days() * 86400.0, RetentionRows(plan.result.log().max_size_mb()));
+      std::string later;
+      for (const ConfigChange& c : plan.applied) {
+        if (c.field.rfind("log.max_", 0) == 0 || c.field.rfind("cli.", 0) == 0) continue;
+        later += (later.empty() ? "" : ", ") + c.field;
+      }
+      if (!later.empty()) log.Notice(why + ": not applied to the running loop, in effect at the next start: " + later);
       o.config = plan.result;
     } catch (const std::exception& e) {
       log.Error(why + ": the new configuration is refused, the running one stays: " + std::string(e.what()));
@@ -1000,7 +1015,7 @@ struct Daemon::Impl final : CliHandler {
       to.path = db_path;
       to.retention.max_age_s = cfg.log().max_age_days() * 86400.0;
       // Size cap as rows per table (about 100 bytes a row with its indexes).
-      to.retention.max_rows = static_cast<uint64_t>(cfg.log().max_size_mb()) * 1024 * 1024 / 100 / 4;
+      to.retention.max_rows = RetentionRows(cfg.log().max_size_mb());
       if (cfg.log().raw_can()) to.candump_path = (std::filesystem::path(cfg.log().directory()) / "can.log").string();
       tlog = std::make_unique<TelemetryLog>(to);
       LogEvent(EventKind::kStateChange, kNoModule, "configuring");

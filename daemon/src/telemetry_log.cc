@@ -189,6 +189,9 @@ struct TelemetryLog::Impl {
   std::atomic<double> last_batch_latency_s{0.0};
   std::atomic<double> max_batch_latency_s{0.0};
   std::atomic<std::uint64_t> retention_deleted{0};
+  // SetRetention(): the limits the writer uses from its next retention step on.
+  std::atomic<double> live_max_age_s{0.0};
+  std::atomic<std::uint64_t> live_max_rows{0};
   std::atomic<std::uint64_t> retention_steps{0};
   std::atomic<bool> events_overflowed{false};
   std::atomic<std::uint64_t> event_ring_full{0};
@@ -245,6 +248,8 @@ TelemetryLog::TelemetryLog(TelemetryLogOptions options) : options_(std::move(opt
   ThrowIfBad(options_);
   impl_ = std::make_unique<Impl>(options_);
   Impl& s = *impl_;
+  s.live_max_age_s = options_.retention.max_age_s;
+  s.live_max_rows = options_.retention.max_rows;
   s.path = options_.path;
   const int rc = sqlite3_open_v2(options_.path.c_str(), &s.db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
   if (rc != SQLITE_OK)
@@ -699,6 +704,12 @@ bool RetentionStep(TelemetryLog::Impl* s, const RetentionOptions& r) {
 
 }  // namespace
 
+void TelemetryLog::SetRetention(double max_age_s, std::uint64_t max_rows) {
+  if (!(max_age_s >= 0.0)) throw std::invalid_argument("telemetry log: retention max_age_s is negative");
+  impl_->live_max_age_s.store(max_age_s, std::memory_order_relaxed);
+  impl_->live_max_rows.store(max_rows, std::memory_order_relaxed);
+}
+
 void TelemetryLog::WriterLoop() {
   Impl& s = *impl_;
   const auto period = std::chrono::duration<double>(options_.batch_period_s);
@@ -727,7 +738,10 @@ void TelemetryLog::WriterLoop() {
     if (retention_pending || now >= next_retention || drain_all) {
       if (!retention_pending) next_retention = now + std::chrono::duration_cast<Clock::duration>(retention_period);
       do {
-        retention_pending = RetentionStep(&s, options_.retention);
+        RetentionOptions r = options_.retention;
+        r.max_age_s = s.live_max_age_s.load(std::memory_order_relaxed);
+        r.max_rows = s.live_max_rows.load(std::memory_order_relaxed);
+        retention_pending = RetentionStep(&s, r);
       } while (drain_all && retention_pending);
     }
     if (drain_all) {

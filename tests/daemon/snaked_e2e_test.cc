@@ -528,6 +528,16 @@ TEST_F(SnakedE2e, AChainThatDiffersFromItsManifestIsNotArmedUntilAccepted) {
   csv.mutable_log_export()->set_table("nosuch");
   EXPECT_EQ(Ask(csv).error().code(), snaked::v1::ERROR_INVALID_ARGUMENT);
 
+  // SIGHUP: the retention change is applied, the rate change refused (it needs a restart).
+  {
+    std::ofstream(dir_ / "seed2.conf", std::ios::app) << "log { max_age_days: 7 }\ncontrol { rate_hz: 250 }\n";
+  }
+  snaked.Signal(SIGHUP);
+  std::this_thread::sleep_for(500ms);
+  EXPECT_NE(snaked.err().find("applied log.max_age_days: 30 -> 7"), std::string::npos) << snaked.err();
+  EXPECT_NE(snaked.err().find("refused control.rate_hz: 500 -> 250"), std::string::npos) << snaked.err();
+  EXPECT_EQ(Ask(StatusRequest()).status().loop().rate_hz(), 500.0);
+
   snaked.Signal(SIGTERM);
   EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
   // The log records the chain at each start and at the accept: three versions.

@@ -395,6 +395,32 @@ TEST(TelemetryLogTest, RetentionKeepsTheNewestMaxRows) {
   EXPECT_GE(dut.stats().retention_steps, 14u);  // 80 rows, at most 6 per step
 }
 
+// SIGHUP's retention: new limits apply from the writer's next retention step.
+TEST(TelemetryLogTest, RetentionCanBeChangedWhileRunning) {
+  TempDb tmp;
+  TelemetryLogOptions o = Options(tmp);
+  o.retention.check_period_s = 0.0;
+  TelemetryLog dut(o);
+  for (int i = 0; i < 100; ++i) ASSERT_TRUE(dut.Push(Feedback(i, 1)));
+  dut.Flush();
+  {
+    Db db(tmp.path());
+    EXPECT_EQ(db.Count("feedback"), 100);  // no limit yet
+  }
+  dut.SetRetention(0.0, 30);
+  for (int i = 100; i < 110; ++i) ASSERT_TRUE(dut.Push(Feedback(i, 1)));
+  dut.Flush();
+  {
+    Db db(tmp.path());
+    EXPECT_EQ(db.Query("SELECT MIN(time_s), MAX(time_s), COUNT(*) FROM feedback"), "80.0|109.0|30");
+  }
+  dut.SetRetention(5.0, 0);
+  dut.Flush();
+  Db db(tmp.path());
+  EXPECT_EQ(db.Query("SELECT MIN(time_s), MAX(time_s), COUNT(*) FROM feedback"), "104.0|109.0|6");
+  EXPECT_THROW(dut.SetRetention(-1.0, 0), std::invalid_argument);
+}
+
 TEST(TelemetryLogTest, WritesTheManifestAsVersions) {
   TempDb tmp;
   {

@@ -238,6 +238,9 @@ class TelemetryLog {
 
   /// A snapshot; any thread.
   TelemetryStats stats() const;
+  /// New retention limits (SIGHUP), used from the writer's next retention step. Any thread.
+  /// @throws std::invalid_argument for a negative age.
+  void SetRetention(double max_age_s, std::uint64_t max_rows);
 
   const TelemetryLogOptions& options() const { return options_; }
 
