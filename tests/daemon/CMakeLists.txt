@@ -75,3 +75,6 @@ target_compile_definitions(daemon_snaked_e2e_test PRIVATE
   SNAKED_BINARY="$<TARGET_FILE:snaked>" SNAKE_SIM_BINARY="$<TARGET_FILE:snake-sim>"
   SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(daemon_snaked_e2e_test snaked snake-sim)
+
+# snaked's stderr log: journald priority prefixes and the rate limit.
+snake_add_test(NAME daemon_log_test SOURCES log_test.cc DEPS snake::daemon)
