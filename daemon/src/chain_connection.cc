@@ -1,7 +1,9 @@
 #include "snake/daemon/chain_connection.h"
 
 #include <arpa/inet.h>
+#include <time.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <sstream>
@@ -111,7 +113,7 @@ void OpenMeta(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainC
 }
 
 void OpenCan(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainConnection* c,
-             const std::function<void(std::string_view)>& log) {
+             const std::function<void(std::string_view)>& log, TelemetryLog* raw_can) {
   double bitrate = 1e6;
   if (chain.has_sim()) {
     c->can_bus = c->emulator->ConnectCan("snaked");
@@ -128,6 +130,7 @@ void OpenCan(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainCo
     bitrate = chain.can().bitrate_bps();
     c->io_divider = static_cast<int>(chain.can().cycle_divider());
   }
+  if (raw_can != nullptr) c->can_bus = std::make_shared<RecordingCanBus>(c->can_bus, raw_can);
   c->master = std::make_unique<drivers::CanopenMaster>(*c->can_bus, drivers::MonotonicClock::Instance());
   drivers::CanAutonumber::Options ao;
   ao.expected_count = c->expected_modules;
@@ -193,8 +196,39 @@ std::string ChainConnection::ManifestMismatch() const {
          " (accept it with `snakectl chain accept`)";
 }
 
+bool RecordingCanBus::TrySend(const protocol::CanFrame& frame) {
+  const bool ok = bus_->TrySend(frame);
+  if (ok) Record(frame);
+  return ok;
+}
+
+size_t RecordingCanBus::Poll(std::span<drivers::CanRxFrame> out) {
+  const size_t n = bus_->Poll(out);
+  for (size_t i = 0; i < n; ++i) Record(out[i].frame);
+  return n;
+}
+
+void RecordingCanBus::Record(const protocol::CanFrame& frame) noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_REALTIME, &ts);  // candump -l stamps wall time (vDSO: no system call)
+  CanLogFrame f;
+  f.time_us = static_cast<int64_t>(ts.tv_sec) * 1'000'000 + ts.tv_nsec / 1000;
+  f.id = frame.id();
+  f.extended = frame.extended();
+  f.rtr = (frame.can_id & protocol::kCanRtrFlag) != 0;
+  f.len = static_cast<uint8_t>(std::min<unsigned>(frame.len, 8));
+  for (size_t i = 0; i < f.len; ++i) f.data[i] = frame.data[i];
+  log_->Push(f);  // a full ring drops the frame and counts it (stats().can_frames.dropped)
+}
+
+std::string CandumpInterfaceName(const snaked::v1::Chain& chain) {
+  if (chain.has_can()) return chain.can().hub_socket().empty() ? chain.can().interface() : "vcan_hub";
+  return "vcan_sim";
+}
+
 std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& config, int index,
-                                           const std::function<void(std::string_view)>& log) {
+                                           const std::function<void(std::string_view)>& log,
+                                           TelemetryLog* raw_can) {
   const Chain& chain = config.chains(index);
   auto c = std::make_unique<ChainConnection>();
   c->name = chain.name();
@@ -209,14 +243,14 @@ std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& confi
           OpenMeta(config, chain, c.get(), log);
         } else {
           c->transport = "sim/can";
-          OpenCan(config, chain, c.get(), log);
+          OpenCan(config, chain, c.get(), log, raw_can);
         }
         break;
       case Chain::kUdp: c->transport = "udp"; OpenMeta(config, chain, c.get(), log); break;
       case Chain::kSerial: c->transport = "serial"; OpenMeta(config, chain, c.get(), log); break;
       case Chain::kCan:
         c->transport = chain.can().hub_socket().empty() ? "can" : "can-hub";
-        OpenCan(config, chain, c.get(), log);
+        OpenCan(config, chain, c.get(), log, raw_can);
         break;
       case Chain::kTcp:
         throw ChainError(chain.name(), "the TCP transport is not driven by snaked yet (use udp)");

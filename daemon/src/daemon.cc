@@ -1016,11 +1016,18 @@ struct Daemon::Impl final : CliHandler {
       to.retention.max_age_s = cfg.log().max_age_days() * 86400.0;
       // Size cap as rows per table (about 100 bytes a row with its indexes).
       to.retention.max_rows = RetentionRows(cfg.log().max_size_mb());
-      if (cfg.log().raw_can()) to.candump_path = (std::filesystem::path(cfg.log().directory()) / "can.log").string();
+      if (cfg.log().raw_can()) {
+        to.candump_path = (std::filesystem::path(cfg.log().directory()) / "can.log").string();
+        to.can_interface = CandumpInterfaceName(cfg.chains(0));
+      }
       tlog = std::make_unique<TelemetryLog>(to);
       LogEvent(EventKind::kStateChange, kNoModule, "configuring");
       notifier.Status("discovering chain '" + cfg.chains(0).name() + "'");
-      chain = OpenChain(cfg, 0, [this](std::string_view line) { log.Notice(std::string(line)); });
+      chain = OpenChain(cfg, 0, [this](std::string_view line) { log.Notice(std::string(line)); },
+                        cfg.log().raw_can() ? tlog.get() : nullptr);
+      if (cfg.log().raw_can() && !chain->can_bus) {
+        log.Warning("log.raw_can: chain '" + chain->name + "' is not on CAN; the raw CAN log stays empty");
+      }
       tlog->WriteManifest(Now(), chain->ManifestEntries());
       if (!chain->manifest.may_arm()) log.Warning(chain->ManifestMismatch());  // before any other thread
       ControlCycleOptions cco = ControlCycleOptionsFromConfig(cfg, 0);

@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "fake_notify_socket.h"
+#include "snake/daemon/candump_log.h"
 #include "snake/daemon/cli_client.h"
 #include "snake/drivers/discovery.h"
 #include "snake/drivers/meta_group.h"
@@ -382,7 +383,7 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTheCrossProcessCanBus) {
   for (int i = 0; i < 50 && !fs::exists(hub); ++i) std::this_thread::sleep_for(100ms);
   ASSERT_TRUE(fs::exists(hub)) << sim.err();
   const fs::path conf = Write("can.conf", "chains { name: \"can\" expected_modules: 16 discovery_timeout_s: 10 can { hub_socket: \"" +
-                                              hub + "\" cycle_divider: 5 } }\n" + CliSection());
+                                              hub + "\" cycle_divider: 5 } }\nlog { raw_can: true }\n" + CliSection());
   Process snaked({SNAKED_BINARY, "--config", conf.string()}, dir_, "snaked", Env());
   const Reply ready = WaitReady(snaked, 60s);
   ASSERT_TRUE(ready.ok()) << snaked.err();
@@ -405,6 +406,20 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTheCrossProcessCanBus) {
   EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
   EXPECT_NE(snaked.err().find("CAN on"), std::string::npos) << snaked.err();
   EXPECT_EQ(Query(Db(), "PRAGMA integrity_check"), "ok\n");
+  // The raw CAN log (log.raw_can): candump -l lines of the hub's frames, LSS, SDO and the
+  // cyclic SYNC (0x080) and PDOs among them, every one parseable.
+  std::ifstream raw(dir_ / "state" / "log" / "can.log");
+  int lines = 0, syncs = 0, lss = 0;
+  for (std::string line; std::getline(raw, line);) {
+    const CandumpParse p = ParseCandumpLine(line);
+    ASSERT_TRUE(p.ok) << line << ": " << p.error;
+    EXPECT_EQ(p.interface, "vcan_hub");
+    ++lines;
+    syncs += p.frame.id == 0x080;
+    lss += p.frame.id == 0x7e5 || p.frame.id == 0x7e4;
+  }
+  EXPECT_GT(syncs, 100) << lines << " lines";
+  EXPECT_GT(lss, 16);
   // Rolling moved every module (the log samples at 100 Hz).
   EXPECT_GT(QueryNumber(Db(), "SELECT MIN(span) FROM (SELECT MAX(position_rad) - MIN(position_rad) AS span FROM "
                               "feedback GROUP BY module)"),

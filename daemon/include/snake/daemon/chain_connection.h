@@ -25,6 +25,26 @@
 // the drivers it uses for hardware. Setup code: allocates, throws with context.
 namespace snake::daemon {
 
+/// A CAN bus that copies every frame sent and received into the telemetry log's raw CAN log
+/// (candump -l; log.raw_can). A decorator: everything else goes to the bus it wraps. Real-time
+/// safe like the bus it wraps (the log's Push copies into a ring). One thread at a time uses it
+/// (discovery, then the control thread), as TelemetryLog's single producer needs.
+class RecordingCanBus final : public drivers::CanBus {
+ public:
+  RecordingCanBus(std::shared_ptr<drivers::CanBus> bus, TelemetryLog* log) : bus_(std::move(bus)), log_(log) {}
+  bool TrySend(const protocol::CanFrame& frame) override;
+  size_t Poll(std::span<drivers::CanRxFrame> out) override;
+  size_t FlushTx() override { return bus_->FlushTx(); }
+  bool WaitReadable(int64_t deadline_ns) override { return bus_->WaitReadable(deadline_ns); }
+  drivers::CanBusStats stats() const override { return bus_->stats(); }
+  std::string name() const override { return bus_->name(); }
+
+ private:
+  void Record(const protocol::CanFrame& frame) noexcept;
+  std::shared_ptr<drivers::CanBus> bus_;
+  TelemetryLog* log_;
+};
+
 struct ChainConnection {
   ChainConnection() = default;
   ~ChainConnection();  // the group, then the transport, then the emulator
@@ -59,7 +79,12 @@ struct ChainConnection {
 /// Brings up chain `index` of a validated configuration. `log` gets progress lines.
 /// @throws std::runtime_error naming the chain when it cannot be opened, discovered or
 /// numbered (the message includes the discovery report).
+/// `raw_can`: when not null, a CAN chain's frames are recorded there (RecordingCanBus).
 std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& config, int index,
-                                           const std::function<void(std::string_view)>& log);
+                                           const std::function<void(std::string_view)>& log,
+                                           TelemetryLog* raw_can = nullptr);
+/// The interface name a chain's frames carry in the candump log: its SocketCAN interface, or
+/// "vcan_hub" / "vcan_sim" for vcan_sim's buses.
+std::string CandumpInterfaceName(const snaked::v1::Chain& chain);
 
 }  // namespace snake::daemon
