@@ -6,7 +6,7 @@ set -euo pipefail
 build_dir="${1:?usage: scripts/fuzz.sh BUILD_DIR SECONDS}"
 seconds="${2:-60}"
 repo_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-targets=(meta_decode serial_framer delimited_framer cobs can_decoders drivers_text chain_order can_master sensor_log mission_parser mission_checker)
+targets=(meta_decode serial_framer delimited_framer cobs can_decoders drivers_text chain_order can_master sensor_log mission_parser mission_checker daemon_text)
 mkdir -p "$build_dir/fuzz-findings"
 for t in "${targets[@]}"; do
   bin="$build_dir/tests/fuzz/fuzz_$t"

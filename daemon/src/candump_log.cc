@@ -97,8 +97,9 @@ CandumpParse ParseCandumpLine(std::string_view line) {
   long long usec = 0;
   std::size_t usec_digits = 0;
   while (i < line.size() && line[i] >= '0' && line[i] <= '9') {
+    // Counted before the multiply: a long run of digits must not overflow (found by fuzzing).
+    if (++usec_digits > 6) return Fail("timestamp microseconds must have 6 digits");
     usec = usec * 10 + (line[i] - '0');
-    ++usec_digits;
     ++i;
   }
   if (usec_digits != 6) return Fail("timestamp microseconds must have 6 digits");

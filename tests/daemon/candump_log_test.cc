@@ -106,6 +106,8 @@ TEST(CandumpLogTest, BadLinesAreRejectedWithAReason) {
       {"(.123456) can0 123#00", "timestamp has no seconds"},
       {"(1702900000) can0 123#00", "expected '.' between the timestamp's seconds and microseconds"},
       {"(1702900000.1234) can0 123#00", "timestamp microseconds must have 6 digits"},
+      // Found by fuzz_daemon_text: 40 digits overflowed the accumulator before the count was checked.
+      {"(170000.1234544444444444444444444444444444444444) can0 123#00", "timestamp microseconds must have 6 digits"},
       {"(1702900000.123456 can0 123#00", "expected ')' after the timestamp"},
       {"(1702900000.123456)can0 123#00", "expected a space after the timestamp"},
       {"(1702900000.123456) can0", "missing frame after the interface name"},

@@ -41,3 +41,11 @@ foreach(target mission_checker)
   target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
   target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
 endforeach()
+
+# The daemon: the configuration, the CLI's JSON lines, candump lines, socket modes, quantities.
+foreach(target daemon_text)
+  add_executable(fuzz_${target} fuzz_${target}.cc)
+  target_link_libraries(fuzz_${target} PRIVATE snake::daemon snake_sanitizers)
+  target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+endforeach()
