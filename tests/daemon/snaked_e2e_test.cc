@@ -332,6 +332,22 @@ TEST_F(SnakedE2e, LeaseEStopBadInputAndKill9AgainstASeparateEmulator) {
   ASSERT_TRUE(alice.Receive(&r));
   ASSERT_TRUE(r.ok()) << r.error().message();
   std::this_thread::sleep_for(1500ms);
+  // The telemetry time now; the log commits a batch every 50 ms, so 300 ms later everything up
+  // to it is on disk when the kill comes.
+  double t_before_kill = 0;
+  {
+    cli::Connection w(Socket());
+    Request watch;
+    watch.mutable_watch()->set_rate_hz(10);
+    watch.mutable_watch()->set_count(1);
+    watch.mutable_watch()->add_fields("chain.count");
+    watch.set_client("watcher");
+    w.Send(watch);
+    Reply s;
+    ASSERT_TRUE(w.Receive(&s));
+    t_before_kill = s.sample().time_s();
+  }
+  std::this_thread::sleep_for(300ms);
   snaked.Signal(SIGKILL);
   EXPECT_EQ(snaked.Wait(5s), -1000 - SIGKILL);
   const auto killed = std::chrono::steady_clock::now();
@@ -360,6 +376,9 @@ TEST_F(SnakedE2e, LeaseEStopBadInputAndKill9AgainstASeparateEmulator) {
   // The log survived: integrity, and only the last batch (50 ms) or the rings can be missing.
   EXPECT_EQ(Query(Db(), "PRAGMA integrity_check"), "ok\n");
   EXPECT_GT(QueryNumber(Db(), "SELECT COUNT(*) FROM feedback"), 1000);
+  // At most the last batch (and what the rings held) is lost: the rows up to 300 ms before
+  // the kill are there.
+  EXPECT_GE(QueryNumber(Db(), "SELECT MAX(time_s) FROM feedback"), t_before_kill) << t_before_kill;
   EXPECT_GE(QueryNumber(Db(), "SELECT COUNT(*) FROM events WHERE text LIKE '%e-stop engaged%'"), 2);
   // Both e-stops (CLI and SIGUSR1) reached all 16 modules in the cycle that engaged them,
   // within two 2 ms periods of the request (the request lands anywhere in a period, then the
