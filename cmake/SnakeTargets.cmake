@@ -48,7 +48,7 @@ function(snake_add_executable)
   target_link_libraries(${ARG_NAME} PRIVATE ${ARG_DEPS} snake_warnings snake_sanitizers)
 endfunction()
 
-# snake_add_test(NAME <name> SOURCES ... [DEPS ...] [LABELS ...] [SERIAL] [TIMEOUT s])
+# snake_add_test(NAME <name> SOURCES ... [DEPS ...] [LABELS label] [SERIAL] [TIMEOUT s])
 # One GoogleTest executable per unit; every TEST becomes its own CTest test. SERIAL: its tests
 # run one at a time, alone (end-to-end tests with real-time loops on a 2-core machine).
 function(snake_add_test)
@@ -56,7 +56,13 @@ function(snake_add_test)
   add_executable(${ARG_NAME} ${ARG_SOURCES})
   target_link_libraries(${ARG_NAME} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main
     snake_warnings snake_sanitizers)
-  set(labels unit ${ARG_LABELS})
+  # One label: LABELS replaces "unit" (e2e tests are not unit tests, and the asan preset runs
+  # label unit only). gtest_discover_tests cannot pass a list: its generated
+  # set_tests_properties() would read the second label as a property name.
+  set(labels unit)
+  if(ARG_LABELS)
+    set(labels ${ARG_LABELS})
+  endif()
   set(extra)
   if(ARG_SERIAL)
     list(APPEND extra RUN_SERIAL TRUE)

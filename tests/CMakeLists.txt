@@ -41,4 +41,4 @@ set_tests_properties(tool_snakectl_cli PROPERTIES LABELS "unit" TIMEOUT 60)
 # prompt, log export, a graceful SIGTERM. One at a time, like snaked's other end-to-end tests.
 add_test(NAME tool_snakectl_snaked
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snakectl_snaked_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
-set_tests_properties(tool_snakectl_snaked PROPERTIES LABELS "unit;e2e" TIMEOUT 120 RUN_SERIAL TRUE)
+set_tests_properties(tool_snakectl_snaked PROPERTIES LABELS "e2e" TIMEOUT 120 RUN_SERIAL TRUE)

@@ -336,7 +336,7 @@ void ControlCycle::RunEstimator(double time_s, std::span<const drivers::JointFee
     }
     last_estimator_s_ = time_s;
     if (estimator_queue_) {
-      if (!estimator_queue_->TryPush(in_)) ++inputs_dropped_;
+      if (!estimator_queue_->TryPush(in_)) inputs_dropped_.fetch_add(1, std::memory_order_relaxed);
     } else {
       st->estimator = StepFilter(in_);
       st->estimator_ran = true;
@@ -408,7 +408,7 @@ estimators::PoseFilterStatus ControlCycle::StepFilter(const EstimatorInput& in) 
   v.outliers_total = pose_->outliers_flagged();
   v.resets = pose_->resets();
   ++v.steps;
-  v.inputs_dropped = inputs_dropped_;
+  v.inputs_dropped = inputs_dropped_.load(std::memory_order_relaxed);
   estimate_.Write(v);
   return s;
 }

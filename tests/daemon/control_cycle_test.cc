@@ -269,16 +269,22 @@ TEST(ControlCycleTest, TheEstimatorThreadFeedsTheCycleWithoutAllocatingOnIt) {
       dut.Step(t, fb, cmd, in);
       t += 0.002;
       {
-        snake::testing::UncountedScope pace;  // real time for the filter's thread
-        std::this_thread::sleep_for(std::chrono::microseconds(500));
+        snake::testing::UncountedScope pace;  // the loop's real time, 2 ms a cycle
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
       }
     }
     allocations = guard.allocations();
   }
   EXPECT_EQ(allocations, 0);
-  const EstimateView v = dut.estimate();
+  // Every 5th of 200 cycles handed over, 10 ms apart: the thread takes each one (a step is
+  // 0.35 ms here, a few ms under the sanitizers).
+  EstimateView v = dut.estimate();
+  for (int i = 0; i < 200 && v.steps + v.inputs_dropped < 40; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    v = dut.estimate();
+  }
   EXPECT_TRUE(v.valid);
-  EXPECT_GE(v.steps, 30u);  // 200 cycles / 5, less what the thread had not yet taken
+  EXPECT_EQ(v.steps, 40u);
   EXPECT_EQ(v.inputs_dropped, 0u);
   EXPECT_TRUE(dut.estimator_healthy()) << dut.estimator_reason();
   EXPECT_NEAR(v.roll_rad, 0.0, 0.05);

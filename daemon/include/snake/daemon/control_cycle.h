@@ -187,7 +187,7 @@ class ControlCycle {
   EstimateView view_;  // the filter's side
   std::thread estimator_thread_;
   std::atomic<bool> estimator_stop_{false};
-  uint64_t inputs_dropped_ = 0;
+  std::atomic<uint64_t> inputs_dropped_{0};  // the cycle counts, the filter thread reports
   double filter_last_s_ = 0;
   bool estimator_healthy_ = false;
   // Read by other threads (status, arming): a static string, swapped atomically.
