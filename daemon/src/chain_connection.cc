@@ -57,7 +57,7 @@ std::unique_ptr<vcan_sim::Emulator> StartEmulator(const Chain& chain, ChainConne
   return emulator;
 }
 
-void OpenMeta(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainConnection* c,
+void OpenMeta(const Chain& chain, ChainConnection* c,
               const std::function<void(std::string_view)>& log) {
   drivers::DiscoveryOptions d;
   d.expected_count = c->expected_modules;
@@ -93,7 +93,6 @@ void OpenMeta(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainC
     }
     c->link = std::make_unique<drivers::UdpLink>(lo);
   }
-  (void)config;
   // A sim chain's emulator needs a moment to bind its sockets: discovery retries until its
   // timeout, so that is covered by the timeout.
   const drivers::DiscoveryResult found = drivers::Discover(*c->link, d);
@@ -240,14 +239,14 @@ std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& confi
         c->emulator = StartEmulator(chain, c.get());
         if (chain.sim().link() == SimTransport::UDP) {
           c->transport = "sim/udp";
-          OpenMeta(config, chain, c.get(), log);
+          OpenMeta(chain, c.get(), log);
         } else {
           c->transport = "sim/can";
           OpenCan(config, chain, c.get(), log, raw_can);
         }
         break;
-      case Chain::kUdp: c->transport = "udp"; OpenMeta(config, chain, c.get(), log); break;
-      case Chain::kSerial: c->transport = "serial"; OpenMeta(config, chain, c.get(), log); break;
+      case Chain::kUdp: c->transport = "udp"; OpenMeta(chain, c.get(), log); break;
+      case Chain::kSerial: c->transport = "serial"; OpenMeta(chain, c.get(), log); break;
       case Chain::kCan:
         c->transport = chain.can().hub_socket().empty() ? "can" : "can-hub";
         OpenCan(config, chain, c.get(), log, raw_can);

@@ -342,8 +342,10 @@ void ControlCycle::RunEstimator(double time_s, std::span<const drivers::JointFee
       st->estimator_ran = true;
     }
   }
-  // The cycle's verdict from the latest estimate (the thread's, or the step just made).
-  const EstimateView v = estimate_.Read();
+  // The cycle's verdict from the latest estimate (the thread's, or the step just made), read
+  // once per cycle: FillSnapshot and the daemon's log use this copy.
+  cycle_view_ = estimate_.Read();
+  const EstimateView& v = cycle_view_;
   if (estimator_queue_ && v.valid && time_s - v.time_s > options_.estimator_stale_s) {
     estimator_healthy_ = false;
     estimator_reason_ = "the pose filter's thread is behind the control loop";
@@ -557,7 +559,7 @@ void ControlCycle::FillSnapshot(std::span<const drivers::JointFeedback> feedback
     m.faulted = (supervisor_.module_flags(i) & kModuleFaultLatched) != 0 || f.fault_flags != 0;
   }
   s->estimator_healthy = estimator_healthy_;
-  const EstimateView v = estimate_.Read();
+  const EstimateView& v = cycle_view_;
   s->estimate_valid = v.valid;
   if (v.valid) {
     s->roll_rad = v.roll_rad;

@@ -107,7 +107,7 @@ struct Daemon::Impl final : CliHandler {
   SpscQueue<ControlCommand> commands{256};
   std::atomic<bool> stop_motion{false};
   std::atomic<bool> events_overflowed{false};
-  std::atomic<uint64_t> io_cycles{0}, io_missing{0}, io_send_failed{0};
+  std::atomic<uint64_t> io_cycles{0}, io_missing{0};
   // The e-stop's path, measured: when it was requested (CLOCK_MONOTONIC) and, in the cycle that
   // engaged it, how many modules got their e-stop command and how long after the request.
   std::atomic<int64_t> estop_request_ns{0};
@@ -196,7 +196,7 @@ struct Daemon::Impl final : CliHandler {
     const LoopStatistics stats = loop->statistics();
     in.loop_healthy = true;
     in.telemetry_events_overflowed = events_overflowed.load(std::memory_order_relaxed);
-    in.bus = io_send_failed.load(std::memory_order_relaxed) > 0 && last_io_failed ? BusState::kBusOff : BusState::kOk;
+    in.bus = last_io_failed ? BusState::kBusOff : BusState::kOk;
     const ControlCycleStatus st = cycle->Step(t, fb, cmd, in);
     const int divider = chain->io_divider;
     const int64_t io_start_ns = drivers::MonotonicClock::Instance().NowNs();  // the commands leave now
@@ -209,7 +209,6 @@ struct Daemon::Impl final : CliHandler {
       io_cycles.fetch_add(1, std::memory_order_relaxed);
       io_missing.fetch_add(static_cast<uint64_t>(r.missing), std::memory_order_relaxed);
       last_io_failed = r.status == drivers::CycleStatus::kSendFailed;
-      if (last_io_failed) io_send_failed.fetch_add(1, std::memory_order_relaxed);
     }
     // Publish.
     cycle->FillSnapshot(fb, &snap);
@@ -283,7 +282,7 @@ struct Daemon::Impl final : CliHandler {
       }
     }
     // Every new estimate (the filter runs at about 50 Hz, on its own thread).
-    if (const EstimateView v = cycle->estimate(); v.valid && v.steps != last_estimate_step) {
+    if (const EstimateView& v = cycle->cycle_estimate(); v.valid && v.steps != last_estimate_step) {
       last_estimate_step = v.steps;
       EstimateSample e;
       e.time_s = v.time_s;
@@ -1204,6 +1203,7 @@ struct Daemon::Impl final : CliHandler {
   }
 
   void PrintSummary(const LoopStatistics& l, const TelemetryStats& ts) {
+    const EstimateView est = cycle->estimate();
     const TelemetrySnapshot s = telemetry.Read();
     int present = 0;
     for (int i = 0; i < s.module_count; ++i) present += s.modules[static_cast<std::size_t>(i)].present;
@@ -1241,8 +1241,8 @@ struct Daemon::Impl final : CliHandler {
         << " % of " << ioc << " group cycles\n";
     out << "estimator (" << estimators::PoseFilterKindName(cycle->options().pose.kind) << "): "
         << (s.estimator_healthy ? "healthy" : "unhealthy: " + std::string(cycle->estimator_reason())) << ", "
-        << cycle->estimate().resets << " resets, " << cycle->estimate().outliers_total << " outliers flagged, "
-        << cycle->estimate().inputs_dropped << " inputs dropped (its thread was busy)\n";
+        << est.resets << " resets, " << est.outliers_total << " outliers flagged, " << est.inputs_dropped
+        << " inputs dropped (its thread was busy)\n";
     {
       std::lock_guard<std::mutex> lock(mission_mutex);
       out << "mission: " << (mission_name.empty() ? "none" : mission_name + " " + mission_result) << "\n";

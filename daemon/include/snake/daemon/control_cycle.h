@@ -118,6 +118,8 @@ class ControlCycle {
   std::string_view estimator_reason() const { return std::string_view(estimator_reason_.load(std::memory_order_relaxed)); }
   /// The latest estimate (the cycle's view; any thread may call it).
   EstimateView estimate() const { return estimate_.Read(); }
+  /// The copy this cycle used (control thread only; no seqlock read).
+  const EstimateView& cycle_estimate() const { return cycle_view_; }
   /// With options.estimator_thread: starts the filter's thread (setup, after construction).
   void StartEstimatorThread();
   void StopEstimatorThread();
@@ -185,6 +187,7 @@ class ControlCycle {
   std::unique_ptr<SpscQueue<EstimatorInput>> estimator_queue_;
   SeqLock<EstimateView> estimate_;
   EstimateView view_;  // the filter's side
+  EstimateView cycle_view_;  // the cycle's copy, read once per cycle in RunEstimator
   std::thread estimator_thread_;
   std::atomic<bool> estimator_stop_{false};
   std::atomic<uint64_t> inputs_dropped_{0};  // the cycle counts, the filter thread reports
