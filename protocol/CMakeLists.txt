@@ -2,6 +2,7 @@
 # bytes in, typed values out; no sockets, no threads.
 snake_add_library(NAME protocol
   SOURCES
+    src/can_decode.cc
     src/can_frame.cc
     src/can_timing.cc
     src/canopen.cc

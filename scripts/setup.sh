@@ -3,7 +3,10 @@
 # missing), configures a CMake preset, builds it, and then runs the requested job.
 #
 #   scripts/setup.sh demo            main job (see README.md)
-#   scripts/setup.sh test            build and run every test of the default suite
+#   scripts/setup.sh test            build and run every test of the default suite, then the
+#                                    vcan suite (tests/vcan/run: real SocketCAN, on this
+#                                    machine's vcan or in a QEMU VM; not for --preset asan;
+#                                    SNAKE_VCAN=skip leaves it out, and says so)
 #   scripts/setup.sh build           install, configure and build only
 #   scripts/setup.sh fuzz [SECONDS]  build the fuzz preset (clang + libFuzzer), run each target
 #   scripts/setup.sh bench           build the release preset and run the benchmarks
@@ -51,7 +54,7 @@ case "$job" in
   demo|test|build) preset="${preset:-dev}" ;;
   fuzz) preset="${preset:-fuzz}" ;;
   bench|accuracy) preset="${preset:-release}" ;;
-  ""|-h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+  ""|-h|--help) sed -n '2,24p' "$0"; exit 0 ;;
   *) die "unknown job '$job': expected demo, test, build, fuzz, bench or accuracy" ;;
 esac
 case "$job" in
@@ -66,6 +69,8 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev libsystemd-dev can-utils
 )
 if [ "$preset" = fuzz ]; then packages+=(clang libclang-rt-14-dev); fi
+# The vcan suite: QEMU, busybox and cpio for its VM, python-can for its interoperability test.
+if [ "$job" = test ]; then packages+=(qemu-system-x86 busybox-static cpio python3-can); fi
 
 missing=()
 for p in "${packages[@]}"; do
@@ -102,7 +107,14 @@ case "$job" in
   demo)
     exec scripts/demo.sh "$build_dir" ;;
   test)
-    ctest --preset "$preset" --parallel "$jobs" ;;
+    ctest --preset "$preset" --parallel "$jobs"
+    if [ "$preset" = asan ]; then
+      echo "setup.sh: the vcan suite runs with the dev preset only (its end-to-end tests hold real-time deadlines)"
+    elif [ "${SNAKE_VCAN:-}" = skip ]; then
+      echo "setup.sh: SNAKE_VCAN=skip: the vcan suite (real SocketCAN) was NOT run" >&2
+    else
+      tests/vcan/run "$build_dir"
+    fi ;;
   fuzz)
     exec scripts/fuzz.sh "$build_dir" "$fuzz_seconds" ;;
   bench)

@@ -8,6 +8,7 @@ add_subdirectory(estimators)
 add_subdirectory(gaits)
 add_subdirectory(scripting)
 add_subdirectory(daemon)
+add_subdirectory(vcan)
 
 # Layering: lower layers never include headers of higher ones (CMakeLists.txt states the order).
 add_test(NAME layering_check

@@ -25,6 +25,7 @@
 
 #include "snake/common/bytes.h"
 #include "snake/common/hex.h"
+#include "snake/protocol/can_decode.h"
 #include "snake/protocol/can_frame.h"
 #include "snake/protocol/can_timing.h"
 #include "snake/protocol/canopen.h"
@@ -155,132 +156,11 @@ int CmdDecode(Framing framing, std::string_view hex) {
   return bad == 0 && frames > 0 ? 0 : 1;
 }
 
-std::string DescribeCan(const CanFrame& f) {
-  using namespace canopen;
-  char buf[256];
-  const CobIdInfo info = ClassifyCobId(f.id());
-  std::string out = std::string(ServiceName(info.service));
-  if (info.node_id) out += " node " + std::to_string(info.node_id);
-  out += ": ";
-  switch (info.service) {
-    case Service::kNmt: {
-      NmtCommand c;
-      uint8_t node = 0;
-      if (DecodeNmt(f, &c, &node) != DecodeStatus::kOk) return out + "malformed";
-      return out + std::string(NmtCommandName(c)) + (node ? " node " + std::to_string(node) : " all nodes");
-    }
-    case Service::kHeartbeat: {
-      uint8_t node = 0;
-      NmtState s;
-      const auto st = DecodeHeartbeat(f, &node, &s);
-      if (st != DecodeStatus::kOk) return out + std::string(DecodeStatusName(st));
-      return out + std::string(NmtStateName(s));
-    }
-    case Service::kSync: {
-      std::optional<uint8_t> counter;
-      const auto st = DecodeSync(f, &counter);
-      if (st != DecodeStatus::kOk) return out + std::string(DecodeStatusName(st));
-      return out + (counter ? "counter " + std::to_string(*counter) : "no counter");
-    }
-    case Service::kEmcy: {
-      uint8_t node = 0;
-      Emcy e;
-      const auto st = DecodeEmcy(f, &node, &e);
-      if (st != DecodeStatus::kOk) return out + std::string(DecodeStatusName(st));
-      std::snprintf(buf, sizeof buf, "error code 0x%04x, register 0x%02x -> fault %s",
-                    e.error_code, e.error_register,
-                    std::string(FaultName(FaultFromEmcy(e))).c_str());
-      return out + buf;
-    }
-    case Service::kRpdo: {
-      uint8_t node = 0;
-      pdo::CyclicCommand c;
-      const auto st = info.pdo_number == 1 ? pdo::DecodeCommand(f, &node, &c) : DecodeStatus::kUnsupported;
-      if (st != DecodeStatus::kOk) return out + std::string(DecodeStatusName(st));
-      std::snprintf(buf, sizeof buf, "command position %g rad, velocity %g rad/s, torque %g N*m, seq %u",
-                    static_cast<double>(c.position_rad), static_cast<double>(c.velocity_rad_s),
-                    static_cast<double>(c.torque_Nm), c.sequence);
-      return out + buf;
-    }
-    case Service::kTpdo: {
-      uint8_t node = 0;
-      DecodeStatus st = DecodeStatus::kUnsupported;
-      if (info.pdo_number == 1) {
-        pdo::MotionFeedback m;
-        st = pdo::DecodeMotion(f, &node, &m);
-        std::snprintf(buf, sizeof buf, "motion position %g rad, velocity %g rad/s, torque %g N*m, ack %u, status 0x%02x",
-                      static_cast<double>(m.position_rad), static_cast<double>(m.velocity_rad_s),
-                      static_cast<double>(m.torque_Nm), m.ack_sequence, m.status);
-      } else if (info.pdo_number == 2) {
-        pdo::ImuFeedback m;
-        st = pdo::DecodeImu(f, &node, &m);
-        std::snprintf(buf, sizeof buf, "imu accel (%g, %g, %g) m/s^2, gyro (%g, %g, %g) rad/s%s",
-                      static_cast<double>(m.accel_m_s2[0]), static_cast<double>(m.accel_m_s2[1]),
-                      static_cast<double>(m.accel_m_s2[2]), static_cast<double>(m.gyro_rad_s[0]),
-                      static_cast<double>(m.gyro_rad_s[1]), static_cast<double>(m.gyro_rad_s[2]),
-                      m.saturated ? ", saturated" : "");
-      } else if (info.pdo_number == 3) {
-        pdo::PowerFeedback m;
-        st = pdo::DecodePower(f, &node, &m);
-        std::snprintf(buf, sizeof buf, "power current %g A, bus %g V, winding %g C, board %g C",
-                      static_cast<double>(m.motor_current_A), static_cast<double>(m.bus_voltage_V),
-                      static_cast<double>(m.winding_temperature_C),
-                      static_cast<double>(m.board_temperature_C));
-      } else {
-        pdo::SpringFeedback m;
-        st = pdo::DecodeSpring(f, &node, &m);
-        std::snprintf(buf, sizeof buf, "spring deflection %g rad, motor position %g rad, faults 0x%04x, limits 0x%04x",
-                      static_cast<double>(m.deflection_rad), static_cast<double>(m.motor_position_rad),
-                      m.fault_mask, m.limit_mask);
-      }
-      if (st != DecodeStatus::kOk) return out + std::string(DecodeStatusName(st));
-      return out + buf;
-    }
-    case Service::kSdoRx:
-    case Service::kSdoTx: {
-      uint8_t node = 0;
-      sdo::Message m;
-      const auto dir = info.service == Service::kSdoRx ? sdo::Direction::kClientToServer
-                                                       : sdo::Direction::kServerToClient;
-      const auto st = sdo::Decode(dir, f, &node, &m);
-      if (st != DecodeStatus::kOk) return out + std::string(DecodeStatusName(st));
-      static constexpr const char* kNames[] = {"download-initiate", "download-segment",
-                                               "upload-initiate", "upload-segment", "abort"};
-      out += kNames[static_cast<int>(m.command)];
-      if (m.command == sdo::Command::kAbort) {
-        std::snprintf(buf, sizeof buf, " 0x%04x:%u code 0x%08x (%s)", m.index, m.subindex,
-                      m.abort_code,
-                      std::string(sdo::AbortName(static_cast<sdo::Abort>(m.abort_code))).c_str());
-      } else if (m.command == sdo::Command::kDownloadInitiate || m.command == sdo::Command::kUploadInitiate) {
-        std::snprintf(buf, sizeof buf, " 0x%04x:%u%s%s", m.index, m.subindex,
-                      m.expedited ? " expedited " : "",
-                      m.expedited ? ToHex({m.data.data(), m.data_len}).c_str() : "");
-      } else {
-        std::snprintf(buf, sizeof buf, " toggle %d%s %s", m.toggle ? 1 : 0, m.last ? " last" : "",
-                      ToHex({m.data.data(), m.data_len}).c_str());
-      }
-      return out + buf;
-    }
-    case Service::kLssMaster:
-    case Service::kLssSlave: {
-      lss::Message m;
-      const auto st = info.service == Service::kLssMaster ? lss::DecodeRequest(f, &m)
-                                                          : lss::DecodeResponse(f, &m);
-      if (st != DecodeStatus::kOk) return out + std::string(DecodeStatusName(st));
-      std::snprintf(buf, sizeof buf, "%s value 0x%08x byte1 %u", std::string(lss::CsName(m.cs)).c_str(),
-                    m.value, m.byte1);
-      return out + buf;
-    }
-    default:
-      return out + "not a predefined-connection-set frame";
-  }
-}
-
 int CmdDecodeCan(int argc, char** argv) {
   if (argc == 0) UsageError("decode-can needs at least one frame");
   for (int i = 0; i < argc; ++i) {
     const CanFrame f = ParseCanFrame(argv[i]);
-    std::printf("%s  %s\n", FormatCanFrame(f).c_str(), DescribeCan(f).c_str());
+    std::printf("%s  %s\n", FormatCanFrame(f).c_str(), DescribeCanFrame(f).c_str());
   }
   return 0;
 }
@@ -602,19 +482,19 @@ void DemoPdo() {
   c.sequence = 42;
   CanFrame f;
   pdo::EncodeCommand(3, c, &f);
-  std::printf("  %s  %s\n", FormatCanFrame(f).c_str(), DescribeCan(f).c_str());
+  std::printf("  %s  %s\n", FormatCanFrame(f).c_str(), DescribeCanFrame(f).c_str());
   pdo::MotionFeedback m;
   m.position_rad = 0.2481f;
   m.velocity_rad_s = 0.12f;
   m.torque_Nm = 0.31f;
   m.ack_sequence = 42;
   pdo::EncodeMotion(3, m, &f);
-  std::printf("  %s  %s\n", FormatCanFrame(f).c_str(), DescribeCan(f).c_str());
+  std::printf("  %s  %s\n", FormatCanFrame(f).c_str(), DescribeCanFrame(f).c_str());
   pdo::ImuFeedback imu;
   imu.accel_m_s2 = {0.05f, -0.12f, 9.79f};
   imu.gyro_rad_s = {0.001f, 0.0f, -0.02f};
   pdo::EncodeImu(3, imu, &f);
-  std::printf("  %s  %s\n", FormatCanFrame(f).c_str(), DescribeCan(f).c_str());
+  std::printf("  %s  %s\n", FormatCanFrame(f).c_str(), DescribeCanFrame(f).c_str());
   const pdo::CyclicBudget b = pdo::ComputeCyclicBudget({});
   char line[200];
   std::snprintf(line, sizeof line,

@@ -1,6 +1,6 @@
-// SocketCAN on a real vcan interface. Runs where the kernel has AF_CAN and the interface
-// exists (SNAKE_VCAN, default vcan0; SNAKE_VCAN_FD names one with MTU 72); otherwise each test
-// is skipped with the reason printed. The vcan CI job runs them in a VM.
+// SocketCAN on a real vcan interface (label vcan): SNAKE_VCAN, default vcan0; SNAKE_VCAN_FD names
+// one with MTU 72 (default vcan1). The vcan suite (tests/vcan/run) runs them on this machine's
+// vcan where the kernel has it, else in a VM; run by hand without vcan, each test is skipped.
 #include "snake/drivers/socketcan_bus.h"
 
 #include <linux/can.h>
@@ -12,20 +12,13 @@
 #include <gtest/gtest.h>
 
 #include "snake/drivers/time_source.h"
+#include "snake/testing/vcan.h"
 
 namespace snake::drivers {
 namespace {
 
-std::string Interface(const char* var, const char* fallback) {
-  const char* v = std::getenv(var);
-  return v != nullptr && *v != '\0' ? v : fallback;
-}
-
-#define REQUIRE_INTERFACE(name)                                                       \
-  do {                                                                                \
-    std::string why;                                                                  \
-    if (!SocketCanBus::InterfaceExists(name, &why)) GTEST_SKIP() << "skipped: " << why; \
-  } while (0)
+using testing::VcanInterface;
+#define REQUIRE_INTERFACE(name) SNAKE_REQUIRE_VCAN_INTERFACE(name)
 
 SocketCanBus::Options On(const std::string& iface) {
   SocketCanBus::Options o;
@@ -45,7 +38,7 @@ size_t PollFor(SocketCanBus& bus, std::vector<CanRxFrame>* got, size_t want, int
 }
 
 TEST(SocketCanBusTest, FramesArriveWithMonotonicReceiveTimes) {
-  const std::string iface = Interface("SNAKE_VCAN", "vcan0");
+  const std::string iface = VcanInterface("SNAKE_VCAN", "vcan0");
   REQUIRE_INTERFACE(iface);
   SocketCanBus a(On(iface)), b(On(iface));
   const int64_t before = MonotonicClock::Instance().NowNs();
@@ -61,7 +54,7 @@ TEST(SocketCanBusTest, FramesArriveWithMonotonicReceiveTimes) {
 }
 
 TEST(SocketCanBusTest, KernelFiltersPassOnlyMatchingIdentifiers) {
-  const std::string iface = Interface("SNAKE_VCAN", "vcan0");
+  const std::string iface = VcanInterface("SNAKE_VCAN", "vcan0");
   REQUIRE_INTERFACE(iface);
   SocketCanBus::Options o = On(iface);
   o.filters = {{0x180, 0x780}};  // TPDO1 of every node
@@ -77,7 +70,7 @@ TEST(SocketCanBusTest, KernelFiltersPassOnlyMatchingIdentifiers) {
 }
 
 TEST(SocketCanBusTest, KernelDropsAreCountedWithRxqOvfl) {
-  const std::string iface = Interface("SNAKE_VCAN", "vcan0");
+  const std::string iface = VcanInterface("SNAKE_VCAN", "vcan0");
   REQUIRE_INTERFACE(iface);
   SocketCanBus::Options small = On(iface);
   small.receive_buffer_bytes = 0;  // the kernel minimum: a handful of frames
@@ -104,7 +97,7 @@ TEST(SocketCanBusTest, KernelDropsAreCountedWithRxqOvfl) {
 }
 
 TEST(SocketCanBusTest, ErrorFramesDriveTheBusStateAndAreNotDelivered) {
-  const std::string iface = Interface("SNAKE_VCAN", "vcan0");
+  const std::string iface = VcanInterface("SNAKE_VCAN", "vcan0");
   REQUIRE_INTERFACE(iface);
   SocketCanBus a(On(iface)), b(On(iface));
   // vcan passes error frames written by a raw socket: stand in for a controller's reports.
@@ -131,7 +124,7 @@ TEST(SocketCanBusTest, ErrorFramesDriveTheBusStateAndAreNotDelivered) {
 }
 
 TEST(SocketCanBusTest, CanFdIsOptInAndNeedsAnFdInterface) {
-  const std::string iface = Interface("SNAKE_VCAN", "vcan0");
+  const std::string iface = VcanInterface("SNAKE_VCAN", "vcan0");
   REQUIRE_INTERFACE(iface);
   SocketCanBus::Options o = On(iface);
   o.fd = true;
@@ -141,9 +134,8 @@ TEST(SocketCanBusTest, CanFdIsOptInAndNeedsAnFdInterface) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("CAN FD asked for, but the interface's MTU is 16"), std::string::npos) << e.what();
   }
-  const std::string fd_iface = Interface("SNAKE_VCAN_FD", "vcan1");
-  std::string why;
-  if (!SocketCanBus::InterfaceExists(fd_iface, &why)) GTEST_SKIP() << "skipped the FD half: " << why;
+  const std::string fd_iface = VcanInterface("SNAKE_VCAN_FD", "vcan1");
+  REQUIRE_INTERFACE(fd_iface);
   o.interface = fd_iface;
   SocketCanBus a(o), b(o);
   protocol::CanFdFrame small{};

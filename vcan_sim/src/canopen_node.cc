@@ -1,5 +1,7 @@
 #include "snake/vcan_sim/canopen_node.h"
 
+#include "snake/protocol/can_decode.h"
+
 #include <cmath>
 #include <string>
 
@@ -359,6 +361,12 @@ void CanNetwork::Service(double t_s, bool timers) {
     for (;;) {
       const size_t n = external_->Poll(rx_);
       for (size_t k = 0; k < n; ++k) {
+        const protocol::CanFrameCheck check = protocol::CheckCanFrame(rx_[k].frame);
+        ++monitor_.frames;
+        ++monitor_.by_service[static_cast<size_t>(check.cob.service)];
+        if (check.status != protocol::DecodeStatus::kOk) {
+          if (monitor_.not_well_formed++ == 0) monitor_.first_bad = rx_[k].frame;
+        }
         for (auto& node : nodes_) node->OnFrame(rx_[k].frame, t_s);
       }
       if (n < rx_.size()) break;

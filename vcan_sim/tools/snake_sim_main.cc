@@ -11,6 +11,8 @@
 #include <string>
 #include <string_view>
 
+#include "snake/protocol/can_decode.h"
+#include "snake/vcan_sim/canopen_node.h"
 #include "snake/vcan_sim/emulator.h"
 
 namespace {
@@ -171,6 +173,30 @@ Scenario ParseArgs(int argc, char** argv) {
   return s;
 }
 
+// What the modules received on an external CAN bus (SocketCAN), checked frame by frame: one
+// line that tests/vcan reads after replaying a capture with canplayer.
+void PrintCanMonitor(snake::vcan_sim::Emulator& emulator) {
+  const snake::vcan_sim::CanNetwork* net = emulator.can_network();
+  if (net == nullptr || net->external_bus() == nullptr) return;
+  using snake::protocol::canopen::Service;
+  const snake::vcan_sim::CanMonitorStats& m = net->monitor();
+  std::string by;
+  for (size_t i = 0; i < std::size(m.by_service); ++i) {
+    if (m.by_service[i] == 0) continue;
+    by += (by.empty() ? "" : ", ") + std::string(snake::protocol::canopen::ServiceName(static_cast<Service>(i))) +
+          " " + std::to_string(m.by_service[i]);
+  }
+  const snake::drivers::CanBusStats bus = net->external_bus()->stats();
+  std::fprintf(stderr, "snake-sim: can monitor: %llu frames received, %llu not well formed, %llu dropped (%s)\n",
+               static_cast<unsigned long long>(m.frames), static_cast<unsigned long long>(m.not_well_formed),
+               static_cast<unsigned long long>(bus.rx_dropped), by.c_str());
+  if (m.not_well_formed > 0) {
+    std::fprintf(stderr, "snake-sim: can monitor: first frame not well formed: %s  %s\n",
+                 snake::protocol::FormatCanFrame(m.first_bad).c_str(),
+                 snake::protocol::DescribeCanFrame(m.first_bad).c_str());
+  }
+}
+
 snake::vcan_sim::Emulator* g_emulator = nullptr;
 
 void OnSignal(int) {
@@ -201,6 +227,7 @@ int main(int argc, char** argv) {
     emulator.Run();
     g_emulator = nullptr;
     std::fprintf(stderr, "snake-sim: stopped at t=%.3f s\n", chain.time_s());
+    PrintCanMonitor(emulator);
     return 0;
   } catch (const std::invalid_argument& e) {
     std::fprintf(stderr, "snake-sim: %s\n", e.what());

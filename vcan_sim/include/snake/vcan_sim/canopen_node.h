@@ -87,6 +87,16 @@ class CanopenNode {
   CanNodeStats stats_;
 };
 
+/// What the modules of an external bus received, checked frame by frame against the profile
+/// (protocol::CheckCanFrame): a capture replayed into the bus (can-utils' canplayer) must be
+/// made of well-formed frames only.
+struct CanMonitorStats {
+  uint64_t frames = 0;
+  uint64_t by_service[static_cast<size_t>(protocol::canopen::Service::kLssSlave) + 1] = {};
+  uint64_t not_well_formed = 0;  // a decoder refused the bytes, or the identifier is not in the profile
+  protocol::CanFrame first_bad{};  // the first such frame, to name it
+};
+
 /// The modules of a chain on one CAN medium.
 class SimCanBus;
 class Chain;
@@ -104,9 +114,13 @@ class CanNetwork {
   void Service(double t_s, bool timers = true);
   CanopenNode& node(int chain_index) { return *nodes_[static_cast<size_t>(chain_index)]; }
   int size() const { return static_cast<int>(nodes_.size()); }
+  /// External bus only; read it after the simulation thread stopped.
+  const CanMonitorStats& monitor() const { return monitor_; }
+  drivers::CanBus* external_bus() const { return external_.get(); }
 
  private:
   std::vector<std::unique_ptr<CanopenNode>> nodes_;
+  CanMonitorStats monitor_;
   std::shared_ptr<drivers::CanBus> external_;
   std::vector<drivers::CanRxFrame> rx_;
 };
