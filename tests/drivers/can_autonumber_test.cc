@@ -13,6 +13,7 @@
 #include <gtest/gtest.h>
 
 #include "can_sim_fixture.h"
+#include "snake/testing/vcan.h"
 #include "snake/drivers/can_group.h"
 #include "snake/drivers/socketcan_bus.h"
 #include "snake/vcan_sim/canopen_node.h"
@@ -155,12 +156,11 @@ TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderOverTheHub) {
 }
 
 // The same over a real SocketCAN vcan interface: the emulator's modules on one raw socket, the
-// master on another. Runs where the kernel has AF_CAN and vcan0 exists (scripts/vcan_vm.sh
-// gives both); skipped with the reason elsewhere.
+// master on another. Runs where vcan0 exists, and in the vcan suite (tests/vcan/run, which
+// fails it when vcan0 is missing); skipped with the reason elsewhere.
 TEST(CanAutonumberTest, ShuffledSerialsGiveThePhysicalOrderOnSocketCan) {
   const char* iface = "vcan0";
-  std::string why;
-  if (!SocketCanBus::InterfaceExists(iface, &why)) GTEST_SKIP() << "skipped: " << why;
+  SNAKE_REQUIRE_VCAN_INTERFACE(iface);
   auto s = CanScenario(6, 29);
   s.set_realtime(true);
   s.mutable_transports()->mutable_can()->set_mode("socketcan");

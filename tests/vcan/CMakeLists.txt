@@ -9,3 +9,11 @@ target_compile_definitions(vcan_e2e_test PRIVATE
   SNAKED_BINARY="$<TARGET_FILE:snaked>" SNAKE_SIM_BINARY="$<TARGET_FILE:snake-sim>"
   SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(vcan_e2e_test snaked snake-sim)
+
+# SocketCAN tests that live with their units (skipped there when vcan0 is missing): the vcan
+# suite runs them again, where SNAKE_REQUIRE_VCAN=1 fails them instead.
+add_test(NAME vcan_can_autonumber_on_socketcan
+  COMMAND drivers_can_autonumber_test --gtest_filter=CanAutonumberTest.ShuffledSerialsGiveThePhysicalOrderOnSocketCan)
+add_test(NAME vcan_sim_modules_on_socketcan
+  COMMAND vcan_sim_transports_test --gtest_filter=SocketCanTransportTest.*)
+set_tests_properties(vcan_can_autonumber_on_socketcan vcan_sim_modules_on_socketcan PROPERTIES LABELS vcan TIMEOUT 300)

@@ -1,8 +1,9 @@
 // The vcan suite's end-to-end tests (label vcan): snaked and snake-sim as separate processes on
 // a real SocketCAN interface, and tools we did not write on the same bus, as issue 9 lists them:
 //   - LSS autonumbering of 16 modules on vcan0, the demo mission, the e-stop to every module;
-//   - the traffic recorded with can-utils' candump -L while the daemon runs, replayed with
-//     canplayer into a second snake-sim's bus (vcan1), which decodes every frame cleanly;
+//   - the traffic recorded with can-utils' candump -l while the daemon runs, and snaked's own raw
+//     CAN log (log.raw_can), replayed with canplayer into a second snake-sim's bus (vcan1), which
+//     decodes every frame cleanly;
 //   - python-can (Debian's python3-can) reads the modules' identities by SDO on the live bus,
 //     agreeing with snaked's numbering, and sees the cyclic PDOs at the configured rate;
 //   - cansend: LSS configure, NMT and SDO uploads of 0x1018 get correct CiA 301/305 replies.
@@ -102,8 +103,8 @@ class VcanE2e : public SnakedE2e {
 // bus and python-can reads identities and PDO rates; then the e-stop; then the capture is
 // replayed into a fresh emulator on vcan1 with canplayer.
 TEST_F(VcanE2e, SixteenModulesDemoEStopCandumpPythonCan) {
-  const fs::path capture = dir_ / "candump.out";
-  Process candump({Tool("candump"), "-L", "vcan0"}, dir_, "candump");
+  // candump -l: the log file candump-DATE_TIME.log in its working folder (the test's).
+  Process candump({Tool("candump"), "-l", "vcan0"}, dir_, "candump");
   Process sim({SNAKE_SIM_BINARY, "--modules", "16", "--can-socketcan", "vcan0", "--scenario",
                std::string(SNAKE_SOURCE_DIR) + "/missions/demo.scenario", "--status-period", "60"},
               dir_, "sim");
@@ -206,7 +207,12 @@ TEST_F(VcanE2e, SixteenModulesDemoEStopCandumpPythonCan) {
   EXPECT_EQ(sim.Wait(10s), 0) << sim.err();
   std::this_thread::sleep_for(300ms);
   candump.Signal(SIGINT);
-  candump.Wait(5s);
+  EXPECT_EQ(candump.Wait(5s), 0) << candump.err();
+  fs::path capture;
+  for (const auto& e : fs::directory_iterator(dir_)) {
+    if (e.path().filename().string().rfind("candump-", 0) == 0) capture = e.path();
+  }
+  ASSERT_FALSE(capture.empty()) << "candump -l wrote no candump-*.log in " << dir_;
 
   // The capture: every line parses; it holds the LSS numbering, NMT, the SYNCs, every module's
   // RPDO and TPDOs, heartbeats, and python-can's SDO uploads of 0x1018 with their replies.
@@ -231,22 +237,33 @@ TEST_F(VcanE2e, SixteenModulesDemoEStopCandumpPythonCan) {
   EXPECT_GT(by_service[canopen::Service::kHeartbeat], 16u);
   EXPECT_EQ(tpdo1.size(), 16u);
   EXPECT_GE(identity_uploads, 64u);
-  // snaked's own raw CAN log (log.raw_can) saw the same bus.
-  EXPECT_GT(fs::file_size(dir_ / "state" / "log" / "can.log"), 100000u);
+  // snaked's own raw CAN log (log.raw_can, candump -l format) saw the same bus.
+  const fs::path raw_log = dir_ / "state" / "log" / "can.log";
+  const Capture own = ReadCapture(raw_log, "vcan0");
+  EXPECT_TRUE(own.bad.empty()) << own.bad.size() << " bad lines, first: " << own.bad.front();
+  EXPECT_GT(own.frames.size(), cap.frames.size() / 2);
 
-  // canplayer replays the capture into a fresh emulator's bus (vcan1) at its recorded pace; the
-  // emulator's monitor checks every frame it receives against the profile's decoders.
+  // canplayer replays candump's capture, then snaked's own log, into a fresh emulator's bus
+  // (vcan1) at their recorded pace; the emulator's monitor checks every frame it receives
+  // against the profile's decoders.
   Process replay_sim({SNAKE_SIM_BINARY, "--modules", "16", "--can-socketcan", "vcan1", "--status-period", "60"}, dir_,
                      "replay_sim");
   std::this_thread::sleep_for(500ms);
-  Process player({Tool("canplayer"), "-I", capture.string(), "vcan1=vcan0"}, dir_, "canplayer");
-  EXPECT_EQ(player.Wait(300s), 0) << player.err();
+  for (const fs::path& log : {capture, raw_log}) {
+    Process player({Tool("canplayer"), "-I", log.string(), "vcan1=vcan0"}, dir_, "canplayer");
+    EXPECT_EQ(player.Wait(300s), 0) << log << ": " << player.err();
+  }
   std::this_thread::sleep_for(300ms);
   replay_sim.Signal(SIGTERM);
   ASSERT_EQ(replay_sim.Wait(10s), 0) << replay_sim.err();
   uint64_t frames = 0, not_well_formed = 0, dropped = 0;
   ASSERT_TRUE(MonitorCounts(replay_sim.err(), &frames, &not_well_formed, &dropped)) << replay_sim.err();
-  EXPECT_EQ(frames, cap.frames.size()) << replay_sim.err();
+  EXPECT_EQ(frames, cap.frames.size() + own.frames.size()) << replay_sim.err();
+  std::printf("vcan e2e: candump -l %zu frames, snaked's raw log %zu; replayed: %llu received, %llu not well formed, "
+              "%llu dropped; python-can: SYNC %.2f Hz, TPDO1 of node 1 %.2f Hz\n",
+              cap.frames.size(), own.frames.size(), static_cast<unsigned long long>(frames),
+              static_cast<unsigned long long>(not_well_formed), static_cast<unsigned long long>(dropped), rate["sync"],
+              rate["tpdo1-1"]);
   EXPECT_EQ(not_well_formed, 0u) << replay_sim.err();
   EXPECT_EQ(dropped, 0u) << replay_sim.err();
 }

@@ -22,6 +22,7 @@
 
 #include "snake/drivers/socketcan_bus.h"
 #include "snake/protocol/lss.h"
+#include "snake/testing/vcan.h"
 #include "snake/vcan_sim/clients.h"
 #include "snake/vcan_sim/emulator.h"
 
@@ -231,10 +232,8 @@ TEST(CanHubTransportTest, ClientOnTheUnixSocketTalksToTheModules) {
 }
 
 TEST(SocketCanTransportTest, ModulesOnAVcanInterface) {
-  std::string why;
-  if (!drivers::SocketCanBus::KernelSupportsCan(&why)) {
-    GTEST_SKIP() << "no SocketCAN in this kernel (" << why << "); the vcan CI runs this in a VM";
-  }
+  // Also run by the vcan suite (tests/vcan/CMakeLists.txt), where a missing vcan0 fails.
+  SNAKE_REQUIRE_VCAN_INTERFACE("vcan0");
   auto s = Scenario(7, 2);
   s.mutable_transports()->mutable_can()->set_mode("socketcan");
   s.mutable_transports()->mutable_can()->set_interface("vcan0");
