@@ -17,3 +17,8 @@ add_test(NAME vcan_can_autonumber_on_socketcan
 add_test(NAME vcan_sim_modules_on_socketcan
   COMMAND vcan_sim_transports_test --gtest_filter=SocketCanTransportTest.*)
 set_tests_properties(vcan_can_autonumber_on_socketcan vcan_sim_modules_on_socketcan PROPERTIES LABELS vcan TIMEOUT 300)
+
+# The scripts' failure paths (QEMU and apt-cache stubbed): bad arguments, no kernel package, a VM
+# that does not report. In the default suite.
+add_test(NAME vcan_scripts_fail_loudly COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/scripts_test.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(vcan_scripts_fail_loudly PROPERTIES LABELS unit TIMEOUT 120)
