@@ -597,6 +597,7 @@ const std::map<std::string, ReloadRule, std::less<>>& ReloadRules() {
       {"estimator.outlier_detection", {Rule::kLive, ""}},
       {"estimator.outlier_threshold", {Rule::kLive, ""}},
       {"estimator.rate_divider", {Rule::kLive, ""}},
+      {"estimator.thermal_model", {Rule::kRestart, "the thermal model is set up at start"}},
       {"gaits.default_gait", {Rule::kLive, ""}},
       {"gaits.max_joint_velocity_rad_s", {Rule::kLiveIfLower, ""}},
       {"gaits.blend_time_s", {Rule::kLive, ""}},
@@ -841,6 +842,7 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
   if (est->filter() == Estimator::FILTER_DEFAULT) est->set_filter(Estimator::SSUKF);
   SetIfAbsent(est->has_outlier_detection(), [&] { est->set_outlier_detection(true); });
   SetIfAbsent(est->has_outlier_threshold(), [&] { est->set_outlier_threshold(50); });
+  SetIfAbsent(est->has_thermal_model(), [&] { est->set_thermal_model(true); });
   // The filter at about 50 Hz: its noise model is per second and was tuned at the thesis's
   // 20 Hz; run every cycle at 500 Hz it costs a fifth of a core and squeezes the group I/O's
   // window for nothing the gaits use.

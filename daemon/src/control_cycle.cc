@@ -114,6 +114,7 @@ ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig
   o.estimator_divider = static_cast<int>(config.estimator().rate_divider());
   // The pose filter needs at least 3 modules (the virtual chassis's SVD).
   o.estimator_enabled = o.module_count >= 3;
+  o.thermal_enabled = !config.estimator().has_thermal_model() || config.estimator().thermal_model();
   return o;
 }
 
@@ -150,6 +151,17 @@ ControlCycle::ControlCycle(const ControlCycleOptions& options)
   p.model.kinematics.module_count = n_;
   p.model.chassis.module_count = n_;
   if (options_.estimator_enabled) pose_ = std::make_unique<estimators::PoseFilter>(p);
+  supervised_.assign(size, drivers::JointFeedback{});
+  if (options_.thermal_enabled) {
+    // Derating from the supervisor's warning level to its trip level (spec 8.4, reading A12,
+    // with the levels of safety.temperature); the over-temperature level clears below warn.
+    estimators::ThermalOptions t = options_.thermal;
+    t.num_modules = n_;
+    t.warn_C = supervisor_.options().warn_temperature_C;
+    t.max_C = supervisor_.options().max_temperature_C;
+    t.clear_C = std::min(t.clear_C, t.warn_C);
+    thermal_ = std::make_unique<estimators::ThermalEstimator>(t);
+  }
   if (pose_ && options_.estimator_thread) estimator_queue_ = std::make_unique<SpscQueue<EstimatorInput>>(8);
   // The compliant controllers over the generator's own gait functions, so a switch between
   // them and the generator is continuous.
@@ -535,9 +547,34 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
     }
   }
   st.mode = mode_;
-  st.supervisor = supervisor_.Cycle(feedback, commands, inputs);
+  RunThermal(time_s, feedback);
+  st.supervisor = supervisor_.Cycle(thermal_ ? std::span<const drivers::JointFeedback>(supervised_) : feedback,
+                                    commands, inputs);
   ++cycles_;
   return st;
+}
+
+// The host thermal model on every fresh sample (current and board sensor); the supervisor sees
+// the hotter of the module's own winding temperature and this estimate, and derates the
+// commanded torque. Without the model the supervisor sees the feedback unchanged.
+void ControlCycle::RunThermal(double time_s, std::span<const drivers::JointFeedback> feedback) noexcept {
+  if (!thermal_) return;
+  for (std::size_t i = 0; i < feedback.size(); ++i) {
+    drivers::JointFeedback& f = supervised_[i];
+    f = feedback[i];
+    if (f.fresh && Finite(f.motor_current_A) && Finite(f.board_temperature_C)) {
+      estimators::ThermalSample smp;
+      smp.time_s = time_s;
+      smp.current_A = f.motor_current_A;
+      smp.sensor_C = f.board_temperature_C;
+      thermal_->Update(i, smp);  // a refused sample (counted) leaves the last estimate
+    }
+    const estimators::ThermalEstimate& e = thermal_->estimate(i);
+    if (!e.initialized) continue;
+    const auto w = static_cast<float>(e.winding_C);
+    if (!Finite(f.winding_temperature_C) || w > f.winding_temperature_C) f.winding_temperature_C = w;
+    supervisor_.SetTorqueLimitScale(static_cast<int>(i), static_cast<float>(e.derating));
+  }
 }
 
 void ControlCycle::FillSnapshot(std::span<const drivers::JointFeedback> feedback,
@@ -556,6 +593,10 @@ void ControlCycle::FillSnapshot(std::span<const drivers::JointFeedback> feedback
     m.current_A = v(f.motor_current_A);
     m.temperature_degC = v(f.board_temperature_C);
     m.winding_temperature_degC = v(f.winding_temperature_C);
+    if (thermal_ && thermal_->estimate(static_cast<std::size_t>(i)).initialized) {
+      m.winding_estimate_degC = thermal_->estimate(static_cast<std::size_t>(i)).winding_C;
+      m.derating = thermal_->estimate(static_cast<std::size_t>(i)).derating;
+    }
     m.faulted = (supervisor_.module_flags(i) & kModuleFaultLatched) != 0 || f.fault_flags != 0;
   }
   s->estimator_healthy = estimator_healthy_;

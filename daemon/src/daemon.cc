@@ -1243,6 +1243,13 @@ struct Daemon::Impl final : CliHandler {
         << (s.estimator_healthy ? "healthy" : "unhealthy: " + std::string(cycle->estimator_reason())) << ", "
         << est.resets << " resets, " << est.outliers_total << " outliers flagged, " << est.inputs_dropped
         << " inputs dropped (its thread was busy)\n";
+    if (const estimators::ThermalEstimator* th = cycle->thermal()) {
+      out << "thermal model: hottest winding " << Fixed(th->MaxWinding_C(), 1) << " degC, lowest torque derating "
+          << Fixed(th->MinDerating(), 2) << " (" << th->count(estimators::ThermalStatus::kRejectedNaN) +
+                                                        th->count(estimators::ThermalStatus::kRejectedDt) +
+                                                        th->count(estimators::ThermalStatus::kRejectedDuplicateTimestamp)
+          << " samples refused)\n";
+    }
     {
       std::lock_guard<std::mutex> lock(mission_mutex);
       out << "mission: " << (mission_name.empty() ? "none" : mission_name + " " + mission_result) << "\n";

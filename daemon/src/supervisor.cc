@@ -584,6 +584,11 @@ void Supervisor::Trip(int i, SafetyLimit limit, LimitStrategy strategy, float va
   }
 }
 
+void Supervisor::SetTorqueLimitScale(int module, float scale) noexcept {
+  if (module < 0 || module >= static_cast<int>(modules_.size())) return;
+  modules_[static_cast<std::size_t>(module)].torque_scale = std::isfinite(scale) ? std::clamp(scale, 0.0f, 1.0f) : 0.0f;
+}
+
 void Supervisor::CheckLimits(int i, const drivers::JointFeedback& fb, drivers::JointCommand* cmd,
                              bool check_command) noexcept {
   ModuleState& m = modules_[static_cast<std::size_t>(i)];
@@ -637,6 +642,15 @@ void Supervisor::CheckLimits(int i, const drivers::JointFeedback& fb, drivers::J
       } else {
         Trip(i, SafetyLimit::kVelocity, s, fb.velocity_rad_s, vmax, fb);
       }
+    }
+  }
+  // Thermal derating first: a clamp to the derated limit, below the full one.
+  if (m.torque_scale < 1.0f) {
+    const float td = tmax * m.torque_scale;
+    if (Present(cmd->torque_Nm) && std::abs(cmd->torque_Nm) > td) cmd->torque_Nm = std::clamp(cmd->torque_Nm, -td, td);
+    if (Present(cmd->feedforward_torque_Nm)) {
+      const float tau = Present(cmd->torque_Nm) ? cmd->torque_Nm : 0.0f;
+      cmd->feedforward_torque_Nm = std::clamp(tau + cmd->feedforward_torque_Nm, -td, td) - tau;
     }
   }
   // Torque: tau_d and the sum tau_d + feed-forward are each within +-max.

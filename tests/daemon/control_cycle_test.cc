@@ -42,7 +42,8 @@ ControlCommand Gait(const gaits::GaitParameters& g, uint64_t seq) {
 // module's z), still.
 class Harness {
  public:
-  explicit Harness(bool estimator = false) : dut_(Options(estimator)), fb_(kModules), cmd_(kModules) {
+  explicit Harness(bool estimator = false) : Harness(Options(estimator)) {}
+  explicit Harness(const ControlCycleOptions& options) : dut_(options), fb_(kModules), cmd_(kModules) {
     for (auto& f : fb_) {
       f.fresh = true;
       f.rx_ns = 1;
@@ -102,6 +103,57 @@ TEST(ControlCycleTest, NothingIsWrittenUntilArmedAndAGaitMovesOnlyWhenArmed) {
   // Slithering's default amplitude 0.6 rad, reached after the 1 s blend.
   EXPECT_NEAR(largest, 0.6, 0.01);
   for (const auto& c : h.cmd()) EXPECT_EQ(c.expires_ns, h.deadline_ns() - kPeriodNs + 250'000'000);
+}
+
+// The host thermal model in the loop: module 3 draws 0.5 A with its board at 40 degC and
+// reports no winding temperature. Analysis (thermal.h's network, its default values): P =
+// I^2 R = 17.5 W into C_w = 2 J/K through R_wh = 4 K/W, so T_w ~ 40 + 70 (1 - e^(-t/8 s)) (the
+// slow housing node and copper's coefficient add a little): 48 degC at 1 s, 55.5 at 2 s. With
+// safety.temperature warn 50 and max 60, the supervisor warns between 1 and 2 s, on module 3
+// only, and derates its torque by (60 - T_w) / 10 (about 0.45 at 2 s). Without the model the
+// supervisor sees no winding temperature and stays quiet.
+TEST(ControlCycleTest, TheThermalModelWarnsAndDeratesAModuleThatReportsNoWindingTemperature) {
+  for (const bool enabled : {true, false}) {
+    SCOPED_TRACE(enabled ? "thermal model on" : "thermal model off");
+    ControlCycleOptions o = Options(false);
+    o.thermal_enabled = enabled;
+    o.safety.warn_temperature_C = 50;
+    o.safety.max_temperature_C = 60;
+    Harness h(o);
+    for (int i = 0; i < kModules; ++i) {
+      auto& f = h.fb()[static_cast<std::size_t>(i)];
+      f.motor_current_A = i == 3 ? 0.5f : 0.0f;
+      f.board_temperature_C = 40.0f;
+      f.winding_temperature_C = drivers::kNotCommanded;
+    }
+    h.Arm();
+    for (int k = 0; k < 500; ++k) h.Step();  // 1 s
+    EXPECT_EQ(h.dut().supervisor().status().temperature_warnings, 0);
+    if (enabled) {
+      ASSERT_NE(h.dut().thermal(), nullptr);
+      EXPECT_NEAR(h.dut().thermal()->estimate(3).winding_C, 48.5, 2.5);
+      EXPECT_NEAR(h.dut().thermal()->estimate(2).winding_C, 40.0, 0.5);
+    } else {
+      EXPECT_EQ(h.dut().thermal(), nullptr);
+    }
+    for (int k = 0; k < 500; ++k) h.Step();  // 2 s
+    const SupervisorStatus st = h.dut().supervisor().status();
+    if (enabled) {
+      EXPECT_EQ(st.temperature_warnings, 1);
+      EXPECT_NE(h.dut().supervisor().module_flags(3) & kModuleTemperatureWarning, 0);
+      EXPECT_NEAR(h.dut().thermal()->estimate(3).winding_C, 56.0, 3.0);
+      EXPECT_NEAR(h.dut().supervisor().torque_limit_scale(3), 0.45, 0.3);
+      EXPECT_FLOAT_EQ(h.dut().supervisor().torque_limit_scale(2), 1.0f);
+      TelemetrySnapshot snap;
+      h.dut().FillSnapshot(h.fb(), &snap);
+      EXPECT_NEAR(snap.modules[3].winding_estimate_degC, h.dut().thermal()->estimate(3).winding_C, 1e-9);
+      EXPECT_LT(snap.modules[3].derating, 1.0);
+    } else {
+      EXPECT_EQ(st.temperature_warnings, 0);
+      EXPECT_FLOAT_EQ(h.dut().supervisor().torque_limit_scale(3), 1.0f);
+    }
+    EXPECT_EQ(h.dut().supervisor().state(), LifecycleState::kArmed);  // below max: no trip yet
+  }
 }
 
 TEST(ControlCycleTest, TheEStopActsInTheNextCycleOnEveryModule) {

@@ -544,6 +544,27 @@ TEST(SupervisorLimitsTest, ClampsTorqueAloneAndBothSigns) {
   EXPECT_TRUE(Is(rig.c(2), kNaN, kNaN, kNaN, -5.0f));
 }
 
+// The thermal model's derating scales the commanded torque limit (a clamp whatever the torque
+// strategy: a warm module is limited, not stopped); the full limit keeps its strategy.
+TEST(SupervisorLimitsTest, ThermalDeratingClampsTheCommandedTorqueNotTheStrategy) {
+  SupervisorOptions o = Options(3);
+  o.max_torque_Nm = 5;
+  o.torque_strategy = LimitStrategy::kStop;
+  Rig rig(o);
+  rig.dut.SetTorqueLimitScale(0, 0.5f);   // 2.5 N*m
+  rig.dut.SetTorqueLimitScale(1, 0.0f);   // over temperature: no torque at all
+  rig.dut.SetTorqueLimitScale(2, 7.0f);   // out of range: clamped to 1
+  EXPECT_FLOAT_EQ(rig.dut.torque_limit_scale(2), 1.0f);
+  rig.c(0) = JointCommand{kNaN, kNaN, 4.0f, -0.5f, 0};  // tau -> 2.5, the sum 2.0 is within
+  rig.c(1) = JointCommand{kNaN, kNaN, -1.0f, kNaN, 0};
+  rig.c(2) = JointCommand{kNaN, kNaN, 4.0f, kNaN, 0};   // within the full limit
+  const SupervisorStatus st = rig.Run();
+  EXPECT_TRUE(Is(rig.c(0), kNaN, kNaN, 2.5f, -0.5f));
+  EXPECT_TRUE(Is(rig.c(1), kNaN, kNaN, 0.0f, kNaN));
+  EXPECT_TRUE(Is(rig.c(2), kNaN, kNaN, 4.0f, kNaN));
+  EXPECT_EQ(rig.dut.state(), LifecycleState::kArmed) << st.reason_text();  // derating never trips STOP
+}
+
 TEST(SupervisorLimitsTest, AMeasurementBeyondAClampLimitIsReportedNotActedOn) {
   Rig rig(Options(4));
   rig.Drain();

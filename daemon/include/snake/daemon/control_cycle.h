@@ -14,6 +14,7 @@
 #include "snake/drivers/group_io.h"
 #include "snake/estimators/gait_parameter_ekf.h"
 #include "snake/estimators/pose_filter.h"
+#include "snake/estimators/thermal.h"
 #include "snake/gaits/compliant_controller.h"
 #include "snake/gaits/gait_generator.h"
 #include "snaked/v1/config.pb.h"
@@ -23,7 +24,8 @@
 // safety limits, then write commands"):
 //
 //   feedback -> pose filter (every estimator_divider-th cycle) -> gait generator, or the
-//   compliant controller with its gait-parameter EKF -> Supervisor::Cycle -> commands
+//   compliant controller with its gait-parameter EKF -> thermal model -> Supervisor::Cycle
+//   -> commands
 //
 // Everything is allocated in the constructor; Apply() and Step() are real-time safe (no
 // allocation, lock, throw or blocking call; tests/daemon/control_cycle_test.cc runs them under
@@ -47,6 +49,10 @@ struct ControlCycleOptions {
   /// seqlock, so a filter step (0.35 ms for 16 modules, 1.6 ms for 32) never lengthens a
   /// cycle. false: the cycle steps the filter itself (tests in simulated time).
   bool estimator_thread = false;
+  /// The host thermal model (config estimator.thermal_model): num_modules, warn_C and max_C are
+  /// set from module_count and the safety temperature limits.
+  bool thermal_enabled = true;
+  estimators::ThermalOptions thermal;
 };
 
 /// The pose estimate as the cycle uses and publishes it (trivially copyable, for the seqlock).
@@ -131,6 +137,8 @@ class ControlCycle {
   const gaits::CompliantController* compliant() const {
     return mode_ == MotionMode::kCompliant ? active_compliant_ : nullptr;
   }
+  /// The host thermal model (null when disabled); control thread.
+  const estimators::ThermalEstimator* thermal() const { return thermal_.get(); }
   const estimators::GaitParameterEkf* gait_ekf() const {
     return mode_ == MotionMode::kCompliant ? active_ekf_ : nullptr;
   }
@@ -155,6 +163,8 @@ class ControlCycle {
   bool StartCompliance(const ControlCommand& c) noexcept;
   void StopCompliance() noexcept;
 
+  void RunThermal(double time_s, std::span<const drivers::JointFeedback> feedback) noexcept;
+
   ControlCycleOptions options_;
   int n_;
   double dt_s_;
@@ -176,6 +186,8 @@ class ControlCycle {
   bool ramping_ = false;
   gaits::GaitParameters ramp_from_, ramp_to_;
   double ramp_s_ = 0, ramp_elapsed_s_ = 0;
+  std::unique_ptr<estimators::ThermalEstimator> thermal_;
+  std::vector<drivers::JointFeedback> supervised_;  // feedback with the host winding estimate
   std::vector<double> joints_;        // this cycle's joint position commands
   std::vector<double> measured_;      // feedback positions (0 where missing)
   std::vector<double> hold_;          // the held posture (kIdle)

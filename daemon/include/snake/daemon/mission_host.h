@@ -30,6 +30,8 @@ struct TelemetrySnapshot {
   struct Module {
     double position_rad = 0, velocity_rad_s = 0, torque_Nm = 0, current_A = 0;
     double temperature_degC = 0, winding_temperature_degC = 0;
+    double winding_estimate_degC = 0;  // the host thermal model's (0: none yet, or disabled)
+    double derating = 1;               // its torque derating, [0, 1]
     bool present = false, faulted = false;
   };
   int64_t cycle = 0;

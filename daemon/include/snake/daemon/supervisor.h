@@ -265,6 +265,12 @@ class Supervisor {
   /// their deadline, clamped into [10 ms, 60 s] and at least 3 control periods (MissionHost
   /// refuses values outside that first). Control thread; real-time safe.
   void set_command_lifetime_ns(int64_t lifetime_ns) noexcept;
+  /// The host thermal model's derating of one module, in [0, 1] (estimators::ThermalEstimator,
+  /// spec 8.4): commanded torques are clamped to scale * max_torque_Nm, whatever the torque
+  /// strategy (a warm module is limited, not stopped); the measured torque and the strategy
+  /// still apply at the full limit. Real-time safe; out-of-range values are clamped.
+  void SetTorqueLimitScale(int module, float scale) noexcept;
+  float torque_limit_scale(int module) const { return modules_[static_cast<size_t>(module)].torque_scale; }
 
   // ---- setup thread, before the loop runs (or the control thread) ----
   bool ConfigureDone() noexcept { return lifecycle_.ConfigureDone(); }
@@ -327,6 +333,7 @@ class Supervisor {
     float chain_hold_position_rad = drivers::kNotCommanded;
     float estop_position_rad = drivers::kNotCommanded;
     EStopAction estop_action = EStopAction::kHold;
+    float torque_scale = 1.0f;  // thermal derating of the commanded torque limit
   };
 
   static void OnTransition(void* self, LifecycleState from, LifecycleState to) noexcept;
