@@ -179,11 +179,13 @@ TEST_F(VcanE2e, SixteenModulesDemoEStopCandumpPythonCan) {
     EXPECT_EQ(serial_by_node[i + 1], want) << "node " << i + 1;  // both 8 hex digits
   }
   // The SYNC at the CAN group's rate (100 Hz / cycle_divider 4 = 25 Hz) and each module's TPDO1
-  // on every SYNC (transmission type 1, protocol/CAN.md). In the VM the emulated CPU makes
-  // snaked overrun some cycles (it counts them), which python-can sees as a slower SYNC: up to
-  // 30 % slower is allowed, never faster; a wrong divider (50 or 12.5 Hz) fails either way.
-  EXPECT_GE(rate["sync"], 0.7 * 25.0) << python.out();
-  EXPECT_LE(rate["sync"], 1.02 * 25.0) << python.out();
+  // on every SYNC (transmission type 1, protocol/CAN.md). On a host within 5 %. In the VM
+  // (SNAKE_VCAN_VM=1, set by run-in-vm) the emulated CPU makes snaked overrun some cycles (it
+  // counts and skips them), which python-can sees as a slower SYNC: there up to 30 % slower is
+  // allowed, never faster; a wrong divider (50 or 12.5 Hz) fails either way.
+  const bool in_vm = testing::VcanInterface("SNAKE_VCAN_VM", "0") == "1";
+  EXPECT_GE(rate["sync"], (in_vm ? 0.7 : 0.95) * 25.0) << python.out();
+  EXPECT_LE(rate["sync"], (in_vm ? 1.02 : 1.05) * 25.0) << python.out();
   for (const char* n : {"tpdo1-1", "tpdo1-8", "tpdo1-16"}) {
     EXPECT_NEAR(rate[n], rate["sync"], 0.03 * rate["sync"]) << n << "\n" << python.out();
   }
