@@ -200,15 +200,35 @@ struct Daemon::Impl final : CliHandler {
     const ControlCycleStatus st = cycle->Step(t, fb, cmd, in);
     const int divider = chain->io_divider;
     const int64_t io_start_ns = drivers::MonotonicClock::Instance().NowNs();  // the commands leave now
-    if (index % static_cast<uint64_t>(divider) == 0) {
+    const auto account = [&](const drivers::CycleResult& r) {
+      io_cycles.fetch_add(1, std::memory_order_relaxed);
+      io_missing.fetch_add(static_cast<uint64_t>(r.missing), std::memory_order_relaxed);
+      last_io_failed = r.status == drivers::CycleStatus::kSendFailed;
+    };
+    const uint64_t phase = index % static_cast<uint64_t>(divider);
+    const int64_t window_ns = loop->period_ns() * 85 / 100;
+    if (divider > 1 && chain->group->SupportsSplitPhase()) {
+      // A group cycle every divider-th cycle whose replies may take several periods on the bus
+      // (16 modules at 1 Mbit/s: 5-7 ms): split phase, so the loop keeps its period. The
+      // commands go out at phase 0; each cycle then collects within its own 85 %; the cycle is
+      // closed when every module answered or at the last phase before the next send. The cycle
+      // that engages an e-stop sends at once, whatever its phase (Begin closes an open cycle).
+      const bool estop_now = st.supervisor.estopped && !was_estopped;
+      if (phase == 0 || estop_now) {
+        const drivers::CycleResult b = chain->group->Begin(cmd, fb);
+        io_open = b.status == drivers::CycleStatus::kOk;
+        if (!io_open) account(b);
+      }
+      if (io_open && (chain->group->Collect(deadline_ns + window_ns, fb) || phase + 1 == static_cast<uint64_t>(divider))) {
+        account(chain->group->End(fb));
+        io_open = false;
+      }
+    } else if (phase == 0) {
       const int64_t period = loop->period_ns() * divider;
       // The group sends after the controller ran (the SSUKF takes ~0.4 ms of a 2 ms period)
       // and collects until 85 % of the period: the modules get the rest of the period to
       // answer; it returns as soon as every one did.
-      const drivers::CycleResult r = chain->group->Cycle(cmd, deadline_ns + period * 85 / 100, fb);
-      io_cycles.fetch_add(1, std::memory_order_relaxed);
-      io_missing.fetch_add(static_cast<uint64_t>(r.missing), std::memory_order_relaxed);
-      last_io_failed = r.status == drivers::CycleStatus::kSendFailed;
+      account(chain->group->Cycle(cmd, deadline_ns + period * 85 / 100, fb));
     }
     // Publish.
     cycle->FillSnapshot(fb, &snap);
@@ -245,6 +265,7 @@ struct Daemon::Impl final : CliHandler {
     return CycleStatus::kOk;
   }
   bool last_io_failed = false;
+  bool io_open = false;  // a split-phase group cycle is open (Begin sent it, End not yet)
   uint64_t last_overruns = 0;
   double next_log_s = 0;
   uint64_t last_estimate_step = 0;

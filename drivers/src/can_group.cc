@@ -292,7 +292,17 @@ void CanGroup::HandleRx(const CanRxFrame& rx, bool in_window, std::span<JointFee
 
 CycleResult CanGroup::Cycle(std::span<const JointCommand> commands, int64_t deadline_ns,
                             std::span<JointFeedback> feedback) {
-  CycleResult r;
+  const CycleResult r = Begin(commands, feedback);
+  if (!open_) return r;
+  Collect(deadline_ns, feedback);
+  return End(feedback);
+}
+
+CycleResult CanGroup::Begin(std::span<const JointCommand> commands, std::span<JointFeedback> feedback) {
+  if (open_) End(feedback);  // the previous cycle's accounting, before this one starts
+  CycleResult& r = pending_;
+  r = CycleResult{};
+  last_rx_ns_ = 0;
   const int64_t start = time_.NowNs();
   r.started_ns = start;
   r.finished_ns = start;
@@ -377,22 +387,39 @@ CycleResult CanGroup::Cycle(std::span<const JointCommand> commands, int64_t dead
   }
   ++stats_.syncs_sent;
 
-  int64_t last_rx_ns = 0;
+  r.status = CycleStatus::kOk;  // sent; End() gives the cycle's verdict
+  open_ = true;
+  return r;
+}
+
+bool CanGroup::Collect(int64_t deadline_ns, std::span<JointFeedback> feedback) {
+  if (!open_ || feedback.size() != modules_.size()) return false;
   for (;;) {
     const size_t k = bus_.Poll(rx_);
     for (size_t j = 0; j < k; ++j) {
-      HandleRx(rx_[j], true, feedback, &r);
-      last_rx_ns = std::max(last_rx_ns, rx_[j].timestamp_ns);
+      HandleRx(rx_[j], true, feedback, &pending_);
+      last_rx_ns_ = std::max(last_rx_ns_, rx_[j].timestamp_ns);
     }
-    if (Complete()) break;
+    if (Complete()) return true;
     const int64_t now = time_.NowNs();
-    if (now >= deadline_ns) break;
+    if (now >= deadline_ns) return false;
     // A real bus waits in ppoll until a frame or the deadline; the in-process bus cannot wait
     // (its time moves when the TimeSource sleeps), so step through simulated time instead.
     if (k < rx_.size() && !bus_.WaitReadable(deadline_ns)) {
       time_.SleepUntilNs(std::min(deadline_ns, now + poll_step_ns_));
     }
   }
+}
+
+CycleResult CanGroup::End(std::span<JointFeedback> feedback) {
+  if (!open_ || feedback.size() != modules_.size()) {
+    CycleResult r;
+    r.status = CycleStatus::kNotConfigured;
+    return r;
+  }
+  open_ = false;
+  CycleResult& r = pending_;
+  const size_t n = modules_.size();
   const bool complete = Complete();
   const int64_t end = time_.NowNs();
   master_.Service(end);
@@ -418,7 +445,7 @@ CycleResult CanGroup::Cycle(std::span<const JointCommand> commands, int64_t dead
     }
   }
   r.status = r.missing == 0 ? CycleStatus::kOk : r.fresh > 0 ? CycleStatus::kPartial : CycleStatus::kNoFeedback;
-  r.finished_ns = complete && last_rx_ns != 0 ? std::min(end, last_rx_ns) : end;
+  r.finished_ns = complete && last_rx_ns_ != 0 ? std::min(end, last_rx_ns_) : end;
   return r;
 }
 

@@ -21,6 +21,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -263,6 +264,19 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTheCrossProcessCanBus) {
   snaked.Signal(SIGTERM);
   EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
   EXPECT_NE(snaked.err().find("CAN on"), std::string::npos) << snaked.err();
+  // The CAN group runs every 5th cycle and its replies take 5-7 ms of the emulated 1 Mbit/s
+  // bus: split phase, the 500 Hz loop keeps its period. Waiting for them inside the cycle
+  // overran every group cycle (20 % of the cycles); a loaded machine costs well under 5 %.
+  {
+    const std::string err = snaked.out() + snaked.err();  // the summary is on stdout
+    const size_t at = err.find("control loop: 500 Hz, ");
+    ASSERT_NE(at, std::string::npos) << err;
+    unsigned long long cycles = 0, overruns = 0;
+    ASSERT_EQ(std::sscanf(err.c_str() + at, "control loop: 500 Hz, %llu cycles, %llu overruns", &cycles, &overruns), 2)
+        << err.substr(at, 120);
+    EXPECT_GT(cycles, 900u);
+    EXPECT_LT(static_cast<double>(overruns), 0.05 * static_cast<double>(cycles)) << err.substr(at, 200);
+  }
   EXPECT_EQ(Query(Db(), "PRAGMA integrity_check"), "ok\n");
   // The raw CAN log (log.raw_can): candump -l lines of the hub's frames, LSS, SDO and the
   // cyclic SYNC (0x080) and PDOs among them, every one parseable.

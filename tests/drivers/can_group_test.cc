@@ -159,6 +159,51 @@ TEST_F(CanGroupTest, CyclesCarryCommandsAndFeedback) {
   EXPECT_EQ(group_->stats().syncs_sent, 102u);
 }
 
+// Split phase: a 16-module cycle is longer on the bus than a 2 ms control period. The bits, at
+// 1 Mbit/s and without stuffing: 16 RPDO1 and the SYNC (16 x 111 + 47 = 1.8 ms) before the
+// first answer, then 16 TPDO1 and 16 TPDO2 (3.6 ms): 5.4 ms, so the cycle completes in the third
+// period. Begin() sends and returns at once, Collect() waits within one period at a time, and
+// End() gives what Cycle() gives.
+TEST_F(CanGroupTest, SplitPhaseSpansControlPeriodsAndEndsLikeCycle) {
+  Make(16);
+  ASSERT_TRUE(group_->SupportsSplitPhase());
+  constexpr int64_t kPeriod = 2 * kMs;
+  for (int round = 0; round < 20; ++round) {
+    const int64_t start = sim_->time().NowNs();
+    for (JointCommand& c : commands_) {
+      c.position_rad = 0.1f;
+      c.expires_ns = start + 50 * kMs;
+    }
+    const CycleResult begun = group_->Begin(commands_, feedback_);
+    EXPECT_EQ(begun.status, CycleStatus::kOk);
+    EXPECT_LT(sim_->time().NowNs() - start, kPeriod / 10) << "Begin() waited";
+    int periods = 0;
+    bool done = false;
+    while (!done && periods < 8) {
+      done = group_->Collect(start + periods * kPeriod + kPeriod * 85 / 100, feedback_);
+      ++periods;
+      if (!done) sim_->time().SleepUntilNs(start + periods * kPeriod);
+    }
+    EXPECT_TRUE(done);
+    EXPECT_GE(periods, 3) << "round " << round;
+    EXPECT_LE(periods, 4) << "round " << round;
+    const CycleResult r = group_->End(feedback_);
+    EXPECT_EQ(r.status, CycleStatus::kOk);
+    EXPECT_EQ(r.fresh, 16);
+    EXPECT_EQ(r.missing, 0);
+    for (const JointFeedback& f : feedback_) EXPECT_TRUE(f.fresh);
+    sim_->time().SleepUntilNs(start + 5 * kPeriod);
+  }
+  // An End() without a cycle open, and a Begin() that closes an open one first.
+  EXPECT_EQ(group_->End(feedback_).status, CycleStatus::kNotConfigured);
+  EXPECT_EQ(group_->Begin(commands_, feedback_).status, CycleStatus::kOk);
+  const int64_t t = sim_->time().NowNs();
+  EXPECT_EQ(group_->Begin(commands_, feedback_).status, CycleStatus::kOk);
+  EXPECT_FALSE(group_->Collect(t, feedback_));
+  EXPECT_EQ(group_->stats().syncs_sent, 22u);
+  EXPECT_EQ(group_->End(feedback_).status, CycleStatus::kNoFeedback);  // nothing could answer yet
+}
+
 TEST_F(CanGroupTest, NotStartedFlushedOrWrongSizeIsRefused) {
   Make(3);
   CanGroup::Options o;

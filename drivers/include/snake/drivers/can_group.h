@@ -78,6 +78,11 @@ class CanGroup final : public GroupIo {
   int size() const override { return static_cast<int>(modules_.size()); }
   CycleResult Cycle(std::span<const JointCommand> commands, int64_t deadline_ns,
                     std::span<JointFeedback> feedback) override;
+  /// Split phase (GroupIo): Cycle() is Begin() + Collect(deadline) + End().
+  bool SupportsSplitPhase() const override { return true; }
+  CycleResult Begin(std::span<const JointCommand> commands, std::span<JointFeedback> feedback) override;
+  bool Collect(int64_t deadline_ns, std::span<JointFeedback> feedback) override;
+  CycleResult End(std::span<JointFeedback> feedback) override;
   /// Stop / e-stop: drops every frame still queued for the bus (CanBus::FlushTx) and refuses
   /// Cycle() until Resume().
   void Flush() override;
@@ -134,6 +139,9 @@ class CanGroup final : public GroupIo {
   int min_rpdo_bits_ = 0, min_sync_bits_ = 0, min_tpdo_bits_ = 0;
   uint8_t seq_ = 0;
   uint64_t sync_index_ = 0;
+  bool open_ = false;          // Begin() sent a cycle that End() has not closed
+  CycleResult pending_;        // the open cycle's result so far
+  int64_t last_rx_ns_ = 0;     // the open cycle's last frame
   bool started_ = false;
   bool flushed_ = false;
   CanGroupStats stats_;

@@ -98,6 +98,25 @@ class GroupIo {
   /// Both spans must have size() elements. Never allocates or throws.
   virtual CycleResult Cycle(std::span<const JointCommand> commands, int64_t deadline_ns,
                             std::span<JointFeedback> feedback) = 0;
+  /// Split phase, for a group cycle that spans several control periods (a CAN group every N-th
+  /// control cycle, its replies taking longer than one period on the bus): Begin() sends what
+  /// Cycle() sends and returns at once; Collect() takes the replies that arrived, waiting until
+  /// deadline_ns at most, and is true once every module answered; End() closes the cycle and
+  /// returns what Cycle() would have (Begin() ends an open cycle first). The control thread
+  /// then keeps its period while the bus carries the replies. Groups without it (the default)
+  /// have Cycle() only. Never allocate or throw.
+  virtual bool SupportsSplitPhase() const { return false; }
+  virtual CycleResult Begin(std::span<const JointCommand> /*commands*/, std::span<JointFeedback> /*feedback*/) {
+    CycleResult r;
+    r.status = CycleStatus::kNotConfigured;
+    return r;
+  }
+  virtual bool Collect(int64_t /*deadline_ns*/, std::span<JointFeedback> /*feedback*/) { return false; }
+  virtual CycleResult End(std::span<JointFeedback> /*feedback*/) {
+    CycleResult r;
+    r.status = CycleStatus::kNotConfigured;
+    return r;
+  }
   /// Stop / e-stop: drop every queued command, in this process and where the transport allows
   /// in the kernel or bus queue, so nothing stale is sent later. The group refuses Cycle() with
   /// kNotConfigured until Resume().
