@@ -1,4 +1,4 @@
-// CAN decoders and state machines: the input is a sequence of frames (2 bytes id, 1 byte
+// CAN decoders and state machines (and CheckCanFrame/DescribeCanFrame over all of them): the input is a sequence of frames (2 bytes id, 1 byte
 // length, 8 data bytes, 1 byte time step). Every decoder sees every frame; the SDO server and
 // client, the LSS slave and the fastscan master consume them as if they came off the bus.
 #include <cstddef>
@@ -7,6 +7,7 @@
 #include <optional>
 
 #include "fuzz_check.h"
+#include "snake/protocol/can_decode.h"
 #include "snake/protocol/canopen.h"
 #include "snake/protocol/lss.h"
 #include "snake/protocol/object_dictionary.h"
@@ -22,7 +23,11 @@ void DecodeEverything(const CanFrame& f) {
   canopen::NmtState state;
   std::optional<uint8_t> counter;
   canopen::Emcy emcy;
-  (void)canopen::ClassifyCobId(f.id());
+  const canopen::CobIdInfo cob = canopen::ClassifyCobId(f.id());
+  // The profile-wide check (the emulator's bus monitor) and the tools' description.
+  const CanFrameCheck check = CheckCanFrame(f);
+  FUZZ_CHECK(check.cob.service == cob.service && check.cob.node_id == cob.node_id);
+  FUZZ_CHECK(!DescribeCanFrame(f).empty());
   (void)canopen::DecodeNmt(f, &nmt, &node);
   (void)canopen::DecodeHeartbeat(f, &node, &state);
   (void)canopen::DecodeSync(f, &counter);
