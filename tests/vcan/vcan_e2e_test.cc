@@ -112,11 +112,12 @@ TEST_F(VcanE2e, SixteenModulesDemoEStopCandumpPythonCan) {
   // A VM emulates its CPU in software, about 40 times slower than this machine at floating
   // point, and the three processes (and candump writing every frame) share its two CPUs: the
   // loop runs at 100 Hz with the CAN group every fourth cycle (25 Hz of SYNC and PDOs), the
-  // pose filter at 10 Hz, and the LSS window is 4 ms (the default, 2 ms, suits real modules).
-  // On a host with vcan of its own the same settings hold, with room to spare.
+  // pose filter at 10 Hz, and the LSS window is 10 ms (the default, 2 ms, suits real modules;
+  // 4 ms failed now and then in the VM: late answers confuse the fastscan). On a host with
+  // vcan of its own the same settings hold, with room to spare.
   const fs::path conf = Write("vcan.conf",
                               "chains { name: \"body\" expected_modules: 16 discovery_timeout_s: 30 can { interface: "
-                              "\"vcan0\" lss_window_ms: 4 cycle_divider: 4 } }\ncontrol { rate_hz: 100 }\n"
+                              "\"vcan0\" lss_window_ms: 10 cycle_divider: 4 } }\ncontrol { rate_hz: 100 }\n"
                               "estimator { rate_divider: 10 }\nlog { raw_can: true }\n" +
                                   CliSection());
   Process snaked({SNAKED_BINARY, "--config", conf.string()}, dir_, "snaked", Env());
