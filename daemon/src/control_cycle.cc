@@ -593,9 +593,12 @@ void ControlCycle::FillSnapshot(std::span<const drivers::JointFeedback> feedback
     m.current_A = v(f.motor_current_A);
     m.temperature_degC = v(f.board_temperature_C);
     m.winding_temperature_degC = v(f.winding_temperature_C);
-    if (thermal_ && thermal_->estimate(static_cast<std::size_t>(i)).initialized) {
-      m.winding_estimate_degC = thermal_->estimate(static_cast<std::size_t>(i)).winding_C;
-      m.derating = thermal_->estimate(static_cast<std::size_t>(i)).derating;
+    if (thermal_) {
+      const estimators::ThermalEstimate& e = thermal_->estimate(static_cast<std::size_t>(i));
+      if (e.initialized) {
+        m.winding_estimate_degC = e.winding_C;
+        m.derating = e.derating;
+      }
     }
     m.faulted = (supervisor_.module_flags(i) & kModuleFaultLatched) != 0 || f.fault_flags != 0;
   }
