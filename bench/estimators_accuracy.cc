@@ -146,7 +146,8 @@ constexpr std::string_view kUsage =
     "  --rate HZ      filter rate, 1000/k Hz for an integer k (default 20)\n"
     "  --profile P    thesis (default): the spec's readings of the thesis's filter; refined:\n"
     "                 snaked's refinements (RefinedPoseFilter: command sigma, central gyro\n"
-    "                 difference, 10 ms shape step, sensor quarantine) on every configuration\n"
+    "                 difference, 10 ms shape step, sensor quarantine with its start-up check,\n"
+    "                 joint angles wrapped and limited) on every configuration\n"
     "  --quick        smoke-test size: 1 seed, 10 s (explicit --seeds/--duration still apply)\n"
     "  --only IDS     run only these configurations (comma-separated ids, e.g. ssukf,flipped_od_on)\n"
     "                 and print their mean errors; no tables, bands or files (for development)\n";
@@ -1151,8 +1152,10 @@ int RunBenchmark(const BenchOptions& o) {
         " rad/s (0 = the thesis's exact commands).\n\n" +
         (o.refined ? "Profile: **refined** (`--profile refined`): every configuration is est::RefinedPoseFilter of "
                      "the one named: the command sigma above, the central gyro difference, nearby shapes 10 ms "
-                     "apart and the sensor quarantine (gross outliers stay out until consistent again); beyond "
-                     "the spec's readings. The bands are the same.\n\n"
+                     "apart, the sensor quarantine (gross outliers stay out until consistent again) with its "
+                     "start-up check (IMUs whose gravity direction disagrees with the majority's by more than "
+                     "45 deg are out from the first update), and joint angles kept in (-pi, pi] and within "
+                     "+-1.67 rad; beyond the spec's readings. The bands are the same.\n\n"
                    : "Profile: **thesis** (the default): the spec's readings of the thesis's filter. "
                      "`--profile refined` runs snaked's refinements.\n\n");
   md += "Metric: the mean absolute error of the head module's ZYX roll, pitch and yaw in degrees (spec 5.1, A17), " +

@@ -4,6 +4,7 @@
 #include <bit>
 #include <cmath>
 #include <limits>
+#include <numbers>
 #include <string>
 
 #include "snake/common/assert.h"
@@ -90,6 +91,8 @@ PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o) {
   o.model.gyro_difference = GyroDifference::kCentral;
   o.model.shape_step_s = 0.01;
   o.quarantine.enabled = true;
+  o.wrap_joint_angles = true;
+  o.joint_limit_rad = 1.67;  // the SEA Snake's +-1.57 rad (shared notes) and 0.1 rad of margin
   return o;
 }
 
@@ -153,6 +156,16 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   ThrowUnless(qo.release_updates >= 1 && qo.release_updates <= 100000,
               "PoseFilterOptions::quarantine.release_updates = " + std::to_string(qo.release_updates) +
                   " must be in 1..100000");
+  ThrowUnless(std::isfinite(qo.startup_max_angle_rad) && qo.startup_max_angle_rad >= 0 &&
+                  qo.startup_max_angle_rad < std::numbers::pi,
+              "PoseFilterOptions::quarantine.startup_max_angle_rad = " + std::to_string(qo.startup_max_angle_rad) +
+                  " must be in [0, pi) rad (0: no start-up check)");
+  ThrowUnless(std::isfinite(o.joint_limit_rad) && o.joint_limit_rad >= 0,
+              "PoseFilterOptions::joint_limit_rad = " + std::to_string(o.joint_limit_rad) +
+                  " must be finite and >= 0 rad (0: no limit)");
+  ThrowUnless(std::isfinite(qo.startup_window_s) && qo.startup_window_s >= 0,
+              "PoseFilterOptions::quarantine.startup_window_s = " + std::to_string(qo.startup_window_s) +
+                  " must be finite and >= 0 s");
   const auto& nz = o.noise;
   for (double v : {nz.world_accel_m2_s5, nz.angular_accel_rad2_s5, nz.joint_accel_rad2_s5, nz.angular_accel_gain_per_s,
                    nz.angular_rate_gain_per_s3, nz.joint_accel_gain_per_s, nz.joint_rate_gain_per_s3,
@@ -321,12 +334,18 @@ PoseFilterStatus PoseFilter::Initialize(double time_s, std::span<const ModuleRea
   if (model_.ComputeShapes(x_, nullptr, 0.05, kShapeCentre, &mean_shapes_) != ChainStatus::kOk) {
     return Count(PoseFilterStatus::kRejectedNonFinite);
   }
-  // Mean accelerometer direction in the chassis ~ V^T up: the smallest rotation taking it to
+  // Start-up check (quarantine.startup_max_angle_rad): the IMUs it finds are quarantined after
+  // Start() cleared the quarantine, and left out of the initial attitude.
+  ClearQuarantine();  // judged afresh, as Start() does
+  const bool checked = StartupCheck(readings, mean_shapes_.shape[0]);
+  // Mean accelerometer direction (the ones the check kept): the smallest rotation taking it to
   // world z gives roll and pitch (yaw is unobservable and left to that choice).
   Eigen::Vector3d up_b = Eigen::Vector3d::Zero();
   for (int i = 0; i < m_; ++i) {
     const auto& r = readings[static_cast<size_t>(i)];
-    if ((r.missing & kMissingAccel) == 0) up_b += mean_shapes_.shape[0].rotation[static_cast<size_t>(i)] * r.accel_m_s2;
+    if ((r.missing & kMissingAccel) == 0 && startup_outside_[static_cast<size_t>(i)] == 0) {
+      up_b += mean_shapes_.shape[0].rotation[static_cast<size_t>(i)] * r.accel_m_s2;
+    }
   }
   if (up_b.norm() > 1e-6) {
     const Eigen::Quaterniond v = Eigen::Quaterniond::FromTwoVectors(up_b, options_.model.gravity_m_s2);
@@ -335,7 +354,71 @@ PoseFilterStatus PoseFilter::Initialize(double time_s, std::span<const ModuleRea
   InitialCovariance();
   reference_ = mean_shapes_.shape[0];
   have_reference_ = true;
-  return Start(time_s);
+  const PoseFilterStatus status = Start(time_s);
+  if (checked) ApplyStartupCheck();
+  return status;
+}
+
+// The gravity direction of each present accelerometer that is not quarantined, carried into the
+// chassis by `shape`. The encoders present split the chain into segments whose modules' relative
+// rotations are known (joint j links modules j and j+1); in each segment of 3 or more such
+// directions, the largest set within startup_max_angle_rad of one of them (maximum consensus;
+// ties to the lower module) is the reference if it is a strict majority, and the IMUs outside it
+// are marked in startup_outside_. `shape` need only be right within each segment. False: no
+// segment could vote.
+bool PoseFilter::StartupCheck(std::span<const ModuleReading> readings, const ChainShape& shape) {
+  startup_outside_.fill(0);
+  const auto& qo = options_.quarantine;
+  if (!qo.enabled || !options_.outlier_detection || !(qo.startup_max_angle_rad > 0)) return false;
+  std::array<Eigen::Vector3d, kMaxModules> up{};
+  std::array<uint8_t, kMaxModules> has_up{};
+  for (int i = 0; i < m_; ++i) {
+    const auto& r = readings[static_cast<size_t>(i)];
+    const double norm = r.accel_m_s2.norm();
+    if (((r.missing | quarantine_bits_[static_cast<size_t>(i)]) & kMissingAccel) != 0 || !(norm > 1e-6)) continue;
+    up[static_cast<size_t>(i)] = shape.rotation[static_cast<size_t>(i)] * (r.accel_m_s2 / norm);
+    has_up[static_cast<size_t>(i)] = 1;
+  }
+  const double cos_max = std::cos(qo.startup_max_angle_rad);
+  auto agree = [&](int i, int j) {
+    return has_up[static_cast<size_t>(j)] != 0 && up[static_cast<size_t>(i)].dot(up[static_cast<size_t>(j)]) >= cos_max;
+  };
+  bool voted = false;
+  for (int first = 0, last = 0; last < m_; ++last) {
+    if (last + 1 < m_ && (readings[static_cast<size_t>(last)].missing & kMissingEncoder) == 0) continue;
+    int n = 0, best = -1, best_count = 0;
+    for (int i = first; i <= last; ++i) {
+      if (has_up[static_cast<size_t>(i)] == 0) continue;
+      ++n;
+      int count = 0;
+      for (int j = first; j <= last; ++j) count += agree(i, j) ? 1 : 0;
+      if (count > best_count) best = i, best_count = count;
+    }
+    if (n >= 3 && 2 * best_count > n) {
+      voted = true;
+      for (int j = first; j <= last; ++j) {
+        startup_outside_[static_cast<size_t>(j)] = has_up[static_cast<size_t>(j)] != 0 && !agree(best, j);
+      }
+    }
+    first = last + 1;
+  }
+  return voted;
+}
+
+// The IMUs the start-up check found: quarantined whole (both sensors share one part and its
+// mounting); each is released on its own by TestQuarantinedSensors.
+void PoseFilter::ApplyStartupCheck() {
+  for (int i = 0; i < m_; ++i) {
+    if (startup_outside_[static_cast<size_t>(i)] == 0) continue;
+    for (uint8_t bit : {uint8_t{kMissingAccel}, uint8_t{kMissingGyro}}) {
+      if ((quarantine_bits_[static_cast<size_t>(i)] & bit) != 0) continue;
+      quarantine_bits_[static_cast<size_t>(i)] |= bit;
+      consistent_updates_[static_cast<size_t>(bit == kMissingAccel ? i : m_ + i)] = 0;  // Sensor()'s index
+      ++quarantined_now_;
+      ++quarantines_total_;
+    }
+    ++startup_quarantines_;
+  }
 }
 
 PoseFilterStatus PoseFilter::Initialize(double time_s, const Eigen::Ref<const Eigen::VectorXd>& x,
@@ -359,6 +442,9 @@ PoseFilterStatus PoseFilter::Start(double time_s) {
   ClearQuarantine();  // a new start judges every sensor afresh (a divergence reset keeps it)
   ConditionPosterior();
   time_s_ = time_s;
+  start_time_s_ = time_s;
+  startup_pending_ = options_.quarantine.enabled && options_.outlier_detection &&
+                     options_.quarantine.startup_max_angle_rad > 0;
   dt_s_ = 0;
   initialized_ = true;
   pending_sqrt_ = false;
@@ -701,6 +787,23 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     return Count(PoseFilterStatus::kPredictOnly);
   }
   const int m = m_;
+  if (startup_pending_) {
+    // The start-up check on every update of its window, on the shape of the encoders present
+    // (within each segment it judges, that shape is exact).
+    if (time_s_ - start_time_s_ > options_.quarantine.startup_window_s) {
+      startup_pending_ = false;
+    } else {
+      x_tmp_ = x_;
+      for (int i = 0; i < m; ++i) {
+        const auto& r = readings[static_cast<size_t>(i)];
+        if ((r.missing & kMissingEncoder) == 0) x_tmp_(kJointState + i) = r.joint_rad;
+      }
+      if (model_.ComputeShapes(x_tmp_, nullptr, 0.05, kShapeCentre, &mean_shapes_) == ChainStatus::kOk &&
+          StartupCheck(readings, mean_shapes_.shape[0])) {
+        ApplyStartupCheck();
+      }
+    }
+  }
   const Eigen::Matrix3d* ref = have_reference_ ? &reference_.chassis_in_base : nullptr;
   const ChainShape* ref_shape = have_reference_ ? &reference_ : nullptr;
   if (dt_s_ <= 0) dt_s_ = 0.05;  // an Update straight after Initialize: delta of h
@@ -753,6 +856,12 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     const uint8_t missing = rd.missing | quarantine_bits_[static_cast<size_t>(i)];
     missing_[static_cast<size_t>(i)] = missing;
     z_(EncoderRow(m, i)) = rd.joint_rad;
+    if (options_.wrap_joint_angles) {
+      // With wrapped joints the encoder's innovation is an angle difference: the reading is
+      // taken on the turn nearest the prediction (an encoder may count beyond +-pi).
+      const double zh = z_hat_(EncoderRow(m, i));
+      z_(EncoderRow(m, i)) = zh + std::remainder(rd.joint_rad - zh, 2 * std::numbers::pi);
+    }
     z_.segment<3>(AccelRow(m, i)) = rd.accel_m_s2;
     z_.segment<3>(GyroRow(m, i)) = rd.gyro_rad_s;
     const Eigen::Vector3d gyro = (missing & kMissingGyro) == 0 ? rd.gyro_rad_s : z_hat_.segment<3>(GyroRow(m, i));
@@ -901,6 +1010,16 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   have_sigma_ = false;
   last_active_ = na;
   ConditionPosterior();
+  if (options_.wrap_joint_angles || options_.joint_limit_rad > 0) {
+    // The wrap moves no prediction (h is 2 pi periodic in each joint); the limit projects the
+    // mean onto the joints' mechanical range (P is kept). Neither is in the thesis.
+    const double limit = options_.joint_limit_rad;
+    for (int j = 0; j < m; ++j) {
+      double& a = x_(kJointState + j);
+      if (options_.wrap_joint_angles && std::abs(a) > std::numbers::pi) a = std::remainder(a, 2 * std::numbers::pi);
+      if (limit > 0) a = std::clamp(a, -limit, limit);
+    }
+  }
   if (!Bounded(x_) || !Bounded(p_cov_) || x_.segment<4>(kQuaternionState).norm() < 0.5) {
     ResetToSafe();
     return Count(PoseFilterStatus::kResetNonFiniteState);

@@ -161,7 +161,11 @@ double Nees(const Eigen::VectorXd& est, const Eigen::MatrixXd& p, const Eigen::V
   j.topLeftCorner(3, 3).setIdentity();
   j.block<3, 4>(3, kQuaternionState) = Tangent(est.segment<4>(kQuaternionState)).transpose();
   j.bottomRightCorner(n - 7, n - 7).setIdentity();
-  const Eigen::VectorXd e = j * (est - truth);
+  Eigen::VectorXd d = est - truth;
+  // Joint errors wrapped to (-pi, pi]: a joint a whole turn off predicts the same (h is 2 pi
+  // periodic), and wrap_joint_angles keeps estimates there while the simulator's joints wander.
+  for (int i = kJointState; i < kJointState + (n - kPoseRigidStates) / 3; ++i) d(i) = std::remainder(d(i), 2 * kPi);
+  const Eigen::VectorXd e = j * d;
   const Eigen::MatrixXd pr = j * p * j.transpose();
   return e.dot(pr.llt().solve(e));
 }
@@ -316,7 +320,12 @@ TEST(PoseFilterTest, UkfConsistentWhenJointsDeviateFromCommands) {
   PoseFilterOptions o = Options(PoseFilterKind::kUkf, 16);
   o.noise.command_rate_sigma_rad_s = RefinedPoseFilter(o).noise.command_rate_sigma_rad_s;
   ASSERT_GT(o.noise.command_rate_sigma_rad_s, 0);
-  for (const PoseFilterOptions& options : {o, RefinedPoseFilter(o)}) {
+  // The simulator's joints are not held to the SEA Snake's range (they wander beyond 2 rad), so
+  // RefinedPoseFilter's joint limit of 1.67 rad, a hardware fact, is off here: with it the
+  // clamped means sit below the truth (mean NEES 77 079).
+  PoseFilterOptions refined = RefinedPoseFilter(o);
+  refined.joint_limit_rad = 0;
+  for (const PoseFilterOptions& options : {o, refined}) {
     const NeesResult r = RunNees(options);
     ExpectConsistent(r);
     std::printf("ukf, command deviation %.2f rad/s, %s: %s\n", options.noise.command_rate_sigma_rad_s,
@@ -324,7 +333,7 @@ TEST(PoseFilterTest, UkfConsistentWhenJointsDeviateFromCommands) {
   }
 }
 
-// RefinedPoseFilter changes exactly its three options and keeps the caller's others.
+// RefinedPoseFilter changes exactly its options and keeps the caller's others.
 TEST(PoseFilterTest, RefinedPoseFilterSetsItsFourOptions) {
   PoseFilterOptions o = Options(PoseFilterKind::kEkf, 12);
   o.model.command_blend = 0.3;
@@ -334,6 +343,10 @@ TEST(PoseFilterTest, RefinedPoseFilterSetsItsFourOptions) {
   EXPECT_EQ(r.model.shape_step_s, 0.01);
   EXPECT_TRUE(r.quarantine.enabled);
   EXPECT_FALSE(o.quarantine.enabled);  // the library's default: Algorithm 1 as printed
+  EXPECT_TRUE(r.wrap_joint_angles);
+  EXPECT_FALSE(o.wrap_joint_angles);
+  EXPECT_EQ(r.joint_limit_rad, 1.67);
+  EXPECT_EQ(o.joint_limit_rad, 0);
   EXPECT_EQ(r.kind, PoseFilterKind::kEkf);
   EXPECT_EQ(r.model.kinematics.module_count, 12);
   EXPECT_EQ(r.model.command_blend, 0.3);
@@ -594,6 +607,7 @@ TEST(PoseFilterTest, QuarantineLatchesAndReleases) {
   o.quarantine.window = 4;
   o.quarantine.flags = 2;
   o.quarantine.release_updates = 6;
+  o.quarantine.startup_max_angle_rad = 0;  // the counts alone (the start-up check has its own tests)
   Simulator sim(o, 21);
   PoseFilter dut(o);
   const Eigen::MatrixXd p0 = InitialP(o, m);
@@ -619,6 +633,176 @@ TEST(PoseFilterTest, QuarantineLatchesAndReleases) {
   EXPECT_EQ(latched_at, 1);
   EXPECT_EQ(released_at, 15);
   EXPECT_GE(dut.quarantine_releases(), 1);
+}
+
+// The quarantine's start-up check (SensorQuarantineOptions::startup_max_angle_rad): a flipped
+// accelerometer's gravity direction is 180 deg from its neighbours', far beyond the 45 deg
+// default, so Initialize() from readings quarantines the four flipped IMUs whole (accelerometer
+// and gyro) before the first update; none on clean readings. With one encoder missing the chain
+// splits into two runs that vote separately (modules 0..8 hold flipped 2, 5, 6; 9..15 hold 11),
+// and the verdict is the same. The flipped sensors then stay out for the whole run, and the
+// head attitude is within EST-6's 0.5 deg of the clean run's.
+TEST(PoseFilterTest, StartupCheckQuarantinesSignFlippedImusBeforeTheFirstUpdate) {
+  const int m = 16;
+  const std::vector<int>& bad = kFlippedModules;
+  auto is_bad = [&](int i) { return std::find(bad.begin(), bad.end(), i) != bad.end(); };
+  for (bool encoder_missing : {false, true}) {
+    PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+    o.quarantine.enabled = true;
+    Simulator sim(o, 21);
+    PoseFilter dut(o), clean(o);
+    std::vector<ModuleReading> first = sim.readings();
+    if (encoder_missing) first[8].missing |= kMissingEncoder;
+    ASSERT_EQ(clean.Initialize(0, first), PoseFilterStatus::kOk);
+    ASSERT_EQ(dut.Initialize(0, SignFlipped(first, bad)), PoseFilterStatus::kOk);
+    EXPECT_EQ(clean.startup_quarantines(), 0);
+    EXPECT_EQ(clean.quarantined_sensors(), 0);
+    EXPECT_EQ(dut.startup_quarantines(), 4) << "encoder missing " << encoder_missing;
+    EXPECT_EQ(dut.quarantined_sensors(), 8);
+    for (int i = 0; i < m; ++i) {
+      EXPECT_EQ(dut.quarantine_bits(i), is_bad(i) ? kMissingImu : 0) << "module " << i;
+    }
+    double err_dut = 0, err_clean = 0;
+    for (int k = 0; k < 200; ++k) {
+      sim.Advance();
+      ASSERT_EQ(clean.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+      ASSERT_EQ(dut.Step(sim.time_s(), SignFlipped(sim.readings(), bad), sim.commands()), PoseFilterStatus::kOk);
+      for (int i : bad) ASSERT_EQ(dut.quarantine_bits(i), kMissingImu) << "module " << i << " released at step " << k;
+      if (k >= 20) {
+        err_dut += AngleDeg(dut.HeadOrientation(), sim.TruthHead());
+        err_clean += AngleDeg(clean.HeadOrientation(), sim.TruthHead());
+      }
+    }
+    EXPECT_EQ(clean.quarantines(), 0);
+    EXPECT_LT(err_dut / 180, err_clean / 180 + 0.5) << "encoder missing " << encoder_missing;
+  }
+  // Off: nothing is quarantined at the start.
+  PoseFilterOptions off = Options(PoseFilterKind::kSsukf, m);
+  off.quarantine.enabled = true;
+  off.quarantine.startup_max_angle_rad = 0;
+  Simulator sim(off, 21);
+  PoseFilter dut(off);
+  ASSERT_EQ(dut.Initialize(0, SignFlipped(sim.readings(), bad)), PoseFilterStatus::kOk);
+  EXPECT_EQ(dut.startup_quarantines(), 0);
+  EXPECT_EQ(dut.quarantined_sensors(), 0);
+}
+
+// The start-up check quarantines an IMU whole, and each sensor is released on its own: module
+// 6's accelerometer alone is flipped, for its first 10 updates. Its sound gyro passes the
+// release test on every update and is back after release_updates (20), on update 19; the
+// accelerometer's first consistent update is 10, so it is back on update 29.
+TEST(PoseFilterTest, StartupCheckReleasesTheSoundSensorOfAQuarantinedImu) {
+  const int m = 16, module = 6;
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+  o.quarantine.enabled = true;
+  Simulator sim(o, 21);
+  PoseFilter dut(o);
+  std::vector<ModuleReading> first = sim.readings();
+  first[module].accel_m_s2 = -first[module].accel_m_s2;
+  ASSERT_EQ(dut.Initialize(0, first), PoseFilterStatus::kOk);
+  ASSERT_EQ(dut.quarantine_bits(module), kMissingImu);
+  int gyro_back = -1, accel_back = -1;
+  for (int k = 0; k < 40; ++k) {
+    sim.Advance();
+    std::vector<ModuleReading> r = sim.readings();
+    if (k < 10) r[module].accel_m_s2 = -r[module].accel_m_s2;
+    ASSERT_EQ(dut.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    if (gyro_back < 0 && (dut.quarantine_bits(module) & kMissingGyro) == 0) gyro_back = k;
+    if (accel_back < 0 && (dut.quarantine_bits(module) & kMissingAccel) == 0) accel_back = k;
+  }
+  EXPECT_EQ(gyro_back, o.quarantine.release_updates - 1);
+  EXPECT_EQ(accel_back, 10 + o.quarantine.release_updates - 1);
+  EXPECT_EQ(dut.startup_quarantines(), 1);
+  EXPECT_EQ(dut.quarantine_releases(), 2);
+  for (int i = 0; i < m; ++i) EXPECT_EQ(dut.quarantine_bits(i), 0) << "module " << i;
+}
+
+// wrap_joint_angles: h is 2 pi periodic in every joint, so a filter whose joint 9 starts a whole
+// turn off (its encoder missing throughout) makes the same attitude estimates with the wrap as
+// without it; with it the joint's mean is back in (-pi, pi] after the first update, without it
+// it stays a turn away.
+TEST(PoseFilterTest, WrappedJointAnglesChangeNoEstimate) {
+  const int m = 16, joint = 9;
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+  PoseFilterOptions wrap = o;
+  wrap.wrap_joint_angles = true;
+  Simulator sim(o, 21);
+  PoseFilter plain_f(o), wrap_f(wrap);
+  Eigen::VectorXd x0 = sim.truth();
+  x0(kJointState + joint) += 2 * kPi;
+  const Eigen::MatrixXd p0 = InitialP(o, m);
+  ASSERT_EQ(plain_f.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+  ASSERT_EQ(wrap_f.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+  double worst_attitude_deg = 0;
+  for (int k = 0; k < 30; ++k) {
+    sim.Advance();
+    std::vector<ModuleReading> r = sim.readings();
+    r[joint].missing |= kMissingEncoder;
+    ASSERT_EQ(plain_f.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    ASSERT_EQ(wrap_f.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    const double a = wrap_f.state()(kJointState + joint), b = plain_f.state()(kJointState + joint);
+    EXPECT_LE(std::abs(a), kPi) << k;
+    EXPECT_GT(b, kPi) << k;
+    EXPECT_NEAR(b - a, 2 * kPi, 1e-6) << k;
+    worst_attitude_deg = std::max(worst_attitude_deg, AngleDeg(wrap_f.HeadOrientation(), plain_f.HeadOrientation()));
+  }
+  EXPECT_LT(worst_attitude_deg, 1e-6);
+  // An encoder that counts beyond +-pi (joint 4 read a turn up): with the wrap its innovation is
+  // the angle difference, so the estimates equal those from the plain readings.
+  Simulator sim2(o, 22);
+  PoseFilter reference_f(o), turns_f(wrap);
+  ASSERT_EQ(reference_f.Initialize(0, sim2.truth(), p0), PoseFilterStatus::kOk);
+  ASSERT_EQ(turns_f.Initialize(0, sim2.truth(), p0), PoseFilterStatus::kOk);
+  double worst_turns_deg = 0, worst_joint_rad = 0;
+  for (int k = 0; k < 30; ++k) {
+    sim2.Advance();
+    std::vector<ModuleReading> r = sim2.readings();
+    ASSERT_EQ(reference_f.Step(sim2.time_s(), r, sim2.commands()), PoseFilterStatus::kOk);
+    r[4].joint_rad += 2 * kPi;
+    ASSERT_EQ(turns_f.Step(sim2.time_s(), r, sim2.commands()), PoseFilterStatus::kOk);
+    worst_turns_deg = std::max(worst_turns_deg, AngleDeg(turns_f.HeadOrientation(), reference_f.HeadOrientation()));
+    worst_joint_rad = std::max(
+        worst_joint_rad, std::abs(turns_f.state()(kJointState + 4) - reference_f.state()(kJointState + 4)));
+  }
+  EXPECT_LT(worst_turns_deg, 1e-6);
+  EXPECT_LT(worst_joint_rad, 1e-9);
+}
+
+// joint_limit_rad projects the mean onto the mechanical range: a joint started at 2.5 rad with
+// its encoder missing is at most 1.67 rad after every update; with every encoder present and the
+// simulated joints inside a limit of 3 rad (they reach 2.08 rad in these 2 s), the limit never
+// acts, and the estimates equal the unlimited filter's exactly.
+TEST(PoseFilterTest, JointLimitHoldsTheMeanInTheRangeAndIsInactiveInside) {
+  const int m = 16, joint = 9;
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+  PoseFilterOptions limited = o;
+  limited.joint_limit_rad = 1.67;
+  {
+    Simulator sim(o, 21);
+    PoseFilter dut(limited);
+    Eigen::VectorXd x0 = sim.truth();
+    x0(kJointState + joint) = 2.5;
+    ASSERT_EQ(dut.Initialize(0, x0, InitialP(o, m)), PoseFilterStatus::kOk);
+    for (int k = 0; k < 20; ++k) {
+      sim.Advance();
+      std::vector<ModuleReading> r = sim.readings();
+      r[joint].missing |= kMissingEncoder;
+      ASSERT_EQ(dut.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+      EXPECT_LE(dut.state().segment(kJointState, m).cwiseAbs().maxCoeff(), 1.67) << k;
+    }
+  }
+  limited.joint_limit_rad = 3;
+  Simulator sim(o, 21);
+  PoseFilter plain_f(o), limited_f(limited);
+  ASSERT_EQ(plain_f.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
+  ASSERT_EQ(limited_f.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
+  for (int k = 0; k < 40; ++k) {
+    sim.Advance();
+    ASSERT_LT(sim.truth().segment(kJointState, m).cwiseAbs().maxCoeff(), 3);
+    ASSERT_EQ(plain_f.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+    ASSERT_EQ(limited_f.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+    EXPECT_EQ(plain_f.state(), limited_f.state()) << k;
+  }
 }
 
 // Missing data: removing the rows and the thesis's R = 1e6 with zero innovation are the same
@@ -975,7 +1159,9 @@ TEST(PoseFilterTest, StepDoesNotAllocate) {
         // The quarantine latches the outlier below at once and tests it for release next update.
         o.quarantine.enabled = iterations == 1;
         o.quarantine.flags = 1;
-        o.quarantine.release_updates = 1;
+        o.quarantine.release_updates = 1;  // the start-up check runs too: the steps are in its window
+        o.wrap_joint_angles = true;
+        o.joint_limit_rad = 1.67;
         Simulator sim(o, 13);
         PoseFilter dut(o);
         ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
@@ -1030,6 +1216,9 @@ TEST(PoseFilterTest, RejectsBadOptions) {
   o = Options(PoseFilterKind::kEkf, 8);
   o.iteration_tolerance = -1;
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.joint_limit_rad = -1;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   // The quarantine's counts, each named in the message.
   auto quarantine_error = [](auto mutate) {
     PoseFilterOptions q = Options(PoseFilterKind::kSsukf, 8);
@@ -1050,6 +1239,15 @@ TEST(PoseFilterTest, RejectsBadOptions) {
             std::string::npos);
   EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->release_updates = 0; })
                 .find("quarantine.release_updates = 0"),
+            std::string::npos);
+  EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->startup_max_angle_rad = 4; })
+                .find("quarantine.startup_max_angle_rad = 4"),
+            std::string::npos);
+  EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->startup_max_angle_rad = -0.1; })
+                .find("quarantine.startup_max_angle_rad"),
+            std::string::npos);
+  EXPECT_NE(quarantine_error([](SensorQuarantineOptions* q) { q->startup_window_s = std::nan(""); })
+                .find("quarantine.startup_window_s"),
             std::string::npos);
 }
 

@@ -42,7 +42,11 @@ struct PoseFilterOptions;
 /// the filter's dt: the thesis's backward difference over dt = 50 ms predicts the internal rate
 /// half a step late, which biased the joints during sidewinding), and the sensor quarantine
 /// (SensorQuarantineOptions, its defaults: persistent gross outliers such as sign-flipped IMUs
-/// stay out). Everything else is kept.
+/// stay out, and the start-up check of the accelerometers' gravity directions quarantines them
+/// from the first update on; all of it only with outlier_detection on), and joint angles
+/// wrapped to (-pi, pi] and held within the SEA Snake's range (wrap_joint_angles,
+/// joint_limit_rad = 1.67 rad).
+/// Everything else is kept.
 PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o);
 
 /// Missing data (spec 4.9).
@@ -147,6 +151,21 @@ struct SensorQuarantineOptions {
   /// chi-square, 3 degrees of freedom: 16.27 is its 0.999 quantile.
   double release_threshold = 16.27;
   int release_updates = 20;  // 1..100000; 1 s at 20 Hz
+  /// Start-up check (Initialize() from readings, and the updates of startup_window_s): each
+  /// accelerometer's gravity direction, carried into the chassis through the encoders' shape,
+  /// against the largest group of directions that agree within this angle (a maximum-consensus
+  /// vote within each run of modules whose encoders link them, of 3 or more IMUs, needing a
+  /// strict majority of sound ones). An IMU outside it is quarantined whole - the accelerometer
+  /// and the gyro share one part and one mounting, so a sign or axis error hits both - and each
+  /// of its sensors is released on its own by the test above. Sound accelerometers agree to the
+  /// noise (0.3 m/s^2 is 2 deg of 1 g) plus the chain's own accelerations; a flipped one is
+  /// 180 deg off. Needs outlier_detection (off: no sensor is judged). Without the check the
+  /// first updates run with the faulty gyros in, before
+  /// Algorithm 1 and the latch remove them, and the yaw they make is never observed again
+  /// (estimators/README.md, "Sensor quarantine"). 0 turns it off.
+  double startup_max_angle_rad = 0.7854;  // 45 deg
+  /// The check runs at Initialize() and on every update within this time of the start.
+  double startup_window_s = 1.0;
 };
 
 struct PoseFilterOptions {
@@ -197,6 +216,16 @@ struct PoseFilterOptions {
   int sigma_iterations = 1;
   double iteration_tolerance = 1e-3;
   double quaternion_radial_variance = 1e-10;
+  /// Keep each joint angle of the mean in (-pi, pi] after every update. Not in the thesis, so
+  /// off by default (on in RefinedPoseFilter). h is 2 pi periodic in every joint, so the wrap
+  /// changes no prediction; without encoders (EST-9) an estimate that slips by a whole turn,
+  /// which nothing observes, stays a whole turn off in the state (joint 14 drifted to 372 deg).
+  bool wrap_joint_angles = false;
+  /// > 0: after every update (and the wrap) each joint angle of the mean is clamped to
+  /// +-joint_limit_rad, the estimate projected onto the mechanical range (P is kept). 0 (default,
+  /// the thesis): no limit. A joint that only one IMU sees (joint 14 without encoders, EST-9)
+  /// otherwise wandered up to 157 deg off, beyond any angle the joint can reach.
+  double joint_limit_rad = 0;
   /// Default kGeodesic (the spec marks the additive handling as an interpretation; kAdditive
   /// keeps it). Measured on the model-data NEES test (12 runs x 40 steps, 60 dof): the UKF's
   /// world-yaw sigma, which no sensor observes, fell from 0.100 to 0.039 rad with kAdditive
@@ -293,6 +322,8 @@ class PoseFilter {
   /// Per-module quarantine bits (kMissingAccel, kMissingGyro) in force at the last update, the
   /// number of sensors quarantined now, and the quarantines and releases so far.
   uint8_t quarantine_bits(int module) const { return quarantine_bits_[static_cast<size_t>(module)]; }
+  /// IMUs quarantined by the start-up check (quarantine.startup_max_angle_rad), over all starts.
+  long startup_quarantines() const { return startup_quarantines_; }
   int quarantined_sensors() const { return quarantined_now_; }
   long quarantines() const { return quarantines_total_; }
   long quarantine_releases() const { return releases_total_; }
@@ -339,6 +370,9 @@ class PoseFilter {
   double OwnDistance(int row) const;
   void UpdateQuarantine();
   void ClearQuarantine();
+  // The start-up check of the accelerometers' gravity directions (quarantine.startup_max_angle_rad).
+  bool StartupCheck(std::span<const ModuleReading> readings, const ChainShape& shape);
+  void ApplyStartupCheck();
   // The sigma point x + deviation (deviation in the permuted order of sigma_prior_'s columns).
   void SigmaPoint(int column, Eigen::Ref<Eigen::VectorXd> out) const;
   // The iterated update's re-linearisations (ekf_iterations, sigma_iterations > 1), after the
@@ -388,6 +422,10 @@ class PoseFilter {
   std::array<uint32_t, kMaxSensors> flag_history_{};
   std::array<int, kMaxSensors> consistent_updates_{};
   std::array<uint8_t, kMaxModules> quarantine_bits_{};
+  long startup_quarantines_ = 0;
+  std::array<uint8_t, kMaxModules> startup_outside_{};  // the last start-up check's verdicts
+  bool startup_pending_ = false;  // within quarantine.startup_window_s of the start
+  double start_time_s_ = 0;
   int quarantined_now_ = 0;
   long quarantines_total_ = 0;
   long releases_total_ = 0;
