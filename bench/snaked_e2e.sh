@@ -7,6 +7,7 @@
 #   bench/snaked_e2e.sh BUILD_DIR [RATE_HZ=500] [DURATION_S=60] [MODULES=16]
 # BUSY_POLL=1 makes snake-sim's I/O thread spin and snaked spin while collecting feedback
 # (udp.busy_poll): answers in microseconds on VMs whose idle CPUs wake slowly; costs CPU.
+# LOSS_CYCLES=N sets safety.module_loss_cycles (default 10: a module silent for 10 cycles is lost).
 set -euo pipefail
 build="${1:?usage: bench/snaked_e2e.sh BUILD_DIR [RATE_HZ] [DURATION_S] [MODULES]}"
 rate="${2:-500}"
@@ -25,11 +26,14 @@ sim=$!
 trap 'kill -TERM "$sim" 2>/dev/null || true; wait "$sim" 2>/dev/null || true; rm -rf "$run"' EXIT
 sleep 0.5
 last=$((10 + modules - 1))
+safety=""
+if [ -n "${LOSS_CYCLES:-}" ]; then safety="safety { module_loss_cycles: $LOSS_CYCLES }"; fi
 cat > "$run/bench.conf" <<CONF
 chains { name: "bench" expected_modules: $modules
   udp { addresses: "127.0.4.10-$last" port: $port discovery_port: $((port + 1)) local_address: "127.0.0.1" busy_poll: $busy } }
 control { rate_hz: $rate }
 cli { group: "" }
+$safety
 CONF
 cat > "$run/bench.mission" <<MISSION
 mission "bench" timeout $((duration + 60))s

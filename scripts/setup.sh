@@ -71,6 +71,8 @@ packages=(
 if [ "$preset" = fuzz ]; then packages+=(clang libclang-rt-14-dev); fi
 # The vcan suite: QEMU, busybox and cpio for its VM, python-can for its interoperability test.
 if [ "$job" = test ]; then packages+=(qemu-system-x86 busybox-static cpio python3-can); fi
+# The machine's wake-up latency (bench/timer_latency.sh), the floor under the loop's numbers.
+if [ "$job" = bench ]; then packages+=(rt-tests); fi
 
 missing=()
 for p in "${packages[@]}"; do
@@ -126,6 +128,7 @@ case "$job" in
     # says why they differ on a VM). A missed target is reported, and the other benchmarks run.
     BUSY_POLL=1 bench/udp_e2e.sh "$build_dir" 60 1000 || echo "setup.sh: UDP benchmark (busy-polling): targets not met"
     BUSY_POLL=0 bench/udp_e2e.sh "$build_dir" 60 1000 || echo "setup.sh: UDP benchmark (sleeping): targets not met"
+    bench/timer_latency.sh 60 1000 || echo "setup.sh: timer latency: cyclictest failed"
     exec bench/sim_e2e.sh "$build_dir" 10 ;;
   accuracy)
     out="${accuracy_out:-$build_dir/accuracy}"

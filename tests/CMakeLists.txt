@@ -29,6 +29,10 @@ if(SNAKE_BUILD_BENCHMARKS)
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/accuracy_smoke_test.sh ${PROJECT_BINARY_DIR})
   set_tests_properties(tool_accuracy_smoke PROPERTIES LABELS "unit" TIMEOUT 120)
 endif()
+# bench/timer_latency.sh: its reading of cyclictest's histogram (stubbed) and its errors.
+add_test(NAME tool_timer_latency
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/timer_latency_test.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(tool_timer_latency PROPERTIES LABELS "unit" TIMEOUT 60)
 # snakectl check: the example missions pass, bad missions give file:line:col diagnostics and exit 65.
 add_test(NAME tool_snakectl_check
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/snakectl_check_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
