@@ -883,6 +883,9 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       if (remove) continue;
       r_diag_(row) = options_.inflated_variance;
       z_(row) = options_.missing_data == MissingDataMode::kInflateZeroInnovation ? z_hat_(row) : 0.0;
+      if (options_.wrap_joint_angles && row < m) {  // an encoder's 0: on the turn nearest the prediction
+        z_(row) = z_hat_(row) + std::remainder(z_(row) - z_hat_(row), 2 * std::numbers::pi);
+      }
     }
     active_[static_cast<size_t>(na++)] = row;
   }
@@ -1016,7 +1019,10 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     const double limit = options_.joint_limit_rad;
     for (int j = 0; j < m; ++j) {
       double& a = x_(kJointState + j);
-      if (options_.wrap_joint_angles && std::abs(a) > std::numbers::pi) a = std::remainder(a, 2 * std::numbers::pi);
+      if (options_.wrap_joint_angles && std::abs(a) > std::numbers::pi) {
+        a = std::remainder(a, 2 * std::numbers::pi);
+        if (a <= -std::numbers::pi) a += 2 * std::numbers::pi;  // remainder rounds ties to even
+      }
       if (limit > 0) a = std::clamp(a, -limit, limit);
     }
   }

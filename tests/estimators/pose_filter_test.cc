@@ -557,6 +557,7 @@ TEST(PoseFilterTest, Od3SignFlippedImusAreQuarantined) {
   for (PoseFilterKind kind : {PoseFilterKind::kSsukf, PoseFilterKind::kUkf}) {
     PoseFilterOptions o = Options(kind, m);
     o.quarantine.enabled = true;
+    o.quarantine.startup_max_angle_rad = 0;  // the latch alone (the start-up check has its own tests)
     Simulator sim(o, 21);
     PoseFilter dut(o), clean(o);
     const Eigen::MatrixXd p0 = InitialP(o, m);
@@ -685,6 +686,49 @@ TEST(PoseFilterTest, StartupCheckQuarantinesSignFlippedImusBeforeTheFirstUpdate)
   ASSERT_EQ(dut.Initialize(0, SignFlipped(sim.readings(), bad)), PoseFilterStatus::kOk);
   EXPECT_EQ(dut.startup_quarantines(), 0);
   EXPECT_EQ(dut.quarantined_sensors(), 0);
+}
+
+// The runs decide the vote: module 1's IMU flipped alone. With every encoder it is one of 16
+// directions in one run and is quarantined; with encoders 0 and 1 missing it is a run of its own
+// (joint j links modules j and j + 1), too small to vote, and nothing is quarantined.
+TEST(PoseFilterTest, StartupCheckVotesWithinRunsLinkedByEncoders) {
+  const int m = 16;
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+  o.quarantine.enabled = true;
+  for (bool split : {false, true}) {
+    Simulator sim(o, 21);
+    std::vector<ModuleReading> r = SignFlipped(sim.readings(), {1});
+    if (split) r[0].missing |= kMissingEncoder, r[1].missing |= kMissingEncoder;
+    PoseFilter dut(o);
+    ASSERT_EQ(dut.Initialize(0, r), PoseFilterStatus::kOk);
+    EXPECT_EQ(dut.startup_quarantines(), split ? 0 : 1) << "split " << split;
+    EXPECT_EQ(dut.quarantine_bits(1), split ? 0 : kMissingImu) << "split " << split;
+  }
+}
+
+// The check runs in the updates of its window, not after: module 6's IMU flipped from update 5
+// (0.3 s, inside the 1 s window) is quarantined by the check on that update; flipped from update
+// 30 (1.55 s) it is not the check's (Algorithm 1 and the latch may still take it).
+TEST(PoseFilterTest, StartupCheckRunsInTheUpdatesOfItsWindowOnly) {
+  const int m = 16, module = 6;
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+  o.quarantine.enabled = true;
+  for (int from : {5, 30}) {
+    Simulator sim(o, 21);
+    PoseFilter dut(o);
+    ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
+    ASSERT_EQ(dut.startup_quarantines(), 0);
+    for (int k = 0; k < from + 1; ++k) {
+      sim.Advance();
+      std::vector<ModuleReading> r = sim.readings();
+      if (k >= from) r = SignFlipped(r, {module});
+      ASSERT_EQ(dut.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    }
+    EXPECT_EQ(dut.startup_quarantines(), from < 20 ? 1 : 0) << "flipped from update " << from;
+    if (from < 20) {
+      EXPECT_EQ(dut.quarantine_bits(module), kMissingImu);
+    }
+  }
 }
 
 // The start-up check quarantines an IMU whole, and each sensor is released on its own: module
@@ -1152,14 +1196,18 @@ TEST(PoseFilterTest, StepDoesNotAllocate) {
   for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
     for (int iterations : {1, 3}) {
       for (MissingDataMode mode : {MissingDataMode::kRemove, MissingDataMode::kInflateZeroInnovation}) {
+       for (double window_s : {1.0, 0.0}) {
         PoseFilterOptions o = Options(kind, m);
+        // 1 s: the start-up check runs in the guarded updates and takes the flipped IMU out; 0: it
+        // runs only at Initialize (clean), so Algorithm 1's removal and the latch take it.
+        o.quarantine.startup_window_s = window_s;
         o.noise.state_based_adjustment = true;
         o.missing_data = mode;
         o.ekf_iterations = o.sigma_iterations = iterations;
         // The quarantine latches the outlier below at once and tests it for release next update.
         o.quarantine.enabled = iterations == 1;
         o.quarantine.flags = 1;
-        o.quarantine.release_updates = 1;  // the start-up check runs too: the steps are in its window
+        o.quarantine.release_updates = 1;
         o.wrap_joint_angles = true;
         o.joint_limit_rad = 1.67;
         Simulator sim(o, 13);
@@ -1185,7 +1233,13 @@ TEST(PoseFilterTest, StepDoesNotAllocate) {
         }
         EXPECT_EQ(dut.Predict(times.back()), PoseFilterStatus::kRejectedDuplicateTimestamp);
         (void)dut.covariance();
-        EXPECT_EQ(guard.allocations(), 0) << PoseFilterKindName(kind) << ", iterations " << iterations;
+        EXPECT_EQ(guard.allocations(), 0) << PoseFilterKindName(kind) << ", iterations " << iterations
+                                          << ", start-up window " << window_s << " s";
+        if (iterations == 1) {
+          EXPECT_EQ(dut.startup_quarantines(), window_s > 0 ? 1 : 0);
+          EXPECT_GE(dut.outliers_flagged(), window_s > 0 ? 0 : 1);
+        }
+       }
       }
     }
   }
