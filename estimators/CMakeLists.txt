@@ -9,4 +9,7 @@ snake_add_library(NAME estimators
   DEPS snake::common Eigen3::Eigen)
 
 # snake-estimate: a filter configuration over a recorded sensor log, estimates as CSV.
-snake_add_executable(NAME snake-estimate SOURCES tools/snake_estimate_main.cc DEPS snake::estimators)
+# It also reads snaked's telemetry log (sqlite; the tool links sqlite, the library does not).
+find_package(SQLite3 REQUIRED)
+snake_add_executable(NAME snake-estimate SOURCES tools/snake_estimate_main.cc tools/telemetry_sensor_log.cc
+  DEPS snake::estimators SQLite::SQLite3)

@@ -289,6 +289,10 @@ struct Daemon::Impl final : CliHandler {
         s.current_A = v(f.motor_current_A);
         s.temperature_degC = v(f.winding_temperature_C);
         s.fault_mask = f.fault_flags;
+        for (std::size_t k = 0; k < 3; ++k) {
+          s.accel_m_s2[k] = v(f.accel_m_s2[k]);
+          s.gyro_rad_s[k] = v(f.gyro_rad_s[k]);
+        }
         tlog->Push(s);
         const auto& c = cmd[i];
         if (c.expires_ns == 0) continue;
@@ -1041,6 +1045,10 @@ struct Daemon::Impl final : CliHandler {
         to.can_interface = CandumpInterfaceName(cfg.chains(0));
       }
       tlog = std::make_unique<TelemetryLog>(to);
+      if (tlog->migrated_from_version() != 0) {
+        log.Notice("telemetry log " + to.path + ": schema version " + std::to_string(tlog->migrated_from_version()) +
+                   " migrated to " + std::to_string(kTelemetrySchemaVersion) + " (feedback gained the IMU columns)");
+      }
       LogEvent(EventKind::kStateChange, kNoModule, "configuring");
       notifier.Status("discovering chain '" + cfg.chains(0).name() + "'");
       chain = OpenChain(cfg, 0, [this](std::string_view line) { log.Notice(std::string(line)); },

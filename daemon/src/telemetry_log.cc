@@ -26,7 +26,9 @@ constexpr const char* kSchemaSql = R"sql(
 CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS feedback(
   id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, position_rad REAL,
-  velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, fault_mask INTEGER);
+  velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, fault_mask INTEGER,
+  accel_x_m_s2 REAL, accel_y_m_s2 REAL, accel_z_m_s2 REAL, gyro_x_rad_s REAL, gyro_y_rad_s REAL,
+  gyro_z_rad_s REAL);
 CREATE INDEX IF NOT EXISTS feedback_time ON feedback(time_s);
 CREATE INDEX IF NOT EXISTS feedback_module_time ON feedback(module, time_s);
 CREATE TABLE IF NOT EXISTS commands(
@@ -269,6 +271,15 @@ TelemetryLog::TelemetryLog(TelemetryLogOptions options) : options_(std::move(opt
     const std::string sql =
         "INSERT INTO meta(key, value) VALUES('schema_version', '" + std::to_string(kTelemetrySchemaVersion) + "')";
     Exec(s.db, sql.c_str(), s.path);
+  } else if (version == "1") {
+    // Version 1 had no IMU columns: add them (NULL in the old rows; nothing is lost).
+    static_assert(kTelemetrySchemaVersion == 2, "migrate every older version");
+    for (const char* column : {"accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2", "gyro_x_rad_s", "gyro_y_rad_s",
+                               "gyro_z_rad_s"}) {
+      Exec(s.db, ("ALTER TABLE feedback ADD COLUMN " + std::string(column) + " REAL").c_str(), s.path);
+    }
+    Exec(s.db, "UPDATE meta SET value = '2' WHERE key = 'schema_version'", s.path);
+    migrated_from_ = 1;
   } else if (version != std::to_string(kTelemetrySchemaVersion)) {
     Exec(s.db, "ROLLBACK", s.path);
     throw std::runtime_error("telemetry log '" + s.path + "': schema_version " + version + ", this snaked writes " +
@@ -277,7 +288,8 @@ TelemetryLog::TelemetryLog(TelemetryLogOptions options) : options_(std::move(opt
   Exec(s.db, "COMMIT", s.path);
   Prepare(s.db,
           "INSERT INTO feedback(time_s, module, position_rad, velocity_rad_s, torque_Nm, current_A, "
-          "temperature_degC, fault_mask) VALUES(?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+          "temperature_degC, fault_mask, accel_x_m_s2, accel_y_m_s2, accel_z_m_s2, gyro_x_rad_s, gyro_y_rad_s, "
+          "gyro_z_rad_s) VALUES(?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
           &s.ins_feedback, s.path);
   Prepare(s.db,
           "INSERT INTO commands(time_s, module, mode, position_rad, velocity_rad_s, torque_Nm) "
@@ -587,6 +599,10 @@ class BatchWriter {
     BindReal(st, 6, x.current_A);
     BindReal(st, 7, x.temperature_degC);
     BindInt(st, 8, x.fault_mask);
+    for (int k = 0; k < 3; ++k) {
+      BindReal(st, 9 + k, x.accel_m_s2[static_cast<std::size_t>(k)]);  // NaN binds as NULL
+      BindReal(st, 12 + k, x.gyro_rad_s[static_cast<std::size_t>(k)]);
+    }
     return Step(st);
   }
   bool Write(const CommandSample& x) {

@@ -2,7 +2,7 @@
 // (estimators/README.md, "Sensor log format"; snake-sim --sensor-log writes one) and writes the
 // estimates as CSV, one row per time step.
 //
-//   snake-estimate LOG.csv [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]
+//   snake-estimate LOG [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]
 //                  [--outliers on|off] [--noise-adjustment on|off] [--missing remove|inflate]
 //                  [--body-frame virtual_chassis|shape_matching|head_fixed|head_orientation_com]
 //                  [--lenient]
@@ -12,8 +12,10 @@
 // ZYX roll/pitch/yaw, then per module the joint angle, its sigma (NA for hierarchical, which
 // takes the encoders as they are) and the outlier flags (bit 0 accelerometer, bit 1 gyro).
 //
-// The log is read whole first: any bad line stops the run (exit 2, every diagnostic as
-// file:line:col) unless --lenient, which skips bad lines and says how many.
+// LOG is the CSV sensor log ('-': standard input) or snaked's telemetry log, an sqlite file
+// (told by its header; telemetry_sensor_log.h). The log is read whole first: any bad CSV line
+// stops the run (exit 2, every diagnostic as file:line:col) unless --lenient, which skips bad
+// lines and says how many; a bad telemetry log stops it with the reason.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -29,17 +31,19 @@
 #include "snake/estimators/hierarchical_attitude.h"
 #include "snake/estimators/pose_filter.h"
 #include "snake/estimators/sensor_log.h"
+#include "telemetry_sensor_log.h"
 
 namespace {
 
 using namespace snake::estimators;
 
 constexpr const char* kUsage =
-    "usage: snake-estimate LOG.csv [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]\n"
+    "usage: snake-estimate LOG [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]\n"
     "                      [--outliers on|off] [--noise-adjustment on|off] [--missing remove|inflate]\n"
     "                      [--body-frame virtual_chassis|shape_matching|head_fixed|head_orientation_com]\n"
     "                      [--profile thesis|refined] [--lenient]\n"
-    "  LOG.csv: the sensor log ('-' for standard input); estimates go to --out (default stdout)\n";
+    "  LOG: the CSV sensor log ('-' for standard input) or snaked's telemetry log (sqlite);\n"
+    "       estimates go to --out (default stdout)\n";
 
 struct Options {
   std::string log, out;
@@ -128,7 +132,9 @@ int Run(const Options& o) {
   // 1. The whole log, checked.
   std::vector<SensorStep> steps;
   SensorLogParser parser([&](const SensorStep& s) { steps.push_back(s); });
-  {
+  if (o.log != "-" && snake::estimators::tools::IsSqliteFile(o.log)) {
+    steps = snake::estimators::tools::ReadTelemetrySensorLog(o.log);
+  } else {
     std::ifstream file;
     std::istream* in = &std::cin;
     if (o.log != "-") {

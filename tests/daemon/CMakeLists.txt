@@ -73,8 +73,8 @@ snake_add_test(NAME daemon_snaked_e2e_test SOURCES snaked_e2e_test.cc LABELS e2e
   DEPS snake::daemon snake::drivers snake::tests SQLite::SQLite3)
 target_compile_definitions(daemon_snaked_e2e_test PRIVATE
   SNAKED_BINARY="$<TARGET_FILE:snaked>" SNAKE_SIM_BINARY="$<TARGET_FILE:snake-sim>"
-  SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(daemon_snaked_e2e_test snaked snake-sim)
+  SNAKE_ESTIMATE_BINARY="$<TARGET_FILE:snake-estimate>" SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(daemon_snaked_e2e_test snaked snake-sim snake-estimate)
 
 # snaked's stderr log: journald priority prefixes and the rate limit.
 snake_add_test(NAME daemon_log_test SOURCES log_test.cc DEPS snake::daemon)

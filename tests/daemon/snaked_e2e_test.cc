@@ -90,6 +90,32 @@ TEST_F(SnakedE2e, TheDemoMissionRunsToItsEndAndIsInTheLog) {
   EXPECT_LT(a_end, 1.4);
   EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE kind = 'mission_line' AND text LIKE '%demo.mission completed'"), 1);
   EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE kind = 'state_change' AND text = 'state ready -> armed'"), 1);
+  // The modules' IMUs are in the log (schema version 2), and snake-estimate reads the log as a
+  // sensor log: one estimate row per logged time step, every one of them a filter step that ran.
+  const double rows = QueryNumber(db, "SELECT COUNT(*) FROM feedback");
+  EXPECT_GT(QueryNumber(db, "SELECT COUNT(*) FROM feedback WHERE accel_z_m_s2 IS NOT NULL AND gyro_z_rad_s IS NOT "
+                            "NULL"),
+            0.9 * rows);
+  // A unit gravity-sized accelerometer reading: the IMU columns hold the IMU, not some other field.
+  // (sqlite's sqrt() is optional: the mean squared norm against (9.0 m/s^2)^2 ... (10.6 m/s^2)^2.)
+  const double g2 = QueryNumber(db, "SELECT AVG(accel_x_m_s2 * accel_x_m_s2 + accel_y_m_s2 * accel_y_m_s2 + "
+                                    "accel_z_m_s2 * accel_z_m_s2) FROM feedback");
+  EXPECT_GT(g2, 9.0 * 9.0);
+  EXPECT_LT(g2, 10.6 * 10.6);
+  const fs::path est = dir_ / "estimates_from_log.csv";
+  Process estimate({SNAKE_ESTIMATE_BINARY, db, "--profile", "refined", "--out", est.string()}, dir_, "snake-estimate",
+                   Env());
+  ASSERT_EQ(estimate.Wait(120s), 0) << estimate.err();
+  std::ifstream in(est);
+  std::string line;
+  long estimate_rows = -1, ok_rows = 0;  // -1: the header
+  while (std::getline(in, line)) {
+    ++estimate_rows;
+    if (line.find(",ok,") != std::string::npos) ++ok_rows;
+  }
+  EXPECT_EQ(estimate_rows, static_cast<long>(QueryNumber(db, "SELECT COUNT(DISTINCT time_s) FROM feedback")));
+  EXPECT_GT(ok_rows, estimate_rows * 9 / 10) << estimate.err();
+  EXPECT_NE(estimate.err().find("snake-estimate: ssukf over 16 modules"), std::string::npos) << estimate.err();
 }
 
 // snake-sim in its own process, snaked discovering it over UDP; the lease, bad input, the

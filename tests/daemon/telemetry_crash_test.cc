@@ -109,7 +109,7 @@ TEST(TelemetryCrashTest, SigkillLeavesAnIntactPrefix) {
   EXPECT_GE(present, committed);
   EXPECT_LE(present, pushed);
   EXPECT_LE(pushed - present, kQueue + kBatch + 1);
-  EXPECT_EQ(Query(db, "SELECT value FROM meta WHERE key = 'schema_version'"), "1");
+  EXPECT_EQ(Query(db, "SELECT value FROM meta WHERE key = 'schema_version'"), std::to_string(kTelemetrySchemaVersion));
   sqlite3_close(db);
 
   // The log opens the survivor and appends after the prefix.

@@ -121,7 +121,10 @@ TEST(TelemetryLogTest, RowsLandWithTheirValues) {
   TempDb tmp;
   {
     TelemetryLog dut(Options(tmp));
-    ASSERT_TRUE(dut.Push(Feedback(0.001, 7)));
+    FeedbackSample f = Feedback(0.001, 7);
+    f.accel_m_s2 = {-9.75, 0.25, 0.5};
+    f.gyro_rad_s = {0.125, -0.0625, kNoValue};  // an axis it did not report
+    ASSERT_TRUE(dut.Push(f));
     CommandSample c;
     c.time_s = 0.002;
     c.module = 8;
@@ -172,6 +175,9 @@ TEST(TelemetryLogTest, RowsLandWithTheirValues) {
   EXPECT_EQ(db.Query("SELECT time_s, module, position_rad, velocity_rad_s, torque_Nm, current_A, temperature_degC, "
                      "fault_mask FROM feedback"),
             "0.001|7|0.5|-1.25|2.0|0.75|31.5|4");
+  EXPECT_EQ(db.Query("SELECT accel_x_m_s2, accel_y_m_s2, accel_z_m_s2, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s "
+                     "FROM feedback"),
+            "-9.75|0.25|0.5|0.125|-0.0625|NULL");
   EXPECT_EQ(db.Query("SELECT time_s, module, mode, position_rad, velocity_rad_s, torque_Nm FROM commands"),
             "0.002|8|2|-0.4|0.25|1.5");
   EXPECT_EQ(db.Query("SELECT time_s, qw, qx, qy, qz, roll_rad, pitch_rad, yaw_rad, healthy, outliers FROM estimates"),
@@ -452,16 +458,18 @@ TEST(TelemetryLogTest, ExportsCsvWithAHeaderRow) {
   std::ostringstream out;
   EXPECT_EQ(ExportCsv(tmp.path(), "feedback", std::nullopt, out), 3u);
   EXPECT_EQ(out.str(),
-            "id,time_s,module,position_rad,velocity_rad_s,torque_Nm,current_A,temperature_degC,fault_mask\n"
-            "1,0.5,1,0.5,-1.25,2.0,0.75,31.5,4\n"
-            "2,1.5,2,-0.125,-1.25,2.0,0.75,31.5,0\n"
-            "3,2.5,3,0.5,-1.25,2.0,0.75,31.5,4\n");
+            "id,time_s,module,position_rad,velocity_rad_s,torque_Nm,current_A,temperature_degC,fault_mask,"
+            "accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s\n"
+            "1,0.5,1,0.5,-1.25,2.0,0.75,31.5,4,,,,,,\n"
+            "2,1.5,2,-0.125,-1.25,2.0,0.75,31.5,0,,,,,,\n"
+            "3,2.5,3,0.5,-1.25,2.0,0.75,31.5,4,,,,,,\n");
   out.str("");
   EXPECT_EQ(ExportCsv(tmp.path(), "feedback", TimeRange{1.0, 2.5}, out), 2u);
   EXPECT_EQ(out.str(),
-            "id,time_s,module,position_rad,velocity_rad_s,torque_Nm,current_A,temperature_degC,fault_mask\n"
-            "2,1.5,2,-0.125,-1.25,2.0,0.75,31.5,0\n"
-            "3,2.5,3,0.5,-1.25,2.0,0.75,31.5,4\n");
+            "id,time_s,module,position_rad,velocity_rad_s,torque_Nm,current_A,temperature_degC,fault_mask,"
+            "accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s\n"
+            "2,1.5,2,-0.125,-1.25,2.0,0.75,31.5,0,,,,,,\n"
+            "3,2.5,3,0.5,-1.25,2.0,0.75,31.5,4,,,,,,\n");
   out.str("");
   EXPECT_EQ(ExportCsv(tmp.path(), "events", std::nullopt, out), 2u);
   EXPECT_EQ(out.str(),
@@ -537,8 +545,44 @@ TEST(TelemetryLogTest, RefusesAnotherSchemaVersion) {
     TelemetryLog dut(Options(tmp));
     FAIL() << "no exception";
   } catch (const std::runtime_error& e) {
-    EXPECT_EQ(std::string(e.what()), "telemetry log '" + tmp.path() + "': schema_version 99, this snaked writes 1");
+    EXPECT_EQ(std::string(e.what()), "telemetry log '" + tmp.path() + "': schema_version 99, this snaked writes " +
+                                         std::to_string(kTelemetrySchemaVersion));
   }
+}
+
+// A version 1 file (before the IMU columns), written by hand with that version's feedback
+// table: opening it adds the six columns, keeps its rows (their IMU fields NULL), says so, and
+// new rows carry the IMU.
+TEST(TelemetryLogTest, MigratesAVersion1LogKeepingItsRows) {
+  TempDb tmp;
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(tmp.path().c_str(), &db), SQLITE_OK);
+    const char* v1 =
+        "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);"
+        "INSERT INTO meta VALUES('schema_version', '1');"
+        "CREATE TABLE feedback(id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, "
+        "position_rad REAL, velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, "
+        "fault_mask INTEGER);"
+        "INSERT INTO feedback(time_s, module, position_rad) VALUES(0.5, 3, 0.25);";
+    ASSERT_EQ(sqlite3_exec(db, v1, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+    sqlite3_close(db);
+  }
+  {
+    TelemetryLog dut(Options(tmp));
+    EXPECT_EQ(dut.migrated_from_version(), 1);
+    FeedbackSample f = Feedback(1.5, 4);
+    f.accel_m_s2 = {0.0, 0.0, 9.75};
+    f.gyro_rad_s = {0.0, 0.5, 0.0};
+    ASSERT_TRUE(dut.Push(f));
+  }
+  Db db(tmp.path());
+  EXPECT_EQ(db.Query("SELECT value FROM meta WHERE key = 'schema_version'"), "2");
+  EXPECT_EQ(db.Query("SELECT time_s, module, position_rad, accel_z_m_s2, gyro_y_rad_s FROM feedback ORDER BY id"),
+            "0.5|3|0.25|NULL|NULL\n1.5|4|0.5|9.75|0.5");
+  // Opened again it is version 2 already: no migration.
+  TelemetryLog again(Options(tmp));
+  EXPECT_EQ(again.migrated_from_version(), 0);
 }
 
 TEST(TelemetryLogTest, PushPathAllocatesNothing) {

@@ -62,4 +62,59 @@ err=$("$build/estimators/snake-estimate" "$work/log.csv" --profile best 2>&1); r
 [ "$rc" = 2 ] && grep -q "\-\-profile: 'best' is not thesis or refined" <<<"$err" || fail "bad --profile: exit $rc: $err"
 err=$("$build/estimators/snake-estimate" "$work/log.csv" --filter hierarchical --profile refined 2>&1); rc=$?
 [ "$rc" = 2 ] && grep -q "\-\-filter hierarchical has none" <<<"$err" || fail "--profile with hierarchical: exit $rc: $err"
+# snaked's telemetry log (schema version 2, daemon/README.md) holding the same data: the CSV log's
+# rows as feedback rows (NA -> NULL) and its commands as commands rows. snake-estimate must give
+# the same estimates, byte for byte, from either file.
+to_sqlite() {  # to_sqlite CSV DB VERSION
+  /usr/bin/python3 - "$1" "$2" "$3" <<'PY'
+import csv, sqlite3, sys
+src, dst, version = sys.argv[1], sys.argv[2], sys.argv[3]
+db = sqlite3.connect(dst)
+imu = "" if version == "1" else ", accel_x_m_s2 REAL, accel_y_m_s2 REAL, accel_z_m_s2 REAL, gyro_x_rad_s REAL, gyro_y_rad_s REAL, gyro_z_rad_s REAL"
+db.executescript(f"""
+CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE feedback(id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, position_rad REAL,
+  velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, fault_mask INTEGER{imu});
+CREATE TABLE commands(id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, mode INTEGER,
+  position_rad REAL, velocity_rad_s REAL, torque_Nm REAL);""")
+db.execute("INSERT INTO meta VALUES('schema_version', ?)", (version,))
+v = lambda x: None if x in ("", "NA") else float(x)
+for row in csv.reader(line for line in open(src) if line.strip() and not line.startswith("#")):
+    if row[0] == "t_s":
+        continue
+    t, m = float(row[0]), int(row[1])
+    if version == "1":
+        db.execute("INSERT INTO feedback(time_s, module, position_rad) VALUES(?, ?, ?)", (t, m, v(row[2])))
+    else:
+        db.execute("INSERT INTO feedback(time_s, module, position_rad, accel_x_m_s2, accel_y_m_s2, accel_z_m_s2, "
+                   "gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                   (t, m, *[v(x) for x in row[2:9]]))
+    if v(row[9]) is not None:
+        db.execute("INSERT INTO commands(time_s, module, mode, position_rad) VALUES(?, ?, 1, ?)", (t, m, v(row[9])))
+db.commit()
+PY
+}
+to_sqlite "$work/log.csv" "$work/log.sqlite" 2 || fail "could not write the sqlite copy of the log"
+for filter in ssukf hierarchical; do
+  "$build/estimators/snake-estimate" "$work/log.csv" --filter "$filter" --out "$work/from-csv.csv" 2>/dev/null \
+    || fail "$filter from csv"
+  "$build/estimators/snake-estimate" "$work/log.sqlite" --filter "$filter" --out "$work/from-sqlite.csv" \
+    2>"$work/sqlite.txt" || fail "$filter from sqlite: $(cat "$work/sqlite.txt")"
+  # Field by field, numbers compared as numbers: sqlite keeps no -0.0 (it stores 0), so a printed
+  # "-0.000000" may come back as "0.000000"; any other difference fails.
+  paste -d '|' "$work/from-csv.csv" "$work/from-sqlite.csv" | awk -F'|' '{
+      n = split($1, a, ","); k = split($2, b, ",");
+      if (n != k) { print "line " NR ": " n " against " k " fields"; bad = 1; exit 1 }
+      for (i = 1; i <= n; ++i) if (a[i] != b[i] && !(a[i] + 0 == b[i] + 0 && a[i] ~ /^-?[0-9.]+$/)) {
+        print "line " NR " field " i ": " a[i] " against " b[i]; bad = 1; exit 1 } }
+    END { exit bad }' > "$work/cmp.txt" \
+    || fail "$filter: the telemetry log's estimates differ from the CSV log's: $(cat "$work/cmp.txt")"
+  [ "$(wc -l < "$work/from-csv.csv")" = "$(wc -l < "$work/from-sqlite.csv")" ] || fail "$filter: row counts differ"
+done
+grep -q "snake-estimate: hierarchical over 8 modules" "$work/sqlite.txt" || fail "sqlite summary: $(cat "$work/sqlite.txt")"
+# A version 1 log has no IMU columns: refused with the reason.
+to_sqlite "$work/log.csv" "$work/v1.sqlite" 1 || fail "could not write the version 1 copy"
+err=$("$build/estimators/snake-estimate" "$work/v1.sqlite" 2>&1); rc=$?
+[ "$rc" = 1 ] && grep -q "v1.sqlite': schema_version 1; snake-estimate reads version 2 (version 1 has no IMU columns)" <<<"$err" \
+  || fail "version 1 log: exit $rc: $err"
 echo "snake-estimate CLI: OK (truth roll/pitch $t_roll/$t_pitch rad)"

@@ -3,6 +3,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <iosfwd>
 #include <memory>
 #include <optional>
@@ -65,11 +66,14 @@
 // transaction between batches, so a batch is never delayed by more than one step.
 namespace snake::daemon {
 
-inline constexpr int kTelemetrySchemaVersion = 1;
+/// 2: feedback gained the IMU columns (accel_*_m_s2, gyro_*_rad_s); a version 1 file is
+/// migrated when opened (the columns added, empty in its old rows).
+inline constexpr int kTelemetrySchemaVersion = 2;
 inline constexpr std::size_t kMaxGaitParameters = 8;
 inline constexpr std::size_t kGaitNameSize = 24;      // with the terminating NUL
 inline constexpr std::size_t kRtEventTextSize = 112;  // with the terminating NUL
 inline constexpr std::int32_t kNoModule = -1;
+inline constexpr double kNoValue = std::numeric_limits<double>::quiet_NaN();  // stored as NULL
 
 /// Per-module joint feedback.
 struct FeedbackSample {
@@ -81,6 +85,9 @@ struct FeedbackSample {
   double current_A{};
   double temperature_degC{};
   std::uint32_t fault_mask{};
+  /// The module's IMU, in its own frame; NaN (stored as NULL) where it reported none.
+  std::array<double, 3> accel_m_s2{kNoValue, kNoValue, kNoValue};
+  std::array<double, 3> gyro_rad_s{kNoValue, kNoValue, kNoValue};
 };
 
 /// Per-module command sent to the joint.
@@ -243,6 +250,8 @@ class TelemetryLog {
   void SetRetention(double max_age_s, std::uint64_t max_rows);
 
   const TelemetryLogOptions& options() const { return options_; }
+  /// The schema version the file had when opened, if it was migrated to this one; else 0.
+  int migrated_from_version() const { return migrated_from_; }
 
   /// The rings, counters and sqlite handles; defined in telemetry_log.cc.
   struct Impl;
@@ -251,6 +260,7 @@ class TelemetryLog {
   void WriterLoop();
 
   TelemetryLogOptions options_;
+  int migrated_from_ = 0;
   std::unique_ptr<Impl> impl_;
   std::thread writer_;
 };
