@@ -283,15 +283,21 @@ struct Daemon::Impl final : CliHandler {
         FeedbackSample s;
         s.time_s = t;
         s.module = static_cast<int32_t>(i);
-        s.position_rad = v(f.position_rad);
-        s.velocity_rad_s = v(f.velocity_rad_s);
-        s.torque_Nm = v(f.torque_Nm);
-        s.current_A = v(f.motor_current_A);
-        s.temperature_degC = v(f.winding_temperature_C);
         s.fault_mask = f.fault_flags;
-        for (std::size_t k = 0; k < 3; ++k) {
-          s.accel_m_s2[k] = v(f.accel_m_s2[k]);
-          s.gyro_rad_s[k] = v(f.gyro_rad_s[k]);
+        // A module that did not answer this cycle: the row says so with NULL measurements (the
+        // drivers keep its last values, which are not this cycle's).
+        if (f.fresh) {
+          s.position_rad = v(f.position_rad);
+          s.velocity_rad_s = v(f.velocity_rad_s);
+          s.torque_Nm = v(f.torque_Nm);
+          s.current_A = v(f.motor_current_A);
+          s.temperature_degC = v(f.winding_temperature_C);
+          for (std::size_t k = 0; k < 3; ++k) {
+            s.accel_m_s2[k] = v(f.accel_m_s2[k]);
+            s.gyro_rad_s[k] = v(f.gyro_rad_s[k]);
+          }
+        } else {
+          s.position_rad = s.velocity_rad_s = s.torque_Nm = s.current_A = s.temperature_degC = kNoValue;
         }
         tlog->Push(s);
         const auto& c = cmd[i];

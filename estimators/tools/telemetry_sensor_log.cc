@@ -7,6 +7,7 @@
 #include <fstream>
 #include <limits>
 #include <stdexcept>
+#include <utility>
 
 namespace snake::estimators::tools {
 namespace {
@@ -16,7 +17,13 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 class Db {
  public:
   explicit Db(const std::string& path) : path_(path) {
-    if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) Fail("cannot open it");
+    if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+      const std::string why = db_ != nullptr ? sqlite3_errmsg(db_) : "out of memory";
+      sqlite3_close(db_);  // the handle exists even when opening failed
+      db_ = nullptr;
+      throw std::runtime_error("telemetry log '" + path_ + "': cannot open it (" + why + ")");
+    }
+    sqlite3_busy_timeout(db_, 2000);  // snaked may be writing it
   }
   ~Db() { sqlite3_close(db_); }
   Db(const Db&) = delete;
@@ -59,7 +66,9 @@ std::vector<SensorStep> ReadTelemetrySensorLog(const std::string& path) {
   Db db(path);
   {
     Statement v{db.Prepare("SELECT value FROM meta WHERE key = 'schema_version'")};
-    const bool row = sqlite3_step(v.st) == SQLITE_ROW;
+    const int rc = sqlite3_step(v.st);
+    if (rc != SQLITE_ROW && rc != SQLITE_DONE) db.Fail("reading its schema_version failed");
+    const bool row = rc == SQLITE_ROW;
     const std::string version = row ? reinterpret_cast<const char*>(sqlite3_column_text(v.st, 0)) : "";
     if (version != "2") {
       throw std::runtime_error("telemetry log '" + path + "': schema_version " +
@@ -71,7 +80,12 @@ std::vector<SensorStep> ReadTelemetrySensorLog(const std::string& path) {
       "SELECT id, time_s, module, position_rad, accel_x_m_s2, accel_y_m_s2, accel_z_m_s2, gyro_x_rad_s, "
       "gyro_y_rad_s, gyro_z_rad_s FROM feedback ORDER BY time_s, module, id")};
   Statement cmd{db.Prepare("SELECT time_s, module, position_rad FROM commands ORDER BY time_s, module, id")};
-  bool have_cmd = sqlite3_step(cmd.st) == SQLITE_ROW;
+  auto next_command = [&]() {
+    const int c = sqlite3_step(cmd.st);
+    if (c != SQLITE_ROW && c != SQLITE_DONE) db.Fail("reading the commands table failed");
+    return c == SQLITE_ROW;
+  };
+  bool have_cmd = next_command();
 
   std::vector<SensorStep> steps;
   SensorStep step;
@@ -92,6 +106,10 @@ std::vector<SensorStep> ReadTelemetrySensorLog(const std::string& path) {
     if (!open || t != step.t_s) {
       close();
       step = SensorStep{};
+      step.joint_rad.fill(kNaN);  // as the CSV parser: a module without a row has NaN everywhere
+      step.joint_command_rad.fill(kNaN);
+      step.accel_m_s2.fill({kNaN, kNaN, kNaN});
+      step.gyro_rad_s.fill({kNaN, kNaN, kNaN});
       step.t_s = t;
       open = true;
     }
@@ -105,15 +123,22 @@ std::vector<SensorStep> ReadTelemetrySensorLog(const std::string& path) {
     step.module_count = std::max(step.module_count, static_cast<int>(module) + 1);
     step.joint_rad[u] = Column(fb.st, 3);
     if (std::isfinite(step.joint_rad[u])) step.has_joint |= bit;
-    bool accel = true, gyro = true;
+    int accel = 0, gyro = 0;  // axes present
     for (int k = 0; k < 3; ++k) {
       step.accel_m_s2[u][static_cast<size_t>(k)] = Column(fb.st, 4 + k);
       step.gyro_rad_s[u][static_cast<size_t>(k)] = Column(fb.st, 7 + k);
-      accel = accel && std::isfinite(step.accel_m_s2[u][static_cast<size_t>(k)]);
-      gyro = gyro && std::isfinite(step.gyro_rad_s[u][static_cast<size_t>(k)]);
+      accel += std::isfinite(step.accel_m_s2[u][static_cast<size_t>(k)]) ? 1 : 0;
+      gyro += std::isfinite(step.gyro_rad_s[u][static_cast<size_t>(k)]) ? 1 : 0;
     }
-    if (accel) step.has_accel |= bit;
-    if (gyro) step.has_gyro |= bit;
+    // As the CSV parser: an IMU group is all three axes or none.
+    for (const auto& [name, n] : {std::pair<const char*, int>{"accel", accel}, {"gyro", gyro}}) {
+      if (n != 0 && n != 3) {
+        throw std::runtime_error("telemetry log '" + path + "': feedback row " + std::to_string(id) + ": " + name +
+                                 " has " + std::to_string(n) + " of its 3 axes (all three or none)");
+      }
+    }
+    if (accel == 3) step.has_accel |= bit;
+    if (gyro == 3) step.has_gyro |= bit;
     // The command of the same time and module (both queries are in (time_s, module) order).
     step.joint_command_rad[u] = kNaN;
     while (have_cmd) {
@@ -124,7 +149,7 @@ std::vector<SensorStep> ReadTelemetrySensorLog(const std::string& path) {
         step.joint_command_rad[u] = Column(cmd.st, 2);
         if (std::isfinite(step.joint_command_rad[u])) step.has_command |= bit;
       }
-      have_cmd = sqlite3_step(cmd.st) == SQLITE_ROW;
+      have_cmd = next_command();
     }
   }
   if (rc != SQLITE_DONE) db.Fail("reading the feedback table failed");

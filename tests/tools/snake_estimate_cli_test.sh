@@ -91,12 +91,26 @@ for row in csv.reader(line for line in open(src) if line.strip() and not line.st
                    (t, m, *[v(x) for x in row[2:9]]))
     if v(row[9]) is not None:
         db.execute("INSERT INTO commands(time_s, module, mode, position_rad) VALUES(?, ?, 1, ?)", (t, m, v(row[9])))
+    # Commands that match no feedback row (a module that never answers, a time between steps):
+    # the reader must pass over them.
+    db.execute("INSERT INTO commands(time_s, module, mode, position_rad) VALUES(?, 40, 1, 0.5)", (t,))
+    db.execute("INSERT INTO commands(time_s, module, mode, position_rad) VALUES(?, ?, 1, 0.5)", (t + 1e-4, m))
 db.commit()
 PY
 }
-to_sqlite "$work/log.csv" "$work/log.sqlite" 2 || fail "could not write the sqlite copy of the log"
+# The log made harder first: module 3 has no rows in every 7th step, module 5's accelerometer is
+# NA in every 5th, and every row with a joint angle has a commanded one (the joint plus 0.01 rad;
+# snake-estimate uses the commands' rates in the steps where every module has one).
+awk -F, -v OFS=, '/^#/ || /^t_s/ || NF == 0 { print; next }
+  { if ($1 != last) { ++step; last = $1 }
+    if ($2 == 3 && step % 7 == 0) next
+    if ($2 == 5 && step % 5 == 0) { $4 = "NA"; $5 = "NA"; $6 = "NA" }
+    if ($3 != "NA" && $3 != "") $10 = sprintf("%.6f", $3 + 0.01)
+    print }' "$work/log.csv" > "$work/hard.csv"
+[ "$(awk -F, '$1 ~ /^[0-9]/ && $10 ~ /^-?[0-9]/' "$work/hard.csv" | wc -l)" -gt 1000 ] || fail "the harder log has no commands"
+to_sqlite "$work/hard.csv" "$work/log.sqlite" 2 || fail "could not write the sqlite copy of the log"
 for filter in ssukf hierarchical; do
-  "$build/estimators/snake-estimate" "$work/log.csv" --filter "$filter" --out "$work/from-csv.csv" 2>/dev/null \
+  "$build/estimators/snake-estimate" "$work/hard.csv" --filter "$filter" --out "$work/from-csv.csv" 2>/dev/null \
     || fail "$filter from csv"
   "$build/estimators/snake-estimate" "$work/log.sqlite" --filter "$filter" --out "$work/from-sqlite.csv" \
     2>"$work/sqlite.txt" || fail "$filter from sqlite: $(cat "$work/sqlite.txt")"

@@ -162,7 +162,8 @@ struct RetentionOptions {
 };
 
 // The rings are allocated (and zeroed, so their pages are touched) in the constructor: about
-// 10 MB with the default capacities (feedback 4 MB, commands 2.6 MB, CAN 1.5 MB, RT events 1 MB).
+// 13 MB with the default capacities (feedback 7.3 MB of 112-byte samples, commands 2.6 MB, CAN
+// 1.5 MB, RT events 1 MB).
 struct TelemetryLogOptions {
   std::string path;  ///< the sqlite3 database, created if missing
   std::size_t batch_max_rows{4096};
