@@ -274,11 +274,16 @@ TelemetryLog::TelemetryLog(TelemetryLogOptions options) : options_(std::move(opt
   } else if (version == "1") {
     // Version 1 had no IMU columns: add them (NULL in the old rows; nothing is lost).
     static_assert(kTelemetrySchemaVersion == 2, "migrate every older version");
-    for (const char* column : {"accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2", "gyro_x_rad_s", "gyro_y_rad_s",
-                               "gyro_z_rad_s"}) {
-      Exec(s.db, ("ALTER TABLE feedback ADD COLUMN " + std::string(column) + " REAL").c_str(), s.path);
+    try {
+      for (const char* column : {"accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2", "gyro_x_rad_s", "gyro_y_rad_s",
+                                 "gyro_z_rad_s"}) {
+        Exec(s.db, ("ALTER TABLE feedback ADD COLUMN " + std::string(column) + " REAL").c_str(), s.path);
+      }
+      Exec(s.db, "UPDATE meta SET value = '2' WHERE key = 'schema_version'", s.path);
+    } catch (const std::exception&) {
+      sqlite3_exec(s.db, "ROLLBACK", nullptr, nullptr, nullptr);  // the file stays version 1, untouched
+      throw;
     }
-    Exec(s.db, "UPDATE meta SET value = '2' WHERE key = 'schema_version'", s.path);
     migrated_from_ = 1;
   } else if (version != std::to_string(kTelemetrySchemaVersion)) {
     Exec(s.db, "ROLLBACK", s.path);

@@ -585,6 +585,35 @@ TEST(TelemetryLogTest, MigratesAVersion1LogKeepingItsRows) {
   EXPECT_EQ(again.migrated_from_version(), 0);
 }
 
+// A migration that fails half way (this version 1 file already has one of the new columns, so
+// the first ALTER TABLE fails) is rolled back whole: the open fails naming the file and sqlite's
+// reason, and the file is still version 1 without the other new columns.
+TEST(TelemetryLogTest, AFailedMigrationLeavesTheFileAsItWas) {
+  TempDb tmp;
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(tmp.path().c_str(), &db), SQLITE_OK);
+    const char* v1 =
+        "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);"
+        "INSERT INTO meta VALUES('schema_version', '1');"
+        "CREATE TABLE feedback(id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, "
+        "position_rad REAL, velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, "
+        "fault_mask INTEGER, accel_x_m_s2 REAL);";
+    ASSERT_EQ(sqlite3_exec(db, v1, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+    sqlite3_close(db);
+  }
+  try {
+    TelemetryLog dut(Options(tmp));
+    FAIL() << "no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(tmp.path()), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("duplicate column name: accel_x_m_s2"), std::string::npos) << e.what();
+  }
+  Db db(tmp.path());
+  EXPECT_EQ(db.Query("SELECT value FROM meta WHERE key = 'schema_version'"), "1");
+  EXPECT_EQ(db.Query("SELECT COUNT(*) FROM pragma_table_info('feedback') WHERE name LIKE 'gyro_%'"), "0");
+}
+
 TEST(TelemetryLogTest, PushPathAllocatesNothing) {
   TempDb tmp;
   TelemetryLogOptions o = Options(tmp);
