@@ -25,6 +25,15 @@ bool Bounded(const Eigen::Ref<const Eigen::MatrixXd>& a) {
   return a.allFinite() && a.cwiseAbs().maxCoeff() < kDivergenceBound;
 }
 
+// An angle in (-pi, pi] (std::remainder alone rounds ties to even: 3 pi would give -pi).
+double WrapAngle(double a) {
+  a = std::remainder(a, 2 * std::numbers::pi);
+  return a <= -std::numbers::pi ? a + 2 * std::numbers::pi : a;
+}
+
+// `angle` moved by whole turns to the turn nearest `reference`.
+double NearestTurn(double angle, double reference) { return reference + std::remainder(angle - reference, 2 * std::numbers::pi); }
+
 bool Finite(const Eigen::Vector3d& v) { return std::isfinite(v(0)) && std::isfinite(v(1)) && std::isfinite(v(2)); }
 
 // The geodesic chart of the unit quaternions (QuaternionChart::kGeodesic) at a unit q.
@@ -859,8 +868,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     if (options_.wrap_joint_angles) {
       // With wrapped joints the encoder's innovation is an angle difference: the reading is
       // taken on the turn nearest the prediction (an encoder may count beyond +-pi).
-      const double zh = z_hat_(EncoderRow(m, i));
-      z_(EncoderRow(m, i)) = zh + std::remainder(rd.joint_rad - zh, 2 * std::numbers::pi);
+      z_(EncoderRow(m, i)) = NearestTurn(rd.joint_rad, z_hat_(EncoderRow(m, i)));
     }
     z_.segment<3>(AccelRow(m, i)) = rd.accel_m_s2;
     z_.segment<3>(GyroRow(m, i)) = rd.gyro_rad_s;
@@ -884,7 +892,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
       r_diag_(row) = options_.inflated_variance;
       z_(row) = options_.missing_data == MissingDataMode::kInflateZeroInnovation ? z_hat_(row) : 0.0;
       if (options_.wrap_joint_angles && row < m) {  // an encoder's 0: on the turn nearest the prediction
-        z_(row) = z_hat_(row) + std::remainder(z_(row) - z_hat_(row), 2 * std::numbers::pi);
+        z_(row) = NearestTurn(z_(row), z_hat_(row));
       }
     }
     active_[static_cast<size_t>(na++)] = row;
@@ -1019,10 +1027,7 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     const double limit = options_.joint_limit_rad;
     for (int j = 0; j < m; ++j) {
       double& a = x_(kJointState + j);
-      if (options_.wrap_joint_angles && std::abs(a) > std::numbers::pi) {
-        a = std::remainder(a, 2 * std::numbers::pi);
-        if (a <= -std::numbers::pi) a += 2 * std::numbers::pi;  // remainder rounds ties to even
-      }
+      if (options_.wrap_joint_angles && std::abs(a) > std::numbers::pi) a = WrapAngle(a);
       if (limit > 0) a = std::clamp(a, -limit, limit);
     }
   }

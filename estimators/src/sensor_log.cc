@@ -183,12 +183,7 @@ bool SensorLogParser::Row(std::string_view line) {
                             " s); steps must be contiguous and in increasing time");
       return false;
     }
-    step_ = SensorStep{};
-    const double nan = std::numeric_limits<double>::quiet_NaN();
-    step_.joint_rad.fill(nan);
-    step_.joint_command_rad.fill(nan);
-    step_.accel_m_s2.fill({nan, nan, nan});
-    step_.gyro_rad_s.fill({nan, nan, nan});
+    step_ = SensorStep{};  // NaN everywhere
     step_.t_s = t;
     step_open_ = true;
     last_t_s_ = t;

@@ -105,11 +105,7 @@ std::vector<SensorStep> ReadTelemetrySensorLog(const std::string& path) {
     }
     if (!open || t != step.t_s) {
       close();
-      step = SensorStep{};
-      step.joint_rad.fill(kNaN);  // as the CSV parser: a module without a row has NaN everywhere
-      step.joint_command_rad.fill(kNaN);
-      step.accel_m_s2.fill({kNaN, kNaN, kNaN});
-      step.gyro_rad_s.fill({kNaN, kNaN, kNaN});
+      step = SensorStep{};  // NaN everywhere: a module without a row has nothing
       step.t_s = t;
       open = true;
     }
@@ -140,7 +136,6 @@ std::vector<SensorStep> ReadTelemetrySensorLog(const std::string& path) {
     if (accel == 3) step.has_accel |= bit;
     if (gyro == 3) step.has_gyro |= bit;
     // The command of the same time and module (both queries are in (time_s, module) order).
-    step.joint_command_rad[u] = kNaN;
     while (have_cmd) {
       const double ct = sqlite3_column_double(cmd.st, 0);
       const long long cm = sqlite3_column_int64(cmd.st, 1);

@@ -68,6 +68,25 @@ class Db {
   sqlite3* db_{};
 };
 
+// Runs `sql` on the file at `path` with a connection of its own (to make a file by hand).
+void ExecSql(const std::string& path, const char* sql) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  EXPECT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+  sqlite3_close(db);
+}
+
+// A version 1 log's meta and feedback tables (before the IMU columns), and `extra` after
+// fault_mask, then `rows`.
+std::string Version1Sql(const std::string& extra_columns, const std::string& rows) {
+  return "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);"
+         "INSERT INTO meta VALUES('schema_version', '1');"
+         "CREATE TABLE feedback(id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, "
+         "position_rad REAL, velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, "
+         "fault_mask INTEGER" +
+         extra_columns + ");" + rows;
+}
+
 TelemetryLogOptions Options(const TempDb& db) {
   TelemetryLogOptions o;
   o.path = db.path();
@@ -534,13 +553,7 @@ TEST(TelemetryLogTest, BadPathsFailWithThePathAndSqlitesMessage) {
 TEST(TelemetryLogTest, RefusesAnotherSchemaVersion) {
   TempDb tmp;
   { TelemetryLog dut(Options(tmp)); }
-  {
-    sqlite3* db = nullptr;
-    ASSERT_EQ(sqlite3_open(tmp.path().c_str(), &db), SQLITE_OK);
-    ASSERT_EQ(sqlite3_exec(db, "UPDATE meta SET value = '99' WHERE key = 'schema_version'", nullptr, nullptr, nullptr),
-              SQLITE_OK);
-    sqlite3_close(db);
-  }
+  ASSERT_NO_FATAL_FAILURE(ExecSql(tmp.path(), "UPDATE meta SET value = '99' WHERE key = 'schema_version'"));
   try {
     TelemetryLog dut(Options(tmp));
     FAIL() << "no exception";
@@ -555,19 +568,7 @@ TEST(TelemetryLogTest, RefusesAnotherSchemaVersion) {
 // new rows carry the IMU.
 TEST(TelemetryLogTest, MigratesAVersion1LogKeepingItsRows) {
   TempDb tmp;
-  {
-    sqlite3* db = nullptr;
-    ASSERT_EQ(sqlite3_open(tmp.path().c_str(), &db), SQLITE_OK);
-    const char* v1 =
-        "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);"
-        "INSERT INTO meta VALUES('schema_version', '1');"
-        "CREATE TABLE feedback(id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, "
-        "position_rad REAL, velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, "
-        "fault_mask INTEGER);"
-        "INSERT INTO feedback(time_s, module, position_rad) VALUES(0.5, 3, 0.25);";
-    ASSERT_EQ(sqlite3_exec(db, v1, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
-    sqlite3_close(db);
-  }
+  ASSERT_NO_FATAL_FAILURE(ExecSql(tmp.path(), Version1Sql("", "INSERT INTO feedback(time_s, module, position_rad) VALUES(0.5, 3, 0.25);").c_str()));
   {
     TelemetryLog dut(Options(tmp));
     EXPECT_EQ(dut.migrated_from_version(), 1);
@@ -590,18 +591,7 @@ TEST(TelemetryLogTest, MigratesAVersion1LogKeepingItsRows) {
 // reason, and the file is still version 1 without the other new columns.
 TEST(TelemetryLogTest, AFailedMigrationLeavesTheFileAsItWas) {
   TempDb tmp;
-  {
-    sqlite3* db = nullptr;
-    ASSERT_EQ(sqlite3_open(tmp.path().c_str(), &db), SQLITE_OK);
-    const char* v1 =
-        "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);"
-        "INSERT INTO meta VALUES('schema_version', '1');"
-        "CREATE TABLE feedback(id INTEGER PRIMARY KEY, time_s REAL NOT NULL, module INTEGER NOT NULL, "
-        "position_rad REAL, velocity_rad_s REAL, torque_Nm REAL, current_A REAL, temperature_degC REAL, "
-        "fault_mask INTEGER, accel_x_m_s2 REAL);";
-    ASSERT_EQ(sqlite3_exec(db, v1, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
-    sqlite3_close(db);
-  }
+  ASSERT_NO_FATAL_FAILURE(ExecSql(tmp.path(), Version1Sql(", accel_x_m_s2 REAL", "").c_str()));
   try {
     TelemetryLog dut(Options(tmp));
     FAIL() << "no exception";

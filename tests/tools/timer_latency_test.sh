@@ -6,17 +6,7 @@ set -uo pipefail
 src="$1"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-fails=0
-check() {  # check WANT_STATUS PATTERN -- COMMAND...
-  local want="$1" pattern="$2"; shift 3
-  local out rc
-  out=$("$@" 2>&1); rc=$?
-  if [ "$rc" != "$want" ] || ! grep -q -- "$pattern" <<<"$out"; then
-    echo "FAIL: $* -> exit $rc (want $want): $out (wanted: $pattern)"; fails=$((fails + 1))
-  else
-    echo "ok: $pattern"
-  fi
-}
+source "$src/tests/utilities/expect.sh"  # expect STATUS PATTERN -- COMMAND..., $fails
 mkdir -p "$tmp/bin"
 # 1000 wake-ups: 600 at 20 us, 390 at 30 us, 9 at 1500 us and 1 beyond the histogram.
 # p50: the 500th is in the 20 us bucket; p99: the 990th is the last of the 30 us bucket; a period
@@ -28,17 +18,17 @@ printf '# Histogram\n000020 000600\n000030 000390\n001500 000009\n# Total: 00000
 printf '# Min Latencies: 00020\n# Avg Latencies: 00040\n# Max Latencies: 250000\n# Histogram Overflows: 00001\n'
 STUB
 chmod +x "$tmp/bin/cyclictest"
-check 0 "1000 wake-ups every 1000 us: latency p50 20 us, p99 30 us, max 250000 us; 10 wake-ups (1.0000 %) a period or more late" \
+expect 0 "1000 wake-ups every 1000 us: latency p50 20 us, p99 30 us, max 250000 us; 10 wake-ups (1.0000 %) a period or more late" \
   -- env PATH="$tmp/bin:$PATH" bash "$src/bench/timer_latency.sh" 1 1000
-check 0 "-p 80" -- cat "$tmp/bin/args"
-check 0 "-l 1000" -- cat "$tmp/bin/args"
+expect 0 "-p 80" -- cat "$tmp/bin/args"
+expect 0 "-l 1000" -- cat "$tmp/bin/args"
 # At 2 ms the 1500 us bucket is not a period late: only the overflow is.
-check 0 "500 wake-ups every 2000 us: .* 1 wake-ups (0.2000 %) a period or more late" \
+expect 0 "500 wake-ups every 2000 us: .* 1 wake-ups (0.2000 %) a period or more late" \
   -- env PATH="$tmp/bin:$PATH" bash "$src/bench/timer_latency.sh" 1 2000
-check 2 "DURATION_S 'x' is not a whole number" -- env PATH="$tmp/bin:$PATH" bash "$src/bench/timer_latency.sh" x
-check 2 "INTERVAL_US '50' is not a whole number of microseconds >= 100" \
+expect 2 "DURATION_S 'x' is not a whole number" -- env PATH="$tmp/bin:$PATH" bash "$src/bench/timer_latency.sh" x
+expect 2 "INTERVAL_US '50' is not a whole number of microseconds >= 100" \
   -- env PATH="$tmp/bin:$PATH" bash "$src/bench/timer_latency.sh" 1 50
 rm "$tmp/bin/cyclictest"
-check 2 "cyclictest not found (apt-get install rt-tests)" -- env PATH="$tmp/bin:/usr/local/nonexistent" /bin/bash "$src/bench/timer_latency.sh" 1
+expect 2 "cyclictest not found (apt-get install rt-tests)" -- env PATH="$tmp/bin:/usr/local/nonexistent" /bin/bash "$src/bench/timer_latency.sh" 1
 [ "$fails" = 0 ] || { echo "$fails check(s) failed"; exit 1; }
 echo "all checks passed"

@@ -7,19 +7,7 @@ set -uo pipefail
 src="$1"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-fails=0
-expect() {  # expect STATUS PATTERN -- COMMAND...
-  local want="$1" pattern="$2"; shift 3
-  local out rc
-  out=$("$@" 2>&1); rc=$?
-  if [ "$rc" != "$want" ] || ! grep -q -- "$pattern" <<<"$out"; then
-    echo "FAIL: $* -> exit $rc (want $want), output:"; echo "$out" | tail -n 8
-    echo "  (wanted the pattern: $pattern)"
-    fails=$((fails + 1))
-  else
-    echo "ok: exit $rc, '$pattern'"
-  fi
-}
+source "$src/tests/utilities/expect.sh"  # expect STATUS PATTERN -- COMMAND..., $fails
 
 expect 2 "no command given" -- "$src/tests/vcan/run-in-vm"
 expect 2 "unknown option '--bogus'" -- "$src/tests/vcan/run-in-vm" --bogus -- true

@@ -31,14 +31,29 @@ inline constexpr std::string_view kSensorLogHeader =
     "t_s,module,joint_rad,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,"
     "joint_command_rad";
 
-/// One time step of the chain. Values of missing data are NaN, and their bit is clear.
+namespace sensor_log_detail {
+template <typename T>
+constexpr std::array<T, kSensorLogMaxModules> Filled(const T& value) {
+  std::array<T, kSensorLogMaxModules> a{};
+  a.fill(value);
+  return a;
+}
+inline constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+}  // namespace sensor_log_detail
+
+/// One time step of the chain. Values of missing data are NaN (a new step has NaN everywhere),
+/// and their bit is clear.
 struct SensorStep {
   double t_s = 0;
   int module_count = 0;  // highest module index with a row in this step, plus one
-  std::array<double, kSensorLogMaxModules> joint_rad{};
-  std::array<double, kSensorLogMaxModules> joint_command_rad{};
-  std::array<std::array<double, 3>, kSensorLogMaxModules> accel_m_s2{};
-  std::array<std::array<double, 3>, kSensorLogMaxModules> gyro_rad_s{};
+  std::array<double, kSensorLogMaxModules> joint_rad = sensor_log_detail::Filled(sensor_log_detail::kNaN);
+  std::array<double, kSensorLogMaxModules> joint_command_rad = sensor_log_detail::Filled(sensor_log_detail::kNaN);
+  std::array<std::array<double, 3>, kSensorLogMaxModules> accel_m_s2 =
+      sensor_log_detail::Filled(std::array<double, 3>{sensor_log_detail::kNaN, sensor_log_detail::kNaN,
+                                                      sensor_log_detail::kNaN});
+  std::array<std::array<double, 3>, kSensorLogMaxModules> gyro_rad_s =
+      sensor_log_detail::Filled(std::array<double, 3>{sensor_log_detail::kNaN, sensor_log_detail::kNaN,
+                                                      sensor_log_detail::kNaN});
   // Bit i: module i has that value (all three axes for the IMU groups).
   uint64_t has_row = 0, has_joint = 0, has_accel = 0, has_gyro = 0, has_command = 0;
 };
