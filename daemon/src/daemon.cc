@@ -120,6 +120,7 @@ struct Daemon::Impl final : CliHandler {
   }
   // Control thread only.
   std::vector<drivers::JointFeedback> fb;
+  std::vector<int64_t> logged_rx_ns;  // per module: the receive time of its last logged feedback
   std::vector<drivers::JointCommand> cmd;
   TelemetrySnapshot snap;
   uint64_t applied = 0;
@@ -284,9 +285,13 @@ struct Daemon::Impl final : CliHandler {
         s.time_s = t;
         s.module = static_cast<int32_t>(i);
         s.fault_mask = f.fault_flags;
-        // A module that did not answer this cycle: the row says so with NULL measurements (the
-        // drivers keep its last values, which are not this cycle's).
-        if (f.fresh) {
+        // Measurements only if the module's feedback is new since its previous row (its receive
+        // time): the drivers keep a silent module's last values, which must not be logged again as
+        // if measured now; a row without new feedback holds NULL measurements. (Not `fresh`: with
+        // a CAN cycle divider feedback arrives every N-th cycle, and a 100 Hz row on an
+        // in-between cycle would lose a sample that was received.)
+        if (f.rx_ns != 0 && f.rx_ns != logged_rx_ns[i]) {
+          logged_rx_ns[i] = f.rx_ns;
           s.position_rad = v(f.position_rad);
           s.velocity_rad_s = v(f.velocity_rad_s);
           s.torque_Nm = v(f.torque_Nm);
@@ -1068,6 +1073,7 @@ struct Daemon::Impl final : CliHandler {
       cco.estimator_thread = true;
       cycle = std::make_unique<ControlCycle>(cco);
       fb.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointFeedback{});
+      logged_rx_ns.assign(fb.size(), 0);
       cmd.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointCommand{});
       ControlLoopOptions lo;
       lo.rate_hz = cfg.control().rate_hz();
