@@ -17,6 +17,7 @@ snake_add_library(NAME drivers
     src/registry.cc
     src/socketcan_bus.cc
     src/tcp_client.cc
+    src/tcp_link.cc
     src/time_source.cc
   DEPS snake::protocol snake::common protobuf::libprotobuf Boost::headers Threads::Threads)
 
