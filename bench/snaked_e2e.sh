@@ -8,6 +8,8 @@
 # BUSY_POLL=1 makes snake-sim's I/O thread spin and snaked spin while collecting feedback
 # (udp.busy_poll): answers in microseconds on VMs whose idle CPUs wake slowly; costs CPU.
 # LOSS_CYCLES=N sets safety.module_loss_cycles (default 10: a module silent for 10 cycles is lost).
+# TRANSPORT=tcp: snaked reaches the modules over TCP, a stream per module (tcp { addresses }),
+# instead of UDP (the default); BUSY_POLL then applies to snake-sim only.
 set -euo pipefail
 build="${1:?usage: bench/snaked_e2e.sh BUILD_DIR [RATE_HZ] [DURATION_S] [MODULES]}"
 rate="${2:-500}"
@@ -20,6 +22,12 @@ port=$((18000 + RANDOM % 1000 * 2))
 extra=()
 busy=false
 if [ "${BUSY_POLL:-0}" = 1 ]; then extra+=(--io-busy-poll); busy=true; fi
+transport="${TRANSPORT:-udp}"
+case "$transport" in
+  udp) ;;
+  tcp) extra+=(--tcp --tcp-port $((port + 2))) ;;
+  *) echo "bench/snaked_e2e.sh: TRANSPORT='$transport' is neither udp nor tcp" >&2; exit 2 ;;
+esac
 "$build/vcan_sim/snake-sim" --scenario "$root/missions/demo.scenario" --modules "$modules" --udp 127.0.4.10 \
   --udp-port "$port" --discovery-port $((port + 1)) --status-period 3600 "${extra[@]}" 2> "$run/sim.log" &
 sim=$!
@@ -28,9 +36,14 @@ sleep 0.5
 last=$((10 + modules - 1))
 safety=""
 if [ -n "${LOSS_CYCLES:-}" ]; then safety="safety { module_loss_cycles: $LOSS_CYCLES }"; fi
+if [ "$transport" = tcp ]; then
+  link="tcp { addresses: \"127.0.4.10-$last\" port: $((port + 2)) }"
+else
+  link="udp { addresses: \"127.0.4.10-$last\" port: $port discovery_port: $((port + 1)) local_address: \"127.0.0.1\" busy_poll: $busy }"
+fi
 cat > "$run/bench.conf" <<CONF
 chains { name: "bench" expected_modules: $modules
-  udp { addresses: "127.0.4.10-$last" port: $port discovery_port: $((port + 1)) local_address: "127.0.0.1" busy_poll: $busy } }
+  $link }
 control { rate_hz: $rate }
 cli { group: "" }
 $safety
@@ -42,6 +55,6 @@ compliance on amplitude = 0.1rad
 wait ${duration}s
 stop
 MISSION
-echo "== snaked at $rate Hz, $modules modules over UDP (snake-sim in its own process), pole climbing with compliance, ${duration} s"
+echo "== snaked at $rate Hz, $modules modules over ${transport^^} (snake-sim in its own process), pole climbing with compliance, ${duration} s"
 STATE_DIRECTORY="$run/state" RUNTIME_DIRECTORY="$run/run" "$build/daemon/snaked" --config "$run/bench.conf" \
   --mission "$run/bench.mission" --exit-after-mission 2> "$run/snaked.log" || { tail -20 "$run/snaked.log"; exit 1; }

@@ -14,6 +14,7 @@
 #include "snake/drivers/discovery.h"
 #include "snake/drivers/meta_group.h"
 #include "snake/drivers/socketcan_bus.h"
+#include "snake/drivers/tcp_link.h"
 #include "snake/vcan_sim/transports.h"
 
 namespace snake::daemon {
@@ -48,6 +49,12 @@ std::unique_ptr<vcan_sim::Emulator> StartEmulator(const Chain& chain, ChainConne
     t->mutable_udp()->set_first_address(s.udp_first_address());
     t->mutable_udp()->set_port(s.udp_port());
     t->mutable_udp()->set_discovery_port(s.udp_port() + 1);
+  } else if (s.link() == SimTransport::TCP) {
+    // The modules' addresses come from the UDP section; only TCP is served on them.
+    t->mutable_udp()->set_enabled(false);
+    t->mutable_udp()->set_first_address(s.udp_first_address());
+    t->mutable_tcp()->set_enabled(true);
+    t->mutable_tcp()->set_port(s.tcp_port());
   } else {
     t->mutable_can()->set_mode("inprocess");
   }
@@ -57,29 +64,49 @@ std::unique_ptr<vcan_sim::Emulator> StartEmulator(const Chain& chain, ChainConne
   return emulator;
 }
 
+// The addresses of a sim chain's modules: udp_first_address and the next ones.
+drivers::AddressRange SimAddressRange(const Chain& chain, int modules, uint32_t port) {
+  uint32_t first = 0;
+  if (inet_pton(AF_INET, chain.sim().udp_first_address().c_str(), &first) != 1) {
+    throw ChainError(chain.name(), "sim.udp_first_address '" + chain.sim().udp_first_address() + "' is not IPv4");
+  }
+  drivers::AddressRange r;
+  r.first_ipv4 = ntohl(first);
+  r.last_ipv4 = r.first_ipv4 + static_cast<uint32_t>(modules) - 1;
+  r.port = static_cast<uint16_t>(port);
+  return r;
+}
+
 void OpenMeta(const Chain& chain, ChainConnection* c,
               const std::function<void(std::string_view)>& log) {
   drivers::DiscoveryOptions d;
   d.expected_count = c->expected_modules;
   d.timeout_s = chain.discovery_timeout_s();
   d.groups.clear();
+  const bool sim_tcp = chain.has_sim() && chain.sim().link() == SimTransport::TCP;
   if (chain.has_serial()) {
     c->link = std::make_unique<drivers::SerialLink>(
         drivers::SerialLink::Options{chain.serial().device(), chain.serial().baud()});
+  } else if (chain.has_tcp() || sim_tcp) {
+    // TCP has no multicast: discovery asks every listed address over its own stream.
+    drivers::TcpLink::Options to;
+    if (sim_tcp) {
+      d.addresses = {SimAddressRange(chain, c->expected_modules, chain.sim().tcp_port())};
+      d.module_port = static_cast<uint16_t>(chain.sim().tcp_port());
+    } else {
+      const auto& t = chain.tcp();
+      for (const auto& a : t.addresses()) d.addresses.push_back(drivers::ParseAddressRange(a));
+      d.module_port = static_cast<uint16_t>(t.port());
+      to.connect_timeout_s = t.connect_timeout_s();
+      to.reconnect_period_s = t.reconnect_period_s();
+    }
+    c->link = std::make_unique<drivers::TcpLink>(to);
   } else {
     drivers::UdpLink::Options lo;
     if (chain.has_sim()) {
       lo.local_address = "127.0.0.1";
       lo.multicast_interface = "127.0.0.1";
-      uint32_t first = 0;
-      if (inet_pton(AF_INET, chain.sim().udp_first_address().c_str(), &first) != 1) {
-        throw ChainError(chain.name(), "sim.udp_first_address '" + chain.sim().udp_first_address() + "' is not IPv4");
-      }
-      drivers::AddressRange r;
-      r.first_ipv4 = ntohl(first);
-      r.last_ipv4 = r.first_ipv4 + static_cast<uint32_t>(c->expected_modules) - 1;
-      r.port = static_cast<uint16_t>(chain.sim().udp_port());
-      d.addresses = {r};
+      d.addresses = {SimAddressRange(chain, c->expected_modules, chain.sim().udp_port())};
       d.module_port = static_cast<uint16_t>(chain.sim().udp_port());
       d.discovery_port = static_cast<uint16_t>(chain.sim().udp_port() + 1);
     } else {
@@ -240,6 +267,9 @@ std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& confi
         if (chain.sim().link() == SimTransport::UDP) {
           c->transport = "sim/udp";
           OpenMeta(chain, c.get(), log);
+        } else if (chain.sim().link() == SimTransport::TCP) {
+          c->transport = "sim/tcp";
+          OpenMeta(chain, c.get(), log);
         } else {
           c->transport = "sim/can";
           OpenCan(config, chain, c.get(), log, raw_can);
@@ -251,8 +281,7 @@ std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& confi
         c->transport = chain.can().hub_socket().empty() ? "can" : "can-hub";
         OpenCan(config, chain, c.get(), log, raw_can);
         break;
-      case Chain::kTcp:
-        throw ChainError(chain.name(), "the TCP transport is not driven by snaked yet (use udp)");
+      case Chain::kTcp: c->transport = "tcp"; OpenMeta(chain, c.get(), log); break;
       case Chain::TRANSPORT_NOT_SET: throw ChainError(chain.name(), "no transport");
     }
   } catch (const std::runtime_error&) {

@@ -282,8 +282,10 @@ void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, s
         p.Add(wm, std::to_string(chain.expected_modules()) + " but sim.modules = " + std::to_string(s.modules()) +
                       " (leave it out for an emulated chain)");
       }
-      if (s.link() == SimTransport::UDP) {
-        const bool port_ok = p.Range(ws.Field("udp_port"), s.udp_port(), 1, 65535);
+      if (s.link() == SimTransport::UDP || s.link() == SimTransport::TCP) {
+        const bool tcp = s.link() == SimTransport::TCP;
+        const bool port_ok = tcp ? p.Range(ws.Field("tcp_port"), s.tcp_port(), 1, 65535)
+                                 : p.Range(ws.Field("udp_port"), s.udp_port(), 1, 65535);
         if (!ValidIpv4(s.udp_first_address())) {
           p.Add(ws.Field("udp_first_address"), "'" + s.udp_first_address() + "' is not an IPv4 address");
         } else if (port_ok) {
@@ -292,7 +294,9 @@ void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, s
           drivers::AddressRange r;
           r.first_ipv4 = ntohl(a.s_addr);
           r.last_ipv4 = r.first_ipv4 + std::max<uint32_t>(s.modules(), 1) - 1;
-          r.port = static_cast<uint16_t>(s.udp_port());
+          // TCP ports are a space of their own; checking them with the UDP ones only errs on
+          // the safe side (two sim chains on one address and port number are refused).
+          r.port = static_cast<uint16_t>(tcp ? s.tcp_port() : s.udp_port());
           CheckUdpOverlap(p, ws, res, r);
         }
       }
@@ -338,6 +342,8 @@ void CheckChain(Problems& p, const DaemonConfig& c, int index, const Where& w, s
       }
       std::vector<drivers::AddressRange> ranges;
       CheckAddresses(p, wt, t.addresses(), t.port(), &ranges);
+      p.Positive(wt.Field("connect_timeout_s"), t.connect_timeout_s(), 10);
+      p.Positive(wt.Field("reconnect_period_s"), t.reconnect_period_s(), 10);
       break;
     }
     case Chain::kCan: {
@@ -798,6 +804,7 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
         SetIfAbsent(s->has_can_cycle_divider(), [&] { s->set_can_cycle_divider(1); });
         SetIfAbsent(s->has_udp_first_address(), [&] { s->set_udp_first_address("127.0.0.10"); });
         SetIfAbsent(s->has_udp_port(), [&] { s->set_udp_port(7100); });
+        SetIfAbsent(s->has_tcp_port(), [&] { s->set_tcp_port(7102); });
         SetIfAbsent(ch->has_expected_modules(), [&] { ch->set_expected_modules(s->modules()); });
         break;
       }
@@ -814,6 +821,8 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
       case Chain::kTcp: {
         auto* t = ch->mutable_tcp();
         SetIfAbsent(t->has_port(), [&] { t->set_port(7102); });
+        SetIfAbsent(t->has_connect_timeout_s(), [&] { t->set_connect_timeout_s(1.0); });
+        SetIfAbsent(t->has_reconnect_period_s(), [&] { t->set_reconnect_period_s(0.2); });
         break;
       }
       case Chain::kCan: {

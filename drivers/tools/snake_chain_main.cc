@@ -4,7 +4,7 @@
 // group I/O for a while, moving one joint. Over CAN (SocketCAN) the numbering is the LSS one:
 // fastscan, neighbour entries by SDO, node-IDs in physical order, stored and verified.
 //
-//   snake-chain (--udp RANGE | --group ADDRESS | --serial DEVICE [--baud B] |
+//   snake-chain (--udp RANGE | --group ADDRESS | --tcp RANGE | --serial DEVICE [--baud B] |
 //                --can IFACE [--bitrate BPS] [--lss-known VENDOR:PRODUCT:REVISION] [--lss-window-ms W])
 //               [--modules N] [--port P] [--discovery-port P] [--manifest FILE [--accept]]
 //               [--cycle-hz R --cycle-s S [--move INDEX:RAD]]
@@ -24,30 +24,33 @@
 #include "snake/drivers/discovery.h"
 #include "snake/drivers/meta_group.h"
 #include "snake/drivers/socketcan_bus.h"
+#include "snake/drivers/tcp_link.h"
 
 namespace {
 
 using namespace snake::drivers;
 
 constexpr const char* kUsage =
-    "usage: snake-chain (--udp RANGE | --group ADDRESS | --serial DEVICE [--baud B] |\n"
+    "usage: snake-chain (--udp RANGE | --group ADDRESS | --tcp RANGE | --serial DEVICE [--baud B] |\n"
     "                    --can IFACE [--bitrate BPS] [--lss-known V:P:R] [--lss-window-ms W])\n"
     "                   [--modules N] [--port P] [--discovery-port P] [--manifest FILE [--accept]]\n"
     "                   [--cycle-hz R --cycle-s S [--move INDEX:RAD]]\n"
     "  RANGE: 127.0.0.10-25 or 10.0.0.5-10.0.0.20 (':port' optional)\n"
+    "  --tcp: a stream per module address; --port defaults to 7102 there (7100 for UDP)\n"
     "  --lss-known: the LSS identity words every module shares, in hex (e.g. 534e4b00:1:10000):\n"
     "               the fastscan then scans only the serial numbers\n"
     "  --lss-window-ms: the fastscan response window (default 2, for a 1 Mbit/s bus); widen it\n"
     "               for slow modules or an emulator on a loaded host (answer timeouts scale with it)\n";
 
 struct Options {
-  std::string udp_range, group, serial, can;
+  std::string udp_range, group, tcp_range, serial, can;
   unsigned baud = 1000000;
   double bitrate_bps = 1e6;
   double lss_window_ms = 2;
   std::array<std::optional<uint32_t>, 4> lss_known{};
   int modules = 0;
-  uint16_t port = 7100, discovery_port = 7101;
+  std::optional<uint16_t> port;  // default 7100 (UDP) or 7102 (TCP)
+  uint16_t discovery_port = 7101;
   std::string manifest;
   bool accept = false;
   double cycle_hz = 0, cycle_s = 0;
@@ -100,6 +103,7 @@ Options Parse(int argc, char** argv) {
     const std::string v = argv[++i];
     if (a == "--udp") o.udp_range = v;
     else if (a == "--group") o.group = v;
+    else if (a == "--tcp") o.tcp_range = v;
     else if (a == "--serial") o.serial = v;
     else if (a == "--baud") o.baud = static_cast<unsigned>(Number(a, v, 1200, 12e6));
     else if (a == "--can") o.can = v;
@@ -121,8 +125,9 @@ Options Parse(int argc, char** argv) {
       throw std::invalid_argument("unknown option " + a);
     }
   }
-  const int transports = !o.udp_range.empty() + !o.group.empty() + !o.serial.empty() + !o.can.empty();
-  if (transports != 1) throw std::invalid_argument("give exactly one of --udp, --group, --serial and --can");
+  const int transports =
+      !o.udp_range.empty() + !o.group.empty() + !o.tcp_range.empty() + !o.serial.empty() + !o.can.empty();
+  if (transports != 1) throw std::invalid_argument("give exactly one of --udp, --group, --tcp, --serial and --can");
   if ((o.cycle_hz > 0) != (o.cycle_s > 0)) throw std::invalid_argument("--cycle-hz and --cycle-s go together");
   return o;
 }
@@ -203,11 +208,17 @@ int RunMeta(const Options& o) {
   std::unique_ptr<MetaLink> link;
   DiscoveryOptions d;
   d.expected_count = o.modules;
-  d.module_port = o.port;
+  d.module_port = o.port.value_or(o.tcp_range.empty() ? 7100 : 7102);
   d.discovery_port = o.discovery_port;
   d.groups.clear();
+  std::string transport = "udp";
   if (!o.serial.empty()) {
     link = std::make_unique<SerialLink>(SerialLink::Options{o.serial, o.baud});
+    transport = "serial";
+  } else if (!o.tcp_range.empty()) {
+    link = std::make_unique<TcpLink>();
+    d.addresses = {ParseAddressRange(o.tcp_range)};  // TCP has no multicast
+    transport = "tcp";
   } else {
     UdpLink::Options lo;
     if (o.udp_range.rfind("127.", 0) == 0) lo.local_address = "127.0.0.1";
@@ -228,7 +239,7 @@ int RunMeta(const Options& o) {
     return 1;
   }
   PrintOrder(registry, numbered.order);
-  if (const int status = CheckAgainstManifest(o, registry, o.serial.empty() ? "udp" : "serial"); status != 0) {
+  if (const int status = CheckAgainstManifest(o, registry, transport); status != 0) {
     return status;
   }
   if (o.cycle_hz > 0) {

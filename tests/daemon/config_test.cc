@@ -136,7 +136,7 @@ TEST(ConfigTest, UnknownEnumValueAndRepeatedScalarAreNamed) {
 TEST(ConfigTest, EnumNumbersMustNameAValue) {
   EXPECT_EQ(ErrorOf("estimator { filter: 7 }"), "snaked.conf:1:13: estimator.filter: 7 is not one of EKF, UKF, SSUKF");
   EXPECT_EQ(ErrorOf("chains { sim { link: 5 } }"),
-            "snaked.conf:1:16: chains[0].sim.link: 5 is not one of IN_PROCESS, UDP");
+            "snaked.conf:1:16: chains[0].sim.link: 5 is not one of IN_PROCESS, UDP, TCP");
   EXPECT_EQ(ErrorOf("safety { joint_torque { strategy: 9 } }"),
             "snaked.conf:1:25: safety.joint_torque.strategy: 9 is not one of CLAMP, HOLD, STOP, RELEASE");
   EXPECT_EQ(ErrorOf("safety { estop_overrides { chain: \"sim\" module: 1 action: 4 } }"),
@@ -254,6 +254,23 @@ TEST(ConfigTest, UdpAddressesParseAndDoNotOverlap) {
             "snaked.conf:2:20: chains[1].udp: addresses overlap chains[0].sim's (127.0.0.25:7100 is in both)");
   EXPECT_EQ(ErrorOf("chains { tcp { } expected_modules: 1 }"),
             "snaked.conf:1:10: chains[0].tcp.addresses: none; give the modules' addresses (e.g. \"192.168.1.10-25\")");
+}
+
+TEST(ConfigTest, TcpChainsGetTheirDefaultsAndTimesAreChecked) {
+  const DaemonConfig c = ParseConfig("chains { tcp { addresses: \"10.0.0.5-8\" } expected_modules: 4 }\n"
+                                     "chains { name: \"s\" sim { link: TCP udp_first_address: \"127.0.1.10\" } }",
+                                     "x", kEnv);
+  EXPECT_EQ(c.chains(0).tcp().port(), 7102u);
+  EXPECT_DOUBLE_EQ(c.chains(0).tcp().connect_timeout_s(), 1.0);
+  EXPECT_DOUBLE_EQ(c.chains(0).tcp().reconnect_period_s(), 0.2);
+  EXPECT_EQ(c.chains(1).sim().link(), snaked::v1::SimTransport::TCP);
+  EXPECT_EQ(c.chains(1).sim().tcp_port(), 7102u);
+  EXPECT_EQ(ErrorOf("chains { tcp { addresses: \"10.0.0.5\" connect_timeout_s: 0 reconnect_period_s: 11 } "
+                    "expected_modules: 1 }"),
+            "snaked.conf:1:38: chains[0].tcp.connect_timeout_s = 0 is outside (0, 10]\n"
+            "snaked.conf:1:59: chains[0].tcp.reconnect_period_s = 11 is outside (0, 10]");
+  EXPECT_EQ(ErrorOf("chains { sim { link: TCP tcp_port: 70000 } }"),
+            "snaked.conf:1:26: chains[0].sim.tcp_port = 70000 is outside [1, 65535]");
 }
 
 TEST(ConfigTest, CanChainMustFitTheBusBudget) {

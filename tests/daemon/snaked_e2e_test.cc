@@ -326,6 +326,46 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTheCrossProcessCanBus) {
   EXPECT_EQ(sim.Wait(10s), 0);
 }
 
+// A TCP chain (tcp { addresses }) against an emulator in another process: discovered over a
+// stream per module, numbered, armed and moved, with every module's feedback in the log.
+TEST_F(SnakedE2e, DiscoverNumberAndArmOverTcpAgainstASeparateEmulator) {
+  // --udp only places the modules on 127.0.7.10-25; the daemon speaks TCP to them.
+  Process sim({SNAKE_SIM_BINARY, "--modules", "16", "--udp", "127.0.7.10", "--udp-port", "17170", "--discovery-port",
+               "17171", "--tcp", "--tcp-port", "17172", "--status-period", "60"},
+              dir_, "sim");
+  std::this_thread::sleep_for(300ms);
+  const fs::path conf = Write("tcp.conf",
+                              "chains { name: \"tether\" expected_modules: 16 tcp { addresses: \"127.0.7.10-25\" "
+                              "port: 17172 } }\n" + CliSection());
+  Process snaked({SNAKED_BINARY, "--config", conf.string()}, dir_, "snaked", Env());
+  const Reply ready = WaitReady(snaked);
+  ASSERT_TRUE(ready.ok()) << snaked.err();
+  EXPECT_EQ(ready.status().chains(0).transport(), "tcp");
+  EXPECT_EQ(ready.status().chains(0).modules(), 16u);
+  EXPECT_EQ(ready.status().state(), snaked::v1::STATE_IDLE);
+  Request gait;
+  gait.mutable_gait()->set_name("rolling");
+  const Reply g = Ask(gait);
+  ASSERT_TRUE(g.ok()) << g.error().message();
+  std::this_thread::sleep_for(2s);
+  const Reply moving = Ask(StatusRequest());
+  EXPECT_EQ(moving.status().state(), snaked::v1::STATE_MOVING);
+  snaked.Signal(SIGTERM);
+  EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
+  EXPECT_NE(snaked.err().find("discovered 16 modules over tcp"), std::string::npos) << snaked.err();
+  const std::string db = Db();
+  EXPECT_EQ(Query(db, "PRAGMA integrity_check"), "ok\n");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM manifest WHERE address LIKE 'tcp:127.0.7.%:17172'"), 16)
+      << Query(db, "SELECT address FROM manifest");
+  // Rolling moved every module (the log samples at 100 Hz), and feedback came back from all.
+  EXPECT_GT(QueryNumber(db, "SELECT MIN(span) FROM (SELECT MAX(position_rad) - MIN(position_rad) AS span FROM "
+                            "feedback GROUP BY module)"),
+            0.3);
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(DISTINCT module) FROM feedback WHERE accel_z_m_s2 IS NOT NULL"), 16);
+  sim.Signal(SIGTERM);
+  EXPECT_EQ(sim.Wait(10s), 0);
+}
+
 // Module 5 dies mid-gait (the emulator's scheduled fault): with module_loss DEGRADE the loop
 // goes on for the other 15, the loss is an event in the log, and the mission's fault handler runs.
 TEST_F(SnakedE2e, AModuleDiesMidGaitTheLoopDegradesAndTheFaultHandlerRuns) {

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # snake-chain from the command line against snake-sim: numbers a shuffled chain, accepts its
-# manifest, passes the check on the same chain, refuses another chain (exit 3, not armed) until
+# manifest, passes the check on the same chain (and numbers and cycles it over TCP), refuses another chain (exit 3, not armed) until
 # --accept, and names bad arguments (exit 2).
 #   tests/tools/snake_chain_cli_test.sh BUILD_DIR
 set -uo pipefail
@@ -13,7 +13,7 @@ fail() { echo "FAIL: $*"; exit 1; }
 start_sim() {  # seed
   [ -n "$sim" ] && { kill "$sim" 2>/dev/null; wait "$sim" 2>/dev/null; }
   "$build/vcan_sim/snake-sim" --modules 6 --seed "$1" --udp 127.0.160.10 --udp-port 28300 \
-    --discovery-port 28301 --status-period 3600 >"$work/sim.log" 2>&1 &
+    --discovery-port 28301 --tcp --tcp-port 28302 --status-period 3600 >"$work/sim.log" 2>&1 &
   sim=$!
   sleep 0.5  # neighbour announcements
 }
@@ -28,6 +28,12 @@ grep -q '^  5 .* tail ' <<<"$out" || fail "index 5 is not the tail: $out"
 out=$(chain --manifest "$work/m.txt" --cycle-hz 200 --cycle-s 0.5 --move 2:0.3) || fail "check on the same chain: $out"
 grep -q "matches" <<<"$out" || fail "manifest should match: $out"
 grep -q "group cycles over .*: 100 at 200 Hz" <<<"$out" || fail "no cycles: $out"
+# The same chain over TCP, a stream per module (the manifest names the transport it was made on).
+out=$("$build/drivers/snake-chain" --tcp 127.0.160.10-15 --port 28302 --modules 6 --cycle-hz 200 --cycle-s 0.5) ||
+  fail "over tcp: $out"
+grep -q "discovered 6 modules over tcp" <<<"$out" || fail "not over tcp: $out"
+[ "$(grep -c '^  [0-9]' <<<"$out")" = 6 ] || fail "expected 6 numbered modules over tcp: $out"
+grep -q "group cycles over meta:tcp: 100 at 200 Hz" <<<"$out" || fail "no cycles over tcp: $out"
 
 start_sim 12  # other serials: another chain
 out=$(chain --manifest "$work/m.txt"); rc=$?

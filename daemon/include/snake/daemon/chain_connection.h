@@ -52,7 +52,7 @@ struct ChainConnection {
   ChainConnection& operator=(const ChainConnection&) = delete;
 
   std::string name;
-  std::string transport;  // "sim/udp", "sim/can", "udp", "tcp", "can", "can-hub", "serial"
+  std::string transport;  // "sim/udp", "sim/tcp", "sim/can", "udp", "tcp", "can", "can-hub", "serial"
   int expected_modules = 0;
   drivers::Registry registry;
   drivers::ManifestCheck manifest;
