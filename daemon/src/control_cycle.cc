@@ -251,12 +251,42 @@ bool ControlCycle::Apply(const ControlCommand& c) noexcept {
     case K::kLifetime:
       supervisor_.set_command_lifetime_ns(static_cast<int64_t>(std::llround(c.value * 1e9)));
       return true;
+    case K::kGains: {
+      // The mission's gains (daemon::MissionSchema): the position loop's kp (N*m/rad) and kd
+      // (N*m*s/rad), the modules' own units (meta.proto LoopGains).
+      drivers::GainsRequest g;
+      for (int k = 0; k < c.value_count; ++k) {
+        const std::string_view name = c.names[static_cast<std::size_t>(k)].text;
+        const auto v = static_cast<float>(c.values[static_cast<std::size_t>(k)]);
+        if (name == "kp") {
+          g.position_kp_Nm_rad = v;
+        } else if (name == "kd") {
+          g.position_kd_Nms_rad = v;
+        } else {
+          SetReason("no module gain is called ", name);
+          return false;
+        }
+      }
+      if (!g.any()) {
+        SetReason("gains: none given");
+        return false;
+      }
+      gains_ = g;
+      gains_new_ = true;
+      return true;
+    }
     case K::kMotion:
-    case K::kGains:
-      SetReason("not run by snaked yet: ", c.kind == K::kMotion ? "torque motions" : "module gains");
+      SetReason("not run by snaked yet: ", "torque motions");
       return false;
   }
   return false;
+}
+
+bool ControlCycle::TakeGains(drivers::GainsRequest* out) noexcept {
+  if (!gains_new_) return false;
+  *out = gains_;
+  gains_new_ = false;
+  return true;
 }
 
 bool ControlCycle::StartCompliance(const ControlCommand& c) noexcept {

@@ -114,6 +114,10 @@ struct Daemon::Impl final : CliHandler {
   bool was_estopped = false;
   bool pending_estop_event = false;
   RtEvent estop_event;
+  // Module gains from a mission: sent, then acknowledged by every module (control thread).
+  bool pending_gains_event = false;
+  RtEvent gains_event;
+  bool gains_outstanding = false;
   void RequestEStop() {
     estop_request_ns.store(drivers::MonotonicClock::Instance().NowNs(), std::memory_order_relaxed);
     cycle->supervisor().RequestEStop();
@@ -199,6 +203,7 @@ struct Daemon::Impl final : CliHandler {
     in.telemetry_events_overflowed = events_overflowed.load(std::memory_order_relaxed);
     in.bus = last_io_failed ? BusState::kBusOff : BusState::kOk;
     const ControlCycleStatus st = cycle->Step(t, fb, cmd, in);
+    GainsStep(t);
     const int divider = chain->io_divider;
     const int64_t io_start_ns = drivers::MonotonicClock::Instance().NowNs();  // the commands leave now
     const auto account = [&](const drivers::CycleResult& r) {
@@ -271,8 +276,45 @@ struct Daemon::Impl final : CliHandler {
   double next_log_s = 0;
   uint64_t last_estimate_step = 0;
 
+  // Hands a mission's module gains to the group I/O, which sends them with the next cycles
+  // until every module has taken them; both steps are events in the log.
+  void GainsStep(double t) noexcept {
+    drivers::GainsRequest g;
+    char text[kRtEventTextSize];
+    const auto gain = [](float v, char* out, std::size_t n) {
+      if (std::isnan(v)) {
+        std::snprintf(out, n, "unchanged");
+      } else {
+        std::snprintf(out, n, "%g", static_cast<double>(v));
+      }
+    };
+    if (cycle->TakeGains(&g)) {
+      gains_outstanding = chain->group->SetGains(g);
+      char kp[16], kd[16];
+      gain(g.position_kp_Nm_rad, kp, sizeof kp);
+      gain(g.position_kd_Nms_rad, kd, sizeof kd);
+      if (gains_outstanding) {
+        std::snprintf(text, sizeof text, "module gains sent to %d modules: kp %s N*m/rad, kd %s N*m*s/rad",
+                      chain->group->size(), kp, kd);
+      } else {
+        // MissionHost refuses gains on a group that cannot send them: not reached in practice.
+        std::snprintf(text, sizeof text, "module gains refused by the chain's group I/O");
+      }
+    } else if (gains_outstanding && chain->group->GainsPending() == 0) {
+      gains_outstanding = false;
+      std::snprintf(text, sizeof text, "module gains taken by all %d modules", chain->group->size());
+    } else {
+      return;
+    }
+    if (!pending_gains_event) {
+      gains_event = MakeRtEvent(t, EventKind::kMissionLine, kNoModule, text);
+      pending_gains_event = true;
+    }
+  }
+
   void PushTelemetry(double t, uint64_t index) noexcept {
     if (pending_rt_event && tlog->RtPushEvent(rt_event)) pending_rt_event = false;
+    if (pending_gains_event && tlog->RtPushEvent(gains_event)) pending_gains_event = false;
     if (pending_estop_event && tlog->RtPushEvent(estop_event)) pending_estop_event = false;
     // Feedback and commands at 100 Hz of the loop's time (not every N-th cycle: after an
     // overrun the loop skips deadlines, and the log's rate stays what it says).
@@ -412,7 +454,12 @@ struct Daemon::Impl final : CliHandler {
     };
     ho.compliance_any_gait = false;
     ho.torque_motions = false;
-    ho.module_gains = false;
+    ho.module_gains = chain->group->SupportsGains();
+    if (!ho.module_gains) {
+      ho.module_gains_refusal = "chain '" + chain->name + "' (" + chain->transport +
+                                ") cannot take module gains from snaked: on CAN they go by SDO (objects "
+                                "0x2100-0x2102), which snaked does not send yet";
+    }
     ho.rate_hz = o.config.control().rate_hz();
     ho.motion_refusal = [this] { return EnsureArmed(); };
     MissionHost host(schema, telemetry, commands, ho);

@@ -176,7 +176,8 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
       if (c.kind == CommandKind::kMotion && !options_.torque_motions)
         return Refuse("snaked does not run the torque motions yet");
       if (c.kind == CommandKind::kGains && !options_.module_gains)
-        return Refuse("snaked does not send module gains yet");
+        return Refuse(options_.module_gains_refusal.empty() ? std::string("snaked does not send module gains yet")
+                                                            : options_.module_gains_refusal);
       out.kind = c.kind == CommandKind::kMotion ? ControlCommand::Kind::kMotion : ControlCommand::Kind::kGains;
       CopyName(out.motion, sizeof out.motion, c.name);
       const std::vector<scripting::ParameterSpec>* specs = &schema_.gains;

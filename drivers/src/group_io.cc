@@ -1,6 +1,12 @@
 #include "snake/drivers/group_io.h"
 
+#include <cmath>
+
 namespace snake::drivers {
+
+bool GainsRequest::any() const {
+  return !std::isnan(position_kp_Nm_rad) || !std::isnan(position_kd_Nms_rad) || !std::isnan(velocity_kp_Nms_rad);
+}
 
 const char* ToString(CycleStatus s) {
   switch (s) {

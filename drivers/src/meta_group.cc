@@ -61,6 +61,8 @@ MetaGroup::MetaGroup(MetaLink* link, std::vector<MetaMember> members, const Opti
   snake::v1::Header* h = request_.mutable_header();
   h->set_sequence(1);
   request_.mutable_command()->set_position_rad(0);
+  request_.mutable_command()->mutable_gains()->mutable_position()->set_kp(0);
+  request_.mutable_command()->mutable_gains()->mutable_velocity()->set_kp(0);
   request_.mutable_request()->set_feedback(true);
   request_.Clear();
   snake::v1::Feedback* f = reply_.mutable_feedback();
@@ -110,6 +112,8 @@ bool MetaGroup::Accept(int index, const MetaRx& rx, JointFeedback* out, CycleRes
       if (age == 0 && h.module_tx_time_us() < m.module_tx_us) {
         ++m.stats.reboots;
         ++result->reboots_detected;
+        // A reboot restores the module's stored gains: the group's go to it again.
+        if (gains_.any()) m.gains_pending = true;
         m.module_sequence = h.sequence();
         m.module_tx_us = h.module_tx_time_us();
       } else {
@@ -135,6 +139,8 @@ bool MetaGroup::Accept(int index, const MetaRx& rx, JointFeedback* out, CycleRes
   }
   if (reply_.has_rejection()) {
     ++m.rejections;
+  } else if (m.gains_pending && m.gains_sent_sequence == m.sequence) {
+    m.gains_pending = false;  // the request that carried them was taken
   }
   m.answered = true;
   const int64_t rtt = rx.rx_ns - m.tx_ns;
@@ -185,13 +191,24 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
         }
       }
     }
+    if (m.gains_pending) {
+      snake::v1::ControllerGains* g = request_.mutable_command()->mutable_gains();
+      if (!std::isnan(gains_.position_kp_Nm_rad)) g->mutable_position()->set_kp(gains_.position_kp_Nm_rad);
+      if (!std::isnan(gains_.position_kd_Nms_rad)) g->mutable_position()->set_kd(gains_.position_kd_Nms_rad);
+      if (!std::isnan(gains_.velocity_kp_Nms_rad)) g->mutable_velocity()->set_kp(gains_.velocity_kp_Nms_rad);
+      m.gains_sent_sequence = m.sequence;
+    }
     h->set_host_tx_time_us(static_cast<uint64_t>(now / 1000));
     const protocol::MetaResult r = protocol::EncodeMeta(request_, tx_);
     m.tx_ns = now;
     ++m.stats.requests;
     if (r.ok() && link_->Send(m.address, std::span<const uint8_t>(tx_.data(), r.size))) {
       ++sent;
-      if (request_.has_command()) ++m.stats.commands_sent;
+      if (request_.has_command() && (request_.command().has_position_rad() || request_.command().has_velocity_rad_s() ||
+                                     request_.command().has_torque_nm() ||
+                                     request_.command().has_feedforward_torque_nm())) {
+        ++m.stats.commands_sent;
+      }
     } else {
       ++m.stats.send_errors;
       m.answered = true;  // nothing to wait for
@@ -237,6 +254,23 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
     result.status = result.fresh > 0 ? CycleStatus::kPartial : CycleStatus::kNoFeedback;
   }
   return result;
+}
+
+bool MetaGroup::SetGains(const GainsRequest& gains) {
+  const auto ok = [](float v) { return std::isnan(v) || (std::isfinite(v) && v >= 0); };
+  if (!gains.any() || !ok(gains.position_kp_Nm_rad) || !ok(gains.position_kd_Nms_rad) ||
+      !ok(gains.velocity_kp_Nms_rad)) {
+    return false;
+  }
+  gains_ = gains;
+  for (Member& m : members_) m.gains_pending = true;
+  return true;
+}
+
+int MetaGroup::GainsPending() const {
+  int n = 0;
+  for (const Member& m : members_) n += m.gains_pending;
+  return n;
 }
 
 void MetaGroup::Flush() {

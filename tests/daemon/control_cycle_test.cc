@@ -280,6 +280,38 @@ TEST(ControlCycleTest, LifetimeChangesTheExpiryOfTheNextCommands) {
   EXPECT_EQ(h.dut().reason(), "not run by snaked yet: torque motions");
 }
 
+ControlCommand Gains(std::initializer_list<std::pair<const char*, double>> values) {
+  ControlCommand g;
+  g.kind = ControlCommand::Kind::kGains;
+  for (const auto& [name, value] : values) {
+    std::snprintf(g.names[static_cast<std::size_t>(g.value_count)].text, sizeof g.names[0].text, "%s", name);
+    g.values[static_cast<std::size_t>(g.value_count++)] = value;
+  }
+  return g;
+}
+
+TEST(ControlCycleTest, GainsAreHandedToTheGroupOnceAndUnknownOnesRefused) {
+  Harness h;
+  drivers::GainsRequest g;
+  EXPECT_FALSE(h.dut().TakeGains(&g));
+  ASSERT_TRUE(h.dut().Apply(Gains({{"kp", 20.0}, {"kd", 0.5}})));
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 20.0f);
+  EXPECT_FLOAT_EQ(g.position_kd_Nms_rad, 0.5f);
+  EXPECT_TRUE(std::isnan(g.velocity_kp_Nms_rad));
+  EXPECT_FALSE(h.dut().TakeGains(&g)) << "taken once";
+  // Only kp: kd stays as the modules have it.
+  ASSERT_TRUE(h.dut().Apply(Gains({{"kp", 8.0}})));
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 8.0f);
+  EXPECT_TRUE(std::isnan(g.position_kd_Nms_rad));
+  EXPECT_FALSE(h.dut().Apply(Gains({{"ki", 1.0}})));
+  EXPECT_EQ(h.dut().reason(), "no module gain is called ki");
+  EXPECT_FALSE(h.dut().Apply(Gains({})));
+  EXPECT_EQ(h.dut().reason(), "gains: none given");
+  EXPECT_FALSE(h.dut().TakeGains(&g));
+}
+
 TEST(ControlCycleTest, TheEstimatorStartsFromTheImusAndIsHealthy) {
   Harness h(true);
   EXPECT_FALSE(h.dut().estimator_healthy());
@@ -362,6 +394,7 @@ TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {
   stop.kind = ControlCommand::Kind::kStop;
   off.kind = ControlCommand::Kind::kComplianceOff;
   release.kind = ControlCommand::Kind::kRelease;
+  const ControlCommand gains = Gains({{"kp", 20.0}, {"kd", 0.5}});
   TelemetrySnapshot snap;
   long allocations = 0;
   {
@@ -377,6 +410,9 @@ TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {
     for (int k = 0; k < 50; ++k) h.Step();
     h.dut().Apply(release);
     for (int k = 0; k < 50; ++k) h.Step();
+    drivers::GainsRequest g;
+    h.dut().Apply(gains);
+    h.dut().TakeGains(&g);
     h.dut().supervisor().RequestEStop();
     for (int k = 0; k < 10; ++k) h.Step();
     h.dut().FillSnapshot(h.fb(), &snap);

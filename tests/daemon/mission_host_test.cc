@@ -37,12 +37,11 @@ class MissionHostTest : public ::testing::Test {
   }
 
   /// Compiles and runs `text` to its end with the host refreshed before every tick.
-  Interpreter& Run(const std::string& text) {
+  Interpreter& Run(const std::string& text, MissionHostOptions options = {}) {
     file_ = scripting::SourceFile{"host.mission", text};
     auto r = scripting::Compile(file_, schema_);
     EXPECT_TRUE(r.program) << scripting::Format(file_, r.diagnostics);
     program_ = std::move(r.program);
-    MissionHostOptions options;
     options.log = [this](std::string_view k, std::string_view t) { logged_.push_back(std::string(k) + ": " + std::string(t)); };
     host_ = std::make_unique<MissionHost>(schema_, telemetry_, queue_, options);
     dut_ = std::make_unique<Interpreter>(*program_, *host_, *host_);
@@ -94,6 +93,29 @@ TEST_F(MissionHostTest, SetIsValidatedAgainstTheRunningGait) {
   EXPECT_EQ(dut.state(), MissionState::kFailed);
   ASSERT_TRUE(dut.error());
   EXPECT_EQ(dut.error()->diagnostic.message, "set amplitude was refused: amplitude of pipe_crawl is in rad/SL, not rad");
+  EXPECT_TRUE(Drain().empty());
+}
+
+TEST_F(MissionHostTest, GainsGoToTheControlThreadOrAreRefusedWithTheChainsReason) {
+  auto& dut = Run("gains kp = 20Nm/rad, kd = 0.5Nm*s/rad\n");
+  ASSERT_EQ(dut.state(), MissionState::kCompleted);
+  const auto commands = Drain();
+  ASSERT_EQ(commands.size(), 1u);
+  EXPECT_EQ(commands[0].kind, ControlCommand::Kind::kGains);
+  ASSERT_EQ(commands[0].value_count, 2);
+  EXPECT_STREQ(commands[0].names[0].text, "kp");
+  EXPECT_DOUBLE_EQ(commands[0].values[0], 20.0);
+  EXPECT_STREQ(commands[0].names[1].text, "kd");
+  EXPECT_DOUBLE_EQ(commands[0].values[1], 0.5);
+
+  MissionHostOptions can;
+  can.module_gains = false;
+  can.module_gains_refusal = "chain 'body' (can) cannot take module gains from snaked";
+  auto& refused = Run("gains kp = 20Nm/rad\n", can);
+  EXPECT_EQ(refused.state(), MissionState::kFailed);
+  ASSERT_TRUE(refused.error());
+  EXPECT_EQ(refused.error()->diagnostic.message,
+            "gains was refused: chain 'body' (can) cannot take module gains from snaked");
   EXPECT_TRUE(Drain().empty());
 }
 

@@ -36,6 +36,7 @@
 #include "snake/drivers/discovery.h"
 #include "snake/drivers/meta_group.h"
 #include "snake/drivers/registry.h"
+#include "snake/drivers/tcp_client.h"
 
 namespace snake::daemon {
 namespace {
@@ -287,6 +288,14 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTheCrossProcessCanBus) {
   ASSERT_TRUE(g.ok()) << g.error().message();
   std::this_thread::sleep_for(2s);
   EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_MOVING);
+  // Module gains go by SDO on CAN, which snaked does not send: refused with that reason.
+  Request gains;
+  gains.mutable_statement()->set_text("gains kp = 20Nm/rad");
+  const Reply gr = Ask(gains);
+  EXPECT_FALSE(gr.ok());
+  EXPECT_NE((gr.error().message() + gr.error().diagnostics()).find("cannot take module gains from snaked: on CAN"),
+            std::string::npos)
+      << gr.error().message() << gr.error().diagnostics();
   snaked.Signal(SIGTERM);
   EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
   EXPECT_NE(snaked.err().find("CAN on"), std::string::npos) << snaked.err();
@@ -362,6 +371,42 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTcpAgainstASeparateEmulator) {
                             "feedback GROUP BY module)"),
             0.3);
   EXPECT_EQ(QueryNumber(db, "SELECT COUNT(DISTINCT module) FROM feedback WHERE accel_z_m_s2 IS NOT NULL"), 16);
+  sim.Signal(SIGTERM);
+  EXPECT_EQ(sim.Wait(10s), 0);
+}
+
+// A mission's `gains` reach every module: snaked (over UDP) sends them with its cycles until
+// each module has taken them, and the modules' own settings echo says so afterwards (read over
+// TCP from the emulator in its own process).
+TEST_F(SnakedE2e, AMissionsGainsAreTakenByEveryModule) {
+  Process sim({SNAKE_SIM_BINARY, "--modules", "16", "--udp", "127.0.8.10", "--udp-port", "17180", "--discovery-port",
+               "17181", "--tcp", "--tcp-port", "17182", "--status-period", "60"},
+              dir_, "sim");
+  std::this_thread::sleep_for(300ms);
+  const fs::path conf = Write("gains.conf",
+                              "chains { name: \"body\" expected_modules: 16 udp { addresses: \"127.0.8.10-25\" "
+                              "port: 17180 discovery_port: 17181 local_address: \"127.0.0.1\" } }\n" + CliSection());
+  const fs::path mission = Write("gains.mission", "mission \"gains\" timeout 30s\n"
+                                                  "gains kp = 20Nm/rad, kd = 0.2Nm*s/rad\n"
+                                                  "wait 1s\n");
+  Process snaked({SNAKED_BINARY, "--config", conf.string(), "--mission", mission.string(), "--exit-after-mission"}, dir_,
+                 "snaked", Env());
+  ASSERT_EQ(snaked.Wait(60s), 0) << snaked.err();
+  const std::string db = Db();
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains sent to 16 modules: kp 20 "
+                            "N*m/rad, kd 0.2 N*m*s/rad'"),
+            1)
+      << Query(db, "SELECT text FROM events");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains taken by all 16 modules'"), 1)
+      << Query(db, "SELECT text FROM events");
+  for (int i = 0; i < 16; ++i) {
+    drivers::TcpConfigClient client("127.0.8." + std::to_string(10 + i), 17182);
+    ASSERT_FALSE(client.Connect()) << client.peer();
+    const snake::v1::Info info = client.ReadInfo();
+    EXPECT_FLOAT_EQ(info.gains().position().kp(), 20.0f) << client.peer();
+    EXPECT_FLOAT_EQ(info.gains().position().kd(), 0.2f) << client.peer();
+    EXPECT_FLOAT_EQ(info.gains().velocity().kp(), 0.5f) << "left as it was: " << client.peer();
+  }
   sim.Signal(SIGTERM);
   EXPECT_EQ(sim.Wait(10s), 0);
 }

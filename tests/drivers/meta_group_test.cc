@@ -247,6 +247,63 @@ TEST(MetaGroupTest, FlushStopsAllTrafficUntilResume) {
   for (const CycleResult& r : resumed) EXPECT_EQ(r.status, CycleStatus::kOk);
 }
 
+// The position loop's P and D gains of one module, as its firmware has them.
+std::pair<double, double> PositionGains(vcan_sim::Module& m) {
+  std::pair<double, double> out;
+  m.WithConfig([&](vcan_sim::FirmwareConfig* c) { out = {c->position.kp, c->position.kd}; });
+  return out;
+}
+
+TEST(MetaGroupTest, GainsReachEveryModuleAndGoAgainToARebootedOne) {
+  const SimSlot slot{25};
+  auto sc = SlotScenario(slot, 6);
+  auto* f = sc.add_faults();
+  f->set_at_s(1.2);  // 0.3 s warm-up, discovery and 15 cycles come first
+  f->mutable_reboot()->add_modules(2);
+  RunningSim sim(sc);
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 6);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  ASSERT_TRUE(group.SupportsGains());
+  Loop loop(6);
+  RunCycles(group, loop, 5, 10 * kMs, 8 * kMs);
+  EXPECT_EQ(group.GainsPending(), 0);
+  GainsRequest g;
+  g.position_kp_Nm_rad = 20.0f;
+  g.position_kd_Nms_rad = 0.5f;
+  ASSERT_TRUE(group.SetGains(g));
+  EXPECT_EQ(group.GainsPending(), 6);
+  // Gains only: no setpoint goes with them, so nothing moves and no command is counted.
+  RunCycles(group, loop, 10, 10 * kMs, 8 * kMs);
+  EXPECT_EQ(group.GainsPending(), 0);
+  for (int i = 0; i < 6; ++i) {
+    auto& m = sim.emulator().chain().module(i);
+    // Settings apply at the module's next 1 ms tick: 10 ms cycles leave time.
+    EXPECT_NEAR(PositionGains(m).first, 20.0, 1e-6) << i;
+    EXPECT_NEAR(PositionGains(m).second, 0.5, 1e-6) << i;
+    double velocity_kp = 0;
+    m.WithConfig([&](vcan_sim::FirmwareConfig* c) { velocity_kp = c->velocity.kp; });
+    EXPECT_NEAR(velocity_kp, 0.5, 1e-9) << "an absent gain is left as the module has it";
+    EXPECT_EQ(group.link_stats(i).commands_sent, 0u) << i;
+    EXPECT_TRUE(std::isnan(m.firmware_status().position_command_rad)) << i;
+  }
+  // Module 2 forgets them (as unsaved settings are on real firmware) and reboots at 1.2 s: the
+  // group sees the reboot and sends them again.
+  sim.emulator().chain().module(2).WithConfig([](vcan_sim::FirmwareConfig* c) { c->position.kp = 5.0; });
+  ASSERT_LT(sim.emulator().now_s(), 1.15) << "too slow a machine: the reboot came before the test was ready";
+  RunCycles(group, loop, 100, 10 * kMs, 8 * kMs);
+  ASSERT_GE(sim.emulator().now_s(), 1.3) << "the reboot was not reached";
+  EXPECT_EQ(group.link_stats(2).reboots, 1u);
+  EXPECT_EQ(group.GainsPending(), 0);
+  EXPECT_NEAR(PositionGains(sim.emulator().chain().module(2)).first, 20.0, 1e-6);
+  // Negative or non-finite gains, or none at all, are refused; nothing changes.
+  GainsRequest bad;
+  bad.position_kp_Nm_rad = -1.0f;
+  EXPECT_FALSE(group.SetGains(bad));
+  EXPECT_FALSE(group.SetGains(GainsRequest{}));
+  EXPECT_EQ(group.GainsPending(), 0);
+}
+
 TEST(MetaGroupTest, CycleDoesNotAllocate) {
   const SimSlot slot{17};
   RunningSim sim(SlotScenario(slot, 16));
@@ -258,16 +315,23 @@ TEST(MetaGroupTest, CycleDoesNotAllocate) {
   RunCycles(group, loop, 5, 5 * kMs, 10 * kMs);  // warm: first replies size protobuf's buffers
   long allocations = 0;
   int fresh = 0;
+  GainsRequest gains;
+  gains.position_kp_Nm_rad = 6.0f;
+  gains.velocity_kp_Nms_rad = 0.4f;
   for (int c = 0; c < 50; ++c) {
     const int64_t now = Now();
     for (auto& cmd : loop.commands) cmd.expires_ns = now + 50 * kMs;
     snake::testing::LimitMalloc guard;
+    if (c == 10) {
+      EXPECT_TRUE(group.SetGains(gains));  // the next cycles carry gains too
+    }
     const CycleResult r = group.Cycle(loop.commands, now + 10 * kMs, loop.feedback);
     allocations += guard.allocations();
     fresh += r.fresh;
   }
   EXPECT_EQ(allocations, 0);
   EXPECT_GT(fresh, 700);  // the cycles did real work
+  EXPECT_EQ(group.GainsPending(), 0);
 }
 
 TEST(MetaGroupTest, SerialChainCyclesThroughTheTail) {

@@ -129,6 +129,9 @@ class ControlCycle {
   /// With options.estimator_thread: starts the filter's thread (setup, after construction).
   void StartEstimatorThread();
   void StopEstimatorThread();
+  /// Module gains a mission asked for (kGains), once: true and `out` set when there are new
+  /// ones for the group I/O to send (GroupIo::SetGains). Real-time safe.
+  bool TakeGains(drivers::GainsRequest* out) noexcept;
   MotionMode mode() const { return mode_; }
   /// The gait as published (the ramp's value; the generator low-passes toward it).
   const gaits::GaitParameters& gait() const { return gait_now_; }
@@ -192,6 +195,8 @@ class ControlCycle {
   std::vector<double> measured_;      // feedback positions (0 where missing)
   std::vector<double> hold_;          // the held posture (kIdle)
   bool hold_valid_ = false;
+  drivers::GainsRequest gains_;  // kGains, until TakeGains()
+  bool gains_new_ = false;
   std::vector<double> prev_cmd_;      // command at the last estimator step, for the rates
   std::vector<double> rates_;
   std::vector<estimators::ModuleReading> readings_;  // the filter's side

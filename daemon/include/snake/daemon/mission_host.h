@@ -78,11 +78,14 @@ struct MissionHostOptions {
   /// log/mark lines and mission events, to the daemon's log (any thread but the control one).
   std::function<void(std::string_view kind, std::string_view text)> log;
   /// What the control thread can run. snaked's ControlCycle runs compliance only for gaits with
-  /// a compliant model (HasCompliantModel) and no torque motions or gain changes yet: it sets
-  /// these false, so such a command is refused here, with the reason, not dropped later.
+  /// a compliant model (HasCompliantModel) and no torque motions yet, and module gains only on
+  /// a chain whose group I/O sends them (GroupIo::SupportsGains): it sets these false where it
+  /// cannot, so such a command is refused here, with the reason, not dropped later.
   bool compliance_any_gait = true;
   bool torque_motions = true;
   bool module_gains = true;
+  /// Why module gains are refused when module_gains is false ("" : a generic reason).
+  std::string module_gains_refusal;
   /// The control rate: `lifetime` must be at least 3 periods (0: only [10 ms, 60 s]).
   double rate_hz = 0;
   /// Asked before every motion command (gait, set, compliance, motion, gains): "" lets it

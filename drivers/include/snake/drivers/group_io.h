@@ -52,6 +52,16 @@ struct JointFeedback {
   bool command_expired = false;   // the module's lifetime watchdog fired
 };
 
+/// Loop gains for every module of a group, in meta.proto LoopGains units: the position loop's
+/// P (N*m/rad) and D (N*m*s/rad), the velocity loop's P (N*m*s/rad). NaN: that gain stays as
+/// the module has it.
+struct GainsRequest {
+  float position_kp_Nm_rad = kNotCommanded;
+  float position_kd_Nms_rad = kNotCommanded;
+  float velocity_kp_Nms_rad = kNotCommanded;
+  bool any() const;
+};
+
 /// Per-module link statistics, kept from Configure() on.
 struct ModuleLinkStats {
   uint64_t requests = 0;          // cycles a request was sent to the module
@@ -117,6 +127,14 @@ class GroupIo {
     r.status = CycleStatus::kNotConfigured;
     return r;
   }
+  /// Module gains: sends `gains` to every module with the next cycles, until each has
+  /// acknowledged them (answered a request that carried them, without a rejection); a module
+  /// whose reboot is detected gets them again. False when this group cannot send gains (CAN:
+  /// they go by SDO); nothing changes then. Never allocates or throws.
+  virtual bool SupportsGains() const { return false; }
+  virtual bool SetGains(const GainsRequest& /*gains*/) { return false; }
+  /// Modules that have not yet acknowledged the last SetGains.
+  virtual int GainsPending() const { return 0; }
   /// Stop / e-stop: drop every queued command, in this process and where the transport allows
   /// in the kernel or bus queue, so nothing stale is sent later. The group refuses Cycle() with
   /// kNotConfigured until Resume().

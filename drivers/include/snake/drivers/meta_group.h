@@ -52,6 +52,9 @@ class MetaGroup final : public GroupIo {
   int size() const override { return static_cast<int>(members_.size()); }
   CycleResult Cycle(std::span<const JointCommand> commands, int64_t deadline_ns,
                     std::span<JointFeedback> feedback) override;
+  bool SupportsGains() const override { return true; }
+  bool SetGains(const GainsRequest& gains) override;
+  int GainsPending() const override;
   void Flush() override;
   void Resume() override;
   const ModuleLinkStats& link_stats(int index) const override {
@@ -73,6 +76,8 @@ class MetaGroup final : public GroupIo {
     uint32_t module_sequence = 0;
     uint64_t module_tx_us = 0;
     uint64_t rejections = 0;
+    bool gains_pending = false;  // the group's gains_ go with every request until acknowledged
+    uint32_t gains_sent_sequence = 0;  // the latest request that carried them
     ModuleLinkStats stats;
   };
 
@@ -85,6 +90,7 @@ class MetaGroup final : public GroupIo {
   Options options_;
   TimeSource& time_;
   bool flushed_ = false;
+  GainsRequest gains_;  // the last SetGains (any(): a rebooted module gets them again)
   snake::v1::MetaMessage request_;
   snake::v1::MetaMessage reply_;
   std::vector<uint8_t> tx_;
