@@ -180,11 +180,14 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
         ++m.stats.commands_expired;  // a stale command is never sent; feedback still is asked
         ++result.expired_commands;
       } else {
+        // Every setpoint, NaN included: the command is the whole set for this cycle, and a
+        // module holds a setpoint until it is replaced (spec 5.3), so an absent field would
+        // leave the last gait's position loop on under a release (as CAN's fixed RPDO sends all).
         snake::v1::Command* cmd = request_.mutable_command();
-        if (!std::isnan(c.position_rad)) cmd->set_position_rad(c.position_rad);
-        if (!std::isnan(c.velocity_rad_s)) cmd->set_velocity_rad_s(c.velocity_rad_s);
-        if (!std::isnan(c.torque_Nm)) cmd->set_torque_nm(c.torque_Nm);
-        if (!std::isnan(c.feedforward_torque_Nm)) cmd->set_feedforward_torque_nm(c.feedforward_torque_Nm);
+        cmd->set_position_rad(c.position_rad);
+        cmd->set_velocity_rad_s(c.velocity_rad_s);
+        cmd->set_torque_nm(c.torque_Nm);
+        cmd->set_feedforward_torque_nm(c.feedforward_torque_Nm);
         if (options_.lifetime_from_expiry) {
           const int64_t left_ms = (c.expires_ns - now + 999999) / 1000000;
           cmd->set_command_lifetime_ms(static_cast<uint32_t>(std::clamp<int64_t>(left_ms, 1, 60000)));
@@ -204,9 +207,7 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
     ++m.stats.requests;
     if (r.ok() && link_->Send(m.address, std::span<const uint8_t>(tx_.data(), r.size))) {
       ++sent;
-      if (request_.has_command() && (request_.command().has_position_rad() || request_.command().has_velocity_rad_s() ||
-                                     request_.command().has_torque_nm() ||
-                                     request_.command().has_feedforward_torque_nm())) {
+      if (request_.has_command() && request_.command().has_position_rad()) {  // setpoints, not gains alone
         ++m.stats.commands_sent;
       }
     } else {

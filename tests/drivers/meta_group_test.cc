@@ -247,6 +247,39 @@ TEST(MetaGroupTest, FlushStopsAllTrafficUntilResume) {
   for (const CycleResult& r : resumed) EXPECT_EQ(r.status, CycleStatus::kOk);
 }
 
+// A command is the whole set of setpoints for its cycle: a loop left NaN is switched off at
+// the module, whose firmware otherwise holds a setpoint until it is replaced (spec 5.3). A
+// release (torque 0 and nothing else) after a position gait must leave no position loop on.
+TEST(MetaGroupTest, ALoopLeftNaNIsSwitchedOffAtTheModule) {
+  const SimSlot slot{26};
+  RunningSim sim(SlotScenario(slot, 3));
+  UdpLink link(Loopback());
+  const Registry reg = NumberedChain(link, slot, 3);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  Loop loop(3);
+  RunCycles(group, loop, 10, 10 * kMs, 8 * kMs, [](Loop& l, int64_t now) {
+    for (auto& c : l.commands) {
+      c = JointCommand{};
+      c.position_rad = 0.2f;
+      c.expires_ns = now + 100 * kMs;
+    }
+  });
+  ASSERT_NEAR(sim.emulator().chain().module(1).firmware_status().position_command_rad, 0.2, 1e-6);
+  RunCycles(group, loop, 10, 10 * kMs, 8 * kMs, [](Loop& l, int64_t now) {
+    for (auto& c : l.commands) {
+      c = JointCommand{};
+      c.torque_Nm = 0.0f;
+      c.expires_ns = now + 100 * kMs;
+    }
+  });
+  for (int i = 0; i < 3; ++i) {
+    const auto st = sim.emulator().chain().module(i).firmware_status();
+    EXPECT_TRUE(std::isnan(st.position_command_rad)) << i << ": " << st.position_command_rad;
+    EXPECT_TRUE(std::isnan(st.velocity_command_rad_s)) << i;
+    EXPECT_EQ(st.torque_command_Nm, 0.0) << i;
+  }
+}
+
 // The position loop's P and D gains of one module, as its firmware has them.
 std::pair<double, double> PositionGains(vcan_sim::Module& m) {
   std::pair<double, double> out;
