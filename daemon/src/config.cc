@@ -548,6 +548,9 @@ void Validate(const DaemonConfig& c, const pb::TextFormat::ParseInfoTree* tree, 
     p.Positive(wg.Field("max_joint_velocity_rad_s"), g.max_joint_velocity_rad_s(), s.joint_velocity().max_rad_s());
   }
   p.Range(wg.Field("blend_time_s"), g.blend_time_s(), 0, 60);
+  p.Range(wg.Field("module_position_kp_nm_per_rad"), g.module_position_kp_nm_per_rad(), 0, 1000);
+  p.Range(wg.Field("module_position_kd_nms_per_rad"), g.module_position_kd_nms_per_rad(), 0, 100);
+  p.Range(wg.Field("module_velocity_kp_nms_per_rad"), g.module_velocity_kp_nms_per_rad(), 0, 1000);
 
   const Where wlog = root.Field("log");
   const auto& log = c.log();
@@ -607,6 +610,9 @@ const std::map<std::string, ReloadRule, std::less<>>& ReloadRules() {
       {"gaits.default_gait", {Rule::kLive, ""}},
       {"gaits.max_joint_velocity_rad_s", {Rule::kLiveIfLower, ""}},
       {"gaits.blend_time_s", {Rule::kLive, ""}},
+      {"gaits.module_position_kp_nm_per_rad", {Rule::kRestart, "the control cycle takes the module gains at start"}},
+      {"gaits.module_position_kd_nms_per_rad", {Rule::kRestart, "the control cycle takes the module gains at start"}},
+      {"gaits.module_velocity_kp_nms_per_rad", {Rule::kRestart, "the control cycle takes the module gains at start"}},
       {"safety.joint_position.min_rad", {Rule::kLiveIfHigher, ""}},
       {"safety.joint_position.max_rad", {Rule::kLiveIfLower, ""}},
       {"safety.joint_position.strategy", {Rule::kRestart, "a limit's strategy changes only at a restart"}},
@@ -863,6 +869,9 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
   SetIfAbsent(g->has_default_gait(), [&] { g->set_default_gait("serpenoid"); });
   SetIfAbsent(g->has_max_joint_velocity_rad_s(), [&] { g->set_max_joint_velocity_rad_s(kDefaultJointVelocityRadS); });
   SetIfAbsent(g->has_blend_time_s(), [&] { g->set_blend_time_s(1.0); });
+  SetIfAbsent(g->has_module_position_kp_nm_per_rad(), [&] { g->set_module_position_kp_nm_per_rad(5.0); });
+  SetIfAbsent(g->has_module_position_kd_nms_per_rad(), [&] { g->set_module_position_kd_nms_per_rad(0.0); });
+  SetIfAbsent(g->has_module_velocity_kp_nms_per_rad(), [&] { g->set_module_velocity_kp_nms_per_rad(0.5); });
 
   auto* s = c->mutable_safety();
   auto default_strategy = [](auto* limit, LimitStrategy strategy) {

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <chrono>
@@ -85,6 +86,7 @@ std::string_view ToString(MotionMode mode) {
     case MotionMode::kGait: return "gait";
     case MotionMode::kCompliant: return "compliant";
     case MotionMode::kReleased: return "released";
+    case MotionMode::kTorque: return "torque";
   }
   return "?";
 }
@@ -115,6 +117,9 @@ ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig
   // The pose filter needs at least 3 modules (the virtual chassis's SVD).
   o.estimator_enabled = o.module_count >= 3;
   o.thermal_enabled = !config.estimator().has_thermal_model() || config.estimator().thermal_model();
+  o.position_gains.position_kp_Nm_rad = static_cast<float>(config.gaits().module_position_kp_nm_per_rad());
+  o.position_gains.position_kd_Nms_rad = static_cast<float>(config.gaits().module_position_kd_nms_per_rad());
+  o.position_gains.velocity_kp_Nms_rad = static_cast<float>(config.gaits().module_velocity_kp_nms_per_rad());
   return o;
 }
 
@@ -142,6 +147,8 @@ ControlCycle::ControlCycle(const ControlCycleOptions& options)
   }
   const auto size = static_cast<std::size_t>(n_);
   joints_.assign(size, 0.0);
+  setpoints_.assign(size, gaits::JointSetpoint{});
+  position_gains_ = options_.position_gains;
   measured_.assign(size, 0.0);
   hold_.assign(size, 0.0);
   prev_cmd_.assign(size, 0.0);
@@ -195,6 +202,7 @@ bool ControlCycle::Apply(const ControlCommand& c) noexcept {
     case K::kSet: {
       const bool same_gait = gait_running() && gaits::KindOf(c.gait) == gaits::KindOf(gait_now_);
       if (mode_ == MotionMode::kCompliant && !same_gait) StopCompliance();
+      if (mode_ == MotionMode::kTorque) EndTorqueMotion();  // a gait replaces the torque motion
       try {
         if (c.kind == K::kSet && same_gait && c.over_s > 0) {
           ramp_from_ = gait_now_;
@@ -234,6 +242,12 @@ bool ControlCycle::Apply(const ControlCommand& c) noexcept {
       return true;
     case K::kStop:
     case K::kHold:
+      if (mode_ == MotionMode::kTorque) {
+        // Hold where the motion left the chain: the next Step captures the measured posture.
+        EndTorqueMotion();
+        compliance_pending_ = false;
+        return true;
+      }
       if (mode_ == MotionMode::kCompliant) StopCompliance();
       // Hold the posture last commanded: the chain stops where the gait had it.
       for (int i = 0; i < n_; ++i) hold_[static_cast<std::size_t>(i)] = joints_[static_cast<std::size_t>(i)];
@@ -244,6 +258,7 @@ bool ControlCycle::Apply(const ControlCommand& c) noexcept {
       return true;
     case K::kRelease:
       if (mode_ == MotionMode::kCompliant) StopCompliance();
+      if (mode_ == MotionMode::kTorque) EndTorqueMotion();
       mode_ = MotionMode::kReleased;
       ramping_ = false;
       hold_valid_ = false;
@@ -271,15 +286,109 @@ bool ControlCycle::Apply(const ControlCommand& c) noexcept {
         SetReason("gains: none given");
         return false;
       }
-      gains_ = g;
-      gains_new_ = true;
+      if (mode_ == MotionMode::kTorque) {
+        SetReason("gains during a torque motion, which set its own: stop it first");
+        return false;
+      }
+      if (!std::isnan(g.position_kp_Nm_rad)) position_gains_.position_kp_Nm_rad = g.position_kp_Nm_rad;
+      if (!std::isnan(g.position_kd_Nms_rad)) position_gains_.position_kd_Nms_rad = g.position_kd_Nms_rad;
+      QueueGains(g);
       return true;
     }
-    case K::kMotion:
-      SetReason("not run by snaked yet: ", "torque motions");
-      return false;
+    case K::kMotion: return StartTorqueMotion(c);
   }
   return false;
+}
+
+void ControlCycle::QueueGains(const drivers::GainsRequest& g) noexcept {
+  gains_ = g;
+  gains_new_ = true;
+}
+
+std::string_view ControlCycle::torque_motion() const {
+  if (mode_ != MotionMode::kTorque) return "";
+  return roll_ ? "roll_in_shape" : "sliding";
+}
+
+// The Ch. 9 torque motions (gaits/low_impedance.h) with the mission's arguments in the
+// language's base units (daemon::MissionSchema): roll_in_shape nu (N*m/rad), max_torque (N*m);
+// sliding lambda (N*m, the square-root law), head_amplitude (N*m), head_frequency (rad/s),
+// max_torque. Arguments left out keep the library's defaults.
+bool ControlCycle::StartTorqueMotion(const ControlCommand& c) noexcept {
+  const std::string_view name = c.motion;
+  const auto arg = [&](int k) { return std::string_view(c.names[static_cast<std::size_t>(k)].text); };
+  const auto value = [&](int k) { return c.values[static_cast<std::size_t>(k)]; };
+  const gaits::ModuleGains* gains = nullptr;
+  try {
+    if (name == "roll_in_shape") {
+      gaits::RollInShapeOptions o;
+      o.joint_count = n_;
+      o.head_joint_lateral = options_.gait.head_joint_lateral;
+      for (int k = 0; k < c.value_count; ++k) {
+        if (arg(k) == "nu") {
+          o.nu_Nm_rad = value(k);
+        } else if (arg(k) == "max_torque") {
+          o.max_torque_Nm = value(k);
+        } else {
+          SetReason("roll_in_shape has no argument ", arg(k));
+          return false;
+        }
+      }
+      const gaits::RollInShape motion(o);  // validates (throws) before anything changes
+      sliding_.reset();
+      roll_.emplace(motion);
+      gains = &roll_->module_gains();
+    } else if (name == "sliding") {
+      gaits::SlidingOptions o;
+      o.joint_count = n_;
+      o.head_joint_lateral = options_.gait.head_joint_lateral;
+      for (int k = 0; k < c.value_count; ++k) {
+        if (arg(k) == "lambda") {
+          o.lambda = value(k);
+        } else if (arg(k) == "head_amplitude") {
+          o.head_amplitude_Nm = value(k);
+        } else if (arg(k) == "head_frequency") {
+          o.head_frequency_rad_s = value(k);
+        } else if (arg(k) == "max_torque") {
+          o.max_torque_Nm = value(k);
+        } else {
+          SetReason("sliding has no argument ", arg(k));
+          return false;
+        }
+      }
+      const gaits::Sliding motion(o);
+      roll_.reset();
+      sliding_.emplace(motion);
+      gains = &sliding_->module_gains();
+    } else {
+      SetReason("no torque motion is called ", name);
+      return false;
+    }
+  } catch (const std::exception& e) {
+    SetReason(e.what());
+    return false;
+  }
+  if (mode_ == MotionMode::kCompliant) StopCompliance();
+  ramping_ = false;
+  compliance_pending_ = false;
+  hold_valid_ = false;
+  torque_start_s_ = std::numeric_limits<double>::quiet_NaN();  // the motion's first Step sets it
+  mode_ = MotionMode::kTorque;
+  // The motion's module gains (9.1.2): no position loop, a small velocity gain for damping.
+  drivers::GainsRequest g;
+  g.position_kp_Nm_rad = static_cast<float>(gains->position_Nm_rad);
+  g.velocity_kp_Nms_rad = static_cast<float>(gains->velocity_Nms_rad);
+  QueueGains(g);
+  return true;
+}
+
+void ControlCycle::EndTorqueMotion() noexcept {
+  if (mode_ != MotionMode::kTorque) return;
+  mode_ = MotionMode::kIdle;
+  hold_valid_ = false;  // the next Step holds the measured posture
+  roll_.reset();
+  sliding_.reset();
+  QueueGains(position_gains_);
 }
 
 bool ControlCycle::TakeGains(drivers::GainsRequest* out) noexcept {
@@ -509,6 +618,7 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
   const bool armed = supervisor_.state() == LifecycleState::kArmed;
   if (!armed) {
     if (mode_ == MotionMode::kCompliant) StopCompliance();
+    if (mode_ == MotionMode::kTorque) EndTorqueMotion();
     if (mode_ != MotionMode::kIdle) mode_ = MotionMode::kIdle;
     hold_valid_ = false;
     reset_pending_ = true;
@@ -566,12 +676,23 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
       break;
     }
     case MotionMode::kReleased: break;
+    case MotionMode::kTorque:
+      if (std::isnan(torque_start_s_)) torque_start_s_ = time_s;
+      // The measured angles (the last known where a module is missing, 0 before any).
+      st.torque_motion = roll_ ? roll_->Update(measured_, setpoints_)
+                               : sliding_->Update(time_s - torque_start_s_, measured_, setpoints_);
+      break;
   }
   for (std::size_t i = 0; i < n; ++i) {
     drivers::JointCommand& c = commands[i];
     c = drivers::JointCommand{};
     if (mode_ == MotionMode::kReleased) {
       c.torque_Nm = 0.0f;
+    } else if (mode_ == MotionMode::kTorque) {
+      const gaits::JointSetpoint& sp = setpoints_[i];
+      if (sp.has_position) c.position_rad = static_cast<float>(sp.position_rad);
+      c.velocity_rad_s = static_cast<float>(sp.velocity_rad_s);
+      c.torque_Nm = static_cast<float>(sp.torque_Nm);
     } else {
       c.position_rad = static_cast<float>(joints_[i]);
     }
@@ -643,6 +764,8 @@ void ControlCycle::FillSnapshot(std::span<const drivers::JointFeedback> feedback
   }
   s->compliance_on = mode_ == MotionMode::kCompliant;
   s->gait_running = gait_running();
+  const std::string_view tm = torque_motion();
+  std::snprintf(s->torque_motion, sizeof s->torque_motion, "%.*s", static_cast<int>(tm.size()), tm.data());
   s->gait = gait_now_;
 }
 

@@ -453,7 +453,7 @@ struct Daemon::Impl final : CliHandler {
       LogEvent(EventKind::kMissionLine, kNoModule, std::string(kind) + ": " + std::string(text));
     };
     ho.compliance_any_gait = false;
-    ho.torque_motions = false;
+    ho.torque_motions = true;
     ho.module_gains = chain->group->SupportsGains();
     if (!ho.module_gains) {
       ho.module_gains_refusal = "chain '" + chain->name + "' (" + chain->transport +
@@ -667,7 +667,7 @@ struct Daemon::Impl final : CliHandler {
     Reply r;
     r.set_ok(true);
     auto* st = r.mutable_status();
-    st->set_state(WireState(static_cast<LifecycleState>(s.lifecycle_state), s.gait_running));
+    st->set_state(WireState(static_cast<LifecycleState>(s.lifecycle_state), s.gait_running || s.torque_motion[0] != '\0'));
     auto* c = st->add_chains();
     c->set_name(chain->name);
     c->set_transport(chain->transport);
@@ -676,6 +676,7 @@ struct Daemon::Impl final : CliHandler {
     c->set_modules(static_cast<uint32_t>(present));
     c->set_expected_modules(static_cast<uint32_t>(chain->expected_modules));
     if (s.gait_running) c->set_gait(std::string(gaits::ToString(gaits::KindOf(s.gait))));
+    if (s.torque_motion[0] != '\0') c->set_gait(s.torque_motion);
     const LoopStatistics ls = loop->statistics();
     auto* l = st->mutable_loop();
     l->set_rate_hz(o.config.control().rate_hz());

@@ -274,10 +274,6 @@ TEST(ControlCycleTest, LifetimeChangesTheExpiryOfTheNextCommands) {
   h.Step();
   const int64_t deadline = h.deadline_ns() - kPeriodNs;
   for (const auto& c : h.cmd()) EXPECT_EQ(c.expires_ns, deadline + 100'000'000);
-  ControlCommand m;
-  m.kind = ControlCommand::Kind::kMotion;
-  EXPECT_FALSE(h.dut().Apply(m));
-  EXPECT_EQ(h.dut().reason(), "not run by snaked yet: torque motions");
 }
 
 ControlCommand Gains(std::initializer_list<std::pair<const char*, double>> values) {
@@ -310,6 +306,167 @@ TEST(ControlCycleTest, GainsAreHandedToTheGroupOnceAndUnknownOnesRefused) {
   EXPECT_FALSE(h.dut().Apply(Gains({})));
   EXPECT_EQ(h.dut().reason(), "gains: none given");
   EXPECT_FALSE(h.dut().TakeGains(&g));
+}
+
+ControlCommand Motion(const char* name, std::initializer_list<std::pair<const char*, double>> args) {
+  ControlCommand m = Gains(args);
+  m.kind = ControlCommand::Kind::kMotion;
+  std::snprintf(m.motion, sizeof m.motion, "%s", name);
+  return m;
+}
+
+// Roll-in-shape (9.1): tau_x = -nu theta_y, tau_y = +nu theta_x, the missing orthogonal angle
+// the mean of the two neighbours (one at the ends), the two end joints weighted 2/3. With every
+// lateral (even) joint at a and every dorsal (odd) one at b, an interior lateral joint gets
+// -nu b and an interior dorsal one +nu a.
+TEST(ControlCycleTest, RollInShapeCommandsTorquesFromTheMeasuredShapeAndStopRestoresTheGains) {
+  Harness h;
+  h.Arm();
+  constexpr double a = 0.4, b = -0.1, nu = 2.0;
+  for (int i = 0; i < kModules; ++i) h.fb()[static_cast<std::size_t>(i)].position_rad = static_cast<float>(i % 2 == 0 ? a : b);
+  ASSERT_TRUE(h.dut().Apply(Motion("roll_in_shape", {{"nu", nu}, {"max_torque", 5.0}}))) << h.dut().reason();
+  EXPECT_EQ(h.dut().mode(), MotionMode::kTorque);
+  EXPECT_EQ(h.dut().torque_motion(), "roll_in_shape");
+  drivers::GainsRequest g;
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 0.0f);   // no position loop (9.1.2)
+  EXPECT_FLOAT_EQ(g.velocity_kp_Nms_rad, 0.1f);  // a small velocity gain: damping
+  const ControlCycleStatus st = h.Step();
+  EXPECT_EQ(st.mode, MotionMode::kTorque);
+  EXPECT_EQ(st.torque_motion, gaits::LowImpedanceStatus::kOk);
+  for (int i = 0; i < kModules; ++i) {
+    const auto& c = h.cmd()[static_cast<std::size_t>(i)];
+    EXPECT_TRUE(std::isnan(c.position_rad)) << i;
+    EXPECT_EQ(c.velocity_rad_s, 0.0f) << i;
+    double expected = i % 2 == 0 ? -nu * b : nu * a;
+    if (i == 0 || i == kModules - 1) expected *= 2.0 / 3.0;
+    EXPECT_NEAR(c.torque_Nm, expected, 1e-5) << i;
+    EXPECT_NE(c.expires_ns, 0) << i;
+  }
+  // Gains while it runs would undo its own: refused.
+  EXPECT_FALSE(h.dut().Apply(Gains({{"kp", 9.0}})));
+  EXPECT_EQ(h.dut().reason(), "gains during a torque motion, which set its own: stop it first");
+  ControlCommand stop;
+  stop.kind = ControlCommand::Kind::kStop;
+  ASSERT_TRUE(h.dut().Apply(stop));
+  EXPECT_EQ(h.dut().mode(), MotionMode::kIdle);
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 5.0f);  // the position gaits' gains again
+  EXPECT_FLOAT_EQ(g.position_kd_Nms_rad, 0.0f);
+  EXPECT_FLOAT_EQ(g.velocity_kp_Nms_rad, 0.5f);
+  h.Step();
+  for (int i = 0; i < kModules; ++i) {  // it holds where the motion left it
+    EXPECT_FLOAT_EQ(h.cmd()[static_cast<std::size_t>(i)].position_rad, static_cast<float>(i % 2 == 0 ? a : b)) << i;
+  }
+}
+
+TEST(ControlCycleTest, SlidingDrivesTheHeadAndBadMotionsAreRefusedWithTheReason) {
+  Harness h;
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Motion("sliding", {{"lambda", -1.0}, {"head_amplitude", 1.5}, {"head_frequency", 3.0}})))
+      << h.dut().reason();
+  h.Step();  // t = 0 of the motion: the head's A sin(omega t) is 0
+  EXPECT_NEAR(h.cmd()[0].torque_Nm, 0.0, 1e-6);
+  for (int k = 0; k < 50; ++k) h.Step();  // 0.1 s later
+  EXPECT_NEAR(h.cmd()[0].torque_Nm, 1.5 * std::sin(3.0 * 0.1), 1e-4);
+  // A straight chain has no curvature to propagate: the other joints get no torque.
+  for (int i = 1; i < kModules; ++i) EXPECT_NEAR(h.cmd()[static_cast<std::size_t>(i)].torque_Nm, 0.0, 1e-6) << i;
+  EXPECT_EQ(h.dut().torque_motion(), "sliding");
+  // A gait ends the motion (and the gains go back).
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 2)));
+  EXPECT_EQ(h.dut().mode(), MotionMode::kGait);
+  drivers::GainsRequest g;
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 5.0f);
+
+  EXPECT_FALSE(h.dut().Apply(Motion("moonwalk", {})));
+  EXPECT_EQ(h.dut().reason(), "no torque motion is called moonwalk");
+  EXPECT_FALSE(h.dut().Apply(Motion("roll_in_shape", {{"lambda", 1.0}})));
+  EXPECT_EQ(h.dut().reason(), "roll_in_shape has no argument lambda");
+  EXPECT_FALSE(h.dut().Apply(Motion("roll_in_shape", {{"nu", 0.0}})));
+  EXPECT_NE(h.dut().reason().find("nu_Nm_rad"), std::string_view::npos) << h.dut().reason();
+  EXPECT_EQ(h.dut().mode(), MotionMode::kGait) << "a refused motion changes nothing";
+}
+
+// Closed loop against vcan_sim's chain: from an arc in the lateral joints (phi = 0), roll-in-
+// shape turns the clocking angle phi = atan2(kappa_y, kappa_x) with the sign of nu (9.1;
+// gaits/low_impedance.h), the dorsal joints moved by the torques alone.
+double ClockingAfterRollInShape(double nu) {
+  vcan_sim::ChainConfig cc;
+  cc.num_modules = kModules;
+  cc.seed = 5;
+  vcan_sim::Chain chain(cc);
+  std::vector<drivers::JointFeedback> fb(kModules);
+  std::vector<drivers::JointCommand> cmd(kModules);
+  // 1 s on the modules' own position loops into the arc: lateral joints 0.4 rad, dorsal 0.
+  for (int k = 0; k < 1000; ++k) {
+    for (int i = 0; i < kModules; ++i) {
+      vcan_sim::CommandUpdate u;
+      u.has_position = true;
+      u.position_rad = i % 2 == 0 ? 0.4 : 0.0;
+      chain.module(i).SubmitCommand(u);
+    }
+    chain.Step();
+  }
+  ControlCycle dut(Options(false));
+  dut.supervisor().ConfigureDone();
+  dut.supervisor().DiscoveryDone();
+  ArmConditions a;
+  EXPECT_EQ(dut.supervisor().RequestArm(a), "");
+  int64_t deadline = 1'000'000'000;
+  for (int k = 0; k < 150; ++k) {  // 0.3 s at 500 Hz
+    for (int i = 0; i < kModules; ++i) {
+      const vcan_sim::FirmwareStatus s = chain.module(i).firmware_status();
+      drivers::JointFeedback& f = fb[static_cast<std::size_t>(i)];
+      f.fresh = true;
+      f.rx_ns = deadline;
+      f.position_rad = static_cast<float>(s.position_rad);
+      f.velocity_rad_s = static_cast<float>(s.velocity_rad_s);
+      f.torque_Nm = static_cast<float>(s.torque_Nm);
+      f.winding_temperature_C = static_cast<float>(s.winding_C);
+    }
+    if (k == 1) {
+      EXPECT_TRUE(dut.Apply(Motion("roll_in_shape", {{"nu", nu}}))) << dut.reason();
+    }
+    CycleInputs in;
+    in.deadline_ns = deadline;
+    dut.Step(static_cast<double>(deadline) * 1e-9, fb, cmd, in);
+    drivers::GainsRequest g;
+    if (dut.TakeGains(&g)) {  // what the group I/O would send
+      for (int i = 0; i < kModules; ++i) {
+        chain.module(i).WithConfig([&](vcan_sim::FirmwareConfig* c) {
+          if (!std::isnan(g.position_kp_Nm_rad)) c->position.kp = g.position_kp_Nm_rad;
+          if (!std::isnan(g.velocity_kp_Nms_rad)) c->velocity.kp = g.velocity_kp_Nms_rad;
+        });
+      }
+    }
+    for (int i = 0; i < kModules; ++i) {
+      const auto& c = cmd[static_cast<std::size_t>(i)];
+      if (c.expires_ns == 0) continue;
+      vcan_sim::CommandUpdate u;  // every setpoint, NaN included, as MetaGroup sends them
+      u.has_position = u.has_velocity = u.has_torque = true;
+      u.position_rad = static_cast<double>(c.position_rad);
+      u.velocity_rad_s = static_cast<double>(c.velocity_rad_s);
+      u.torque_Nm = static_cast<double>(c.torque_Nm);
+      chain.module(i).SubmitCommand(u);
+    }
+    chain.Step();
+    chain.Step();
+    deadline += kPeriodNs;
+  }
+  EXPECT_EQ(dut.mode(), MotionMode::kTorque);
+  double kx = 0, ky = 0;
+  for (int i = 0; i < kModules; ++i) (i % 2 == 0 ? kx : ky) += chain.module(i).firmware_status().position_rad;
+  return std::atan2(ky, kx);
+}
+
+TEST(ControlCycleTest, RollInShapeTurnsTheClockingAngleWithTheSignOfNuOnTheEmulatedChain) {
+  const double positive = ClockingAfterRollInShape(1.0);
+  const double negative = ClockingAfterRollInShape(-1.0);
+  EXPECT_GT(positive, 0.1);
+  EXPECT_LT(negative, -0.1);
+  // Mirror images: the same turn either way (the chain and its arc are symmetric in phi).
+  EXPECT_NEAR(positive, -negative, 0.1);
 }
 
 TEST(ControlCycleTest, TheEstimatorStartsFromTheImusAndIsHealthy) {
@@ -395,6 +552,8 @@ TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {
   off.kind = ControlCommand::Kind::kComplianceOff;
   release.kind = ControlCommand::Kind::kRelease;
   const ControlCommand gains = Gains({{"kp", 20.0}, {"kd", 0.5}});
+  const ControlCommand roll = Motion("roll_in_shape", {{"nu", 1.0}});
+  const ControlCommand sliding = Motion("sliding", {{"lambda", -1.0}});
   TelemetrySnapshot snap;
   long allocations = 0;
   {
@@ -412,6 +571,12 @@ TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {
     for (int k = 0; k < 50; ++k) h.Step();
     drivers::GainsRequest g;
     h.dut().Apply(gains);
+    h.dut().TakeGains(&g);
+    h.dut().Apply(roll);
+    for (int k = 0; k < 50; ++k) h.Step();
+    h.dut().Apply(sliding);
+    for (int k = 0; k < 50; ++k) h.Step();
+    h.dut().Apply(stop);
     h.dut().TakeGains(&g);
     h.dut().supervisor().RequestEStop();
     for (int k = 0; k < 10; ++k) h.Step();

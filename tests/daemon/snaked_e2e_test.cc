@@ -411,6 +411,50 @@ TEST_F(SnakedE2e, AMissionsGainsAreTakenByEveryModule) {
   EXPECT_EQ(sim.Wait(10s), 0);
 }
 
+// A mission's torque motion (Ch. 9 roll-in-shape) from a bent posture: the modules get the
+// motion's gains (no position loop, the small velocity gain), the loop commands torques from
+// the measured shape, the shape rolls, and at `stop` the position gaits' gains go back out.
+TEST_F(SnakedE2e, AMissionsTorqueMotionRunsAndItsEndRestoresTheGains) {
+  const fs::path mission = Write("roll.mission", R"(mission "roll" timeout 1min
+gait rolling_helix amplitude = 0.5rad, temporal_frequency = 0.1Hz
+wait 3s
+motion roll_in_shape nu = 1.5Nm/rad, max_torque = 5Nm
+wait 2s
+stop
+wait 0.5s
+)");
+  const fs::path conf = Write("roll.conf", "chains { name: \"sim\" sim { link: UDP udp_first_address: \"127.0.9.10\" "
+                                           "udp_port: 17190 } }\n" + CliSection());
+  Process snaked({SNAKED_BINARY, "--config", conf.string(), "--mission", mission.string(), "--exit-after-mission"}, dir_,
+                 "snaked", Env());
+  ASSERT_EQ(snaked.Wait(60s), 0) << snaked.err();
+  EXPECT_NE(snaked.out().find("roll.mission completed"), std::string::npos) << snaked.out();
+  const std::string db = Db();
+  const std::string events = Query(db, "SELECT text FROM events");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains sent to 16 modules: kp 0 N*m/rad, "
+                            "kd unchanged N*m*s/rad'"),
+            1)
+      << events;
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains sent to 16 modules: kp 5 N*m/rad, "
+                            "kd 0 N*m*s/rad'"),
+            1)
+      << events;
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains taken by all 16 modules'"), 2) << events;
+  // While it ran the commands were torques (mode 3) and not all zero: the helix's bend drove them.
+  const double t0 = QueryNumber(db, "SELECT MIN(time_s) FROM commands WHERE mode = 3");
+  EXPECT_GT(t0, 2.5);
+  EXPECT_GT(QueryNumber(db, "SELECT COUNT(*) FROM commands WHERE mode = 3"), 16 * 100 * 1.5);
+  EXPECT_GT(QueryNumber(db, "SELECT MAX(ABS(torque_Nm)) FROM commands WHERE mode = 3"), 0.1);
+  EXPECT_LE(QueryNumber(db, "SELECT MAX(ABS(torque_Nm)) FROM commands WHERE mode = 3"), 5.0 + 1e-6);
+  // The shape rolled under the torques: some joint moved by more than 0.1 rad in the motion.
+  EXPECT_GT(QueryNumber(db, "SELECT MAX(span) FROM (SELECT MAX(position_rad) - MIN(position_rad) AS span FROM feedback "
+                            "WHERE time_s > " + std::to_string(t0 + 0.2) + " AND time_s < " + std::to_string(t0 + 2.0) +
+                            " GROUP BY module)"),
+            0.1);
+  // After the stop the chain holds position again.
+  EXPECT_GT(QueryNumber(db, "SELECT COUNT(*) FROM commands WHERE mode = 1 AND time_s > " + std::to_string(t0 + 2.2)), 0);
+}
+
 // Module 5 dies mid-gait (the emulator's scheduled fault): with module_loss DEGRADE the loop
 // goes on for the other 15, the loss is an event in the log, and the mission's fault handler runs.
 TEST_F(SnakedE2e, AModuleDiesMidGaitTheLoopDegradesAndTheFaultHandlerRuns) {

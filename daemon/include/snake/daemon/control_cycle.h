@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <span>
 #include <string_view>
 #include <thread>
@@ -17,6 +18,7 @@
 #include "snake/estimators/thermal.h"
 #include "snake/gaits/compliant_controller.h"
 #include "snake/gaits/gait_generator.h"
+#include "snake/gaits/low_impedance.h"
 #include "snaked/v1/config.pb.h"
 
 // The computation of one control cycle of one chain, between the group I/O's feedback and the
@@ -53,6 +55,9 @@ struct ControlCycleOptions {
   /// set from module_count and the safety temperature limits.
   bool thermal_enabled = true;
   estimators::ThermalOptions thermal;
+  /// The module gains position gaits run with (config gaits.module_*): sent again when a torque
+  /// motion ends; a mission's `gains` replaces the position loop's.
+  drivers::GainsRequest position_gains{5.0f, 0.0f, 0.5f};
 };
 
 /// The pose estimate as the cycle uses and publishes it (trivially copyable, for the seqlock).
@@ -80,6 +85,7 @@ enum class MotionMode : uint8_t {
   kGait,       // the gait generator runs
   kCompliant,  // the compliant controller runs the gait, with the gait-parameter EKF
   kReleased,   // zero torque
+  kTorque,     // a Ch. 9 torque motion (roll_in_shape, sliding) commands joint torques
 };
 std::string_view ToString(MotionMode mode);
 
@@ -90,6 +96,7 @@ struct ControlCycleStatus {
   estimators::PoseFilterStatus estimator = estimators::PoseFilterStatus::kNotInitialized;
   bool estimator_ran = false;
   int fresh_modules = 0;
+  gaits::LowImpedanceStatus torque_motion = gaits::LowImpedanceStatus::kOk;  // kTorque
 };
 
 class ControlCycle {
@@ -133,6 +140,8 @@ class ControlCycle {
   /// ones for the group I/O to send (GroupIo::SetGains). Real-time safe.
   bool TakeGains(drivers::GainsRequest* out) noexcept;
   MotionMode mode() const { return mode_; }
+  /// The torque motion in force ("" unless kTorque): "roll_in_shape" or "sliding".
+  std::string_view torque_motion() const;
   /// The gait as published (the ramp's value; the generator low-passes toward it).
   const gaits::GaitParameters& gait() const { return gait_now_; }
   bool gait_running() const { return mode_ == MotionMode::kGait || mode_ == MotionMode::kCompliant; }
@@ -165,6 +174,10 @@ class ControlCycle {
   void CaptureHold(std::span<const drivers::JointFeedback> feedback) noexcept;
   bool StartCompliance(const ControlCommand& c) noexcept;
   void StopCompliance() noexcept;
+  bool StartTorqueMotion(const ControlCommand& c) noexcept;
+  /// Leaves kTorque (any cause): the position gaits' module gains go out again.
+  void EndTorqueMotion() noexcept;
+  void QueueGains(const drivers::GainsRequest& g) noexcept;
 
   void RunThermal(double time_s, std::span<const drivers::JointFeedback> feedback) noexcept;
 
@@ -197,6 +210,12 @@ class ControlCycle {
   bool hold_valid_ = false;
   drivers::GainsRequest gains_;  // kGains, until TakeGains()
   bool gains_new_ = false;
+  drivers::GainsRequest position_gains_;  // restored when a torque motion ends
+  // The torque motion in force (kTorque): one of the two, built by Apply (no heap).
+  std::optional<gaits::RollInShape> roll_;
+  std::optional<gaits::Sliding> sliding_;
+  double torque_start_s_ = 0;  // the motion's clock (sliding's head drive)
+  std::vector<gaits::JointSetpoint> setpoints_;
   std::vector<double> prev_cmd_;      // command at the last estimator step, for the rates
   std::vector<double> rates_;
   std::vector<estimators::ModuleReading> readings_;  // the filter's side

@@ -53,6 +53,7 @@ struct TelemetrySnapshot {
   uint64_t applied_command = 0;
   int lifecycle_state = 0;  // LifecycleState (supervisor.h)
   int motion_mode = 0;      // MotionMode (control_cycle.h)
+  char torque_motion[24] = {};  // the Ch. 9 torque motion in force ("" when none)
   bool estopped = false;
 };
 
