@@ -1,10 +1,11 @@
-// snake-udp-bench: the daemon side of the UDP benchmark, against modules in another process
-// (snake-sim, or real modules). Discovers and numbers the chain, then runs the group cycle at a
-// fixed rate and reports the round trip, missed feedback and period jitter.
+// snake-udp-bench: the daemon side of the UDP (or TCP) benchmark, against modules in another
+// process (snake-sim, or real modules). Discovers and numbers the chain, then runs the group
+// cycle at a fixed rate and reports the round trip, missed feedback and period jitter.
 //
 //   snake-udp-bench --modules 16 --first-address 127.0.8.10 --port 27910 [--rate-hz 1000]
 //                   [--duration-s 60] [--deadline-fraction 0.8] [--rt-priority 0]
-//                   [--per-second 0|1] [--busy-poll 0|1] [--spin-us 0]
+//                   [--per-second 0|1] [--busy-poll 0|1] [--spin-us 0] [--transport udp|tcp]
+// --transport tcp: a stream per module (drivers::TcpLink) to --port, the modules' TCP port.
 #include <sched.h>
 #include <sys/mman.h>
 
@@ -12,12 +13,14 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "snake/drivers/discovery.h"
 #include "snake/drivers/meta_group.h"
+#include "snake/drivers/tcp_link.h"
 
 namespace {
 
@@ -34,11 +37,12 @@ struct Options {
   bool per_second = false;  // one line per second: cycles with missed feedback
   bool busy_poll = false;   // MetaGroup::Options::busy_poll
   double spin_us = 0;       // sleep until this long before each cycle start, then spin
+  bool tcp = false;         // TcpLink instead of UdpLink
 };
 
 [[noreturn]] void Usage(const std::string& why) {
   std::fprintf(stderr, "snake-udp-bench: %s\nusage: snake-udp-bench --modules N --first-address A --port P "
-                       "[--rate-hz R] [--duration-s S] [--deadline-fraction F] [--rt-priority P] [--per-second 0|1] [--busy-poll 0|1] [--spin-us US]\n", why.c_str());
+                       "[--rate-hz R] [--duration-s S] [--deadline-fraction F] [--rt-priority P] [--per-second 0|1] [--busy-poll 0|1] [--spin-us US] [--transport udp|tcp]\n", why.c_str());
   std::exit(2);
 }
 
@@ -67,6 +71,10 @@ Options Parse(int argc, char** argv) {
     else if (a == "--per-second") o.per_second = std::string(v) == "1";
     else if (a == "--busy-poll") o.busy_poll = std::string(v) == "1";
     else if (a == "--spin-us") o.spin_us = Number("--spin-us", v, 0, 10000);
+    else if (a == "--transport") {
+      if (std::string(v) != "udp" && std::string(v) != "tcp") Usage(std::string("--transport: '") + v + "' is neither udp nor tcp");
+      o.tcp = std::string(v) == "tcp";
+    }
     else Usage("unknown option " + a);
   }
   return o;
@@ -87,7 +95,13 @@ int main(int argc, char** argv) {
   try {
     UdpLink::Options lo;
     lo.local_address = "127.0.0.1";
-    UdpLink link(lo);
+    std::unique_ptr<MetaLink> owned;
+    if (o.tcp) {
+      owned = std::make_unique<TcpLink>();
+    } else {
+      owned = std::make_unique<UdpLink>(lo);
+    }
+    MetaLink& link = *owned;
     DiscoveryOptions d;
     d.groups.clear();
     AddressRange r = ParseAddressRange(o.first_address);

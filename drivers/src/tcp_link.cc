@@ -196,9 +196,11 @@ bool TcpLink::Send(const MetaAddress& to, std::span<const uint8_t> payload) {
 
 bool TcpLink::Receive(MetaRx* out) {
   const size_t n = conns_.size();
+  bool pending = false;  // a connect in progress or bytes waiting to leave
   for (size_t k = 0; k < n; ++k) {
     const size_t i = (next_rx_ + k) % n;
     Connection& c = *conns_[i];
+    pending |= c.state == State::kConnecting || c.tx_done < c.tx_size;
     while (c.state == State::kConnected) {
       if (c.rx_pos == c.rx_size) {
         const ssize_t r = ::recv(c.fd, c.rx.data(), c.rx.size(), MSG_DONTWAIT);
@@ -236,6 +238,9 @@ bool TcpLink::Receive(MetaRx* out) {
       return true;
     }
   }
+  // A caller that polls without ever waiting (MetaGroup's busy_poll) still gets its connects
+  // completed and its queued bytes sent: one ppoll that does not sleep.
+  if (pending) Pump(time_.NowNs());
   return false;
 }
 

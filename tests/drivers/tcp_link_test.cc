@@ -123,15 +123,18 @@ TEST(TcpLinkTest, GroupCyclesCloseThePositionLoopWithoutAllocating) {
   EXPECT_GT(fresh, 700);  // the cycles did real work
 }
 
-TEST(TcpLinkTest, LostStreamsAreReopenedAndTheCyclesResume) {
-  const SimSlot slot{24};
+// busy_poll: MetaGroup never waits in the link (MetaGroup::Options::busy_poll), so the link
+// must complete its connects within Receive.
+void LostStreamsAreReopened(const SimSlot& slot, bool busy_poll) {
   const auto scenario = TcpScenario(slot, 4);
   TcpLink::Options lo;
   lo.reconnect_period_s = 0.05;
   TcpLink link(lo);
   std::optional<RunningSim> sim(std::in_place, scenario);
   const Registry reg = Number(Discover(link, TcpDiscovery(slot, 4)), 4);
-  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  MetaGroup::Options go;
+  go.busy_poll = busy_poll;
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg), go);
   std::vector<JointCommand> commands(4);
   std::vector<JointFeedback> feedback(4);
   EXPECT_GE(RunCycles(group, commands, feedback, 20, 5 * kMs, 4 * kMs), 18);
@@ -147,6 +150,10 @@ TEST(TcpLinkTest, LostStreamsAreReopenedAndTheCyclesResume) {
   EXPECT_EQ(link.established(), 4u);
   EXPECT_GE(link.tcp_stats().connected, 8u);
 }
+
+TEST(TcpLinkTest, LostStreamsAreReopenedAndTheCyclesResume) { LostStreamsAreReopened(SimSlot{24}, false); }
+
+TEST(TcpLinkTest, LostStreamsAreReopenedUnderABusyPollingGroup) { LostStreamsAreReopened(SimSlot{27}, true); }
 
 // A plain TCP peer on 127.0.0.1: the test plays the module.
 class Peer {
