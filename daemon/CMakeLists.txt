@@ -19,6 +19,7 @@ snake_add_library(NAME daemon
     src/mission_schema.cc
     src/signal_set.cc
     src/supervisor.cc
+    src/torque_motion.cc
     src/systemd_notify.cc
     src/telemetry_log.cc
   DEPS snake::vcan_sim snake::drivers snake::protocol snake::estimators snake::gaits

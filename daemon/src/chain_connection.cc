@@ -1,6 +1,7 @@
 #include "snake/daemon/chain_connection.h"
 
 #include <arpa/inet.h>
+#include <sys/resource.h>
 #include <time.h>
 
 #include <algorithm>
@@ -100,6 +101,18 @@ void OpenMeta(const Chain& chain, ChainConnection* c,
       to.connect_timeout_s = t.connect_timeout_s();
       to.reconnect_period_s = t.reconnect_period_s();
     }
+    // Discovery opens a socket per address: say so plainly if that is more than the process
+    // may open, instead of reporting the addresses past the limit as silent.
+    uint64_t addresses = 0;
+    for (const auto& r : d.addresses) addresses += uint64_t{r.last_ipv4} - r.first_ipv4 + 1;
+    rlimit fds{};
+    if (::getrlimit(RLIMIT_NOFILE, &fds) == 0 && fds.rlim_cur != RLIM_INFINITY && addresses + 64 > fds.rlim_cur) {
+      throw ChainError(chain.name(), "tcp: discovery needs a socket for each of the " + std::to_string(addresses) +
+                                         " addresses, and this process may open " + std::to_string(fds.rlim_cur) +
+                                         " files (RLIMIT_NOFILE) with 64 for the rest; list fewer addresses or "
+                                         "raise LimitNOFILE= in snaked.service");
+    }
+    to.max_connections = static_cast<size_t>(addresses);
     c->link = std::make_unique<drivers::TcpLink>(to);
   } else {
     drivers::UdpLink::Options lo;
@@ -133,6 +146,12 @@ void OpenMeta(const Chain& chain, ChainConnection* c,
     throw ChainError(chain.name(), "the chain cannot be numbered: " + c->discovery_report + "\n" + found.Summary());
   }
   log(c->discovery_report);
+  if (auto* tcp = dynamic_cast<drivers::TcpLink*>(c->link.get())) {
+    // Only the numbered modules keep a stream: the addresses that did not answer are let go.
+    std::vector<drivers::MetaAddress> members;
+    for (const drivers::ModuleRecord* m : c->registry.Ordered()) members.push_back(m->address);
+    tcp->CloseExcept(members);
+  }
   drivers::MetaGroup::Options go;
   go.busy_poll = chain.has_udp() && chain.udp().busy_poll();
   c->group = std::make_unique<drivers::MetaGroup>(c->link.get(), drivers::MetaGroup::MembersFrom(c->registry), go);

@@ -11,6 +11,8 @@
 
 #include <Eigen/Geometry>
 
+#include "snake/daemon/torque_motion.h"
+
 namespace snake::daemon {
 namespace {
 
@@ -149,6 +151,9 @@ ControlCycle::ControlCycle(const ControlCycleOptions& options)
   joints_.assign(size, 0.0);
   setpoints_.assign(size, gaits::JointSetpoint{});
   position_gains_ = options_.position_gains;
+  // The modules run with the configured gains from the start, not with what they last held
+  // (a restart during a torque motion would leave its gains in them).
+  if (position_gains_.any()) QueueGains(position_gains_);
   measured_.assign(size, 0.0);
   hold_.assign(size, 0.0);
   prev_cmd_.assign(size, 0.0);
@@ -292,7 +297,9 @@ bool ControlCycle::Apply(const ControlCommand& c) noexcept {
       }
       if (!std::isnan(g.position_kp_Nm_rad)) position_gains_.position_kp_Nm_rad = g.position_kp_Nm_rad;
       if (!std::isnan(g.position_kd_Nms_rad)) position_gains_.position_kd_Nms_rad = g.position_kd_Nms_rad;
-      QueueGains(g);
+      // The whole set: a gain left out keeps what snaked runs with, and a set still waiting
+      // (say, the one that ends a torque motion) is not cut down to the fields given here.
+      QueueGains(position_gains_);
       return true;
     }
     case K::kMotion: return StartTorqueMotion(c);
@@ -310,62 +317,30 @@ std::string_view ControlCycle::torque_motion() const {
   return roll_ ? "roll_in_shape" : "sliding";
 }
 
-// The Ch. 9 torque motions (gaits/low_impedance.h) with the mission's arguments in the
-// language's base units (daemon::MissionSchema): roll_in_shape nu (N*m/rad), max_torque (N*m);
-// sliding lambda (N*m, the square-root law), head_amplitude (N*m), head_frequency (rad/s),
-// max_torque. Arguments left out keep the library's defaults.
+// The Ch. 9 torque motions (gaits/low_impedance.h, daemon/torque_motion.h). MissionHost has
+// checked the options (TorqueMotionProblem); the construction's throw is the last line only.
 bool ControlCycle::StartTorqueMotion(const ControlCommand& c) noexcept {
-  const std::string_view name = c.motion;
-  const auto arg = [&](int k) { return std::string_view(c.names[static_cast<std::size_t>(k)].text); };
-  const auto value = [&](int k) { return c.values[static_cast<std::size_t>(k)]; };
+  TorqueMotionOptions o;
+  const TorqueMotionError e = BuildTorqueMotion(c, n_, options_.gait.head_joint_lateral, &o);
+  if (!e.ok()) {
+    SetReason(e.what, e.name);
+    return false;
+  }
   const gaits::ModuleGains* gains = nullptr;
   try {
-    if (name == "roll_in_shape") {
-      gaits::RollInShapeOptions o;
-      o.joint_count = n_;
-      o.head_joint_lateral = options_.gait.head_joint_lateral;
-      for (int k = 0; k < c.value_count; ++k) {
-        if (arg(k) == "nu") {
-          o.nu_Nm_rad = value(k);
-        } else if (arg(k) == "max_torque") {
-          o.max_torque_Nm = value(k);
-        } else {
-          SetReason("roll_in_shape has no argument ", arg(k));
-          return false;
-        }
-      }
-      const gaits::RollInShape motion(o);  // validates (throws) before anything changes
+    if (o.roll_in_shape) {
+      const gaits::RollInShape motion(o.roll);  // validates (throws) before anything changes
       sliding_.reset();
       roll_.emplace(motion);
       gains = &roll_->module_gains();
-    } else if (name == "sliding") {
-      gaits::SlidingOptions o;
-      o.joint_count = n_;
-      o.head_joint_lateral = options_.gait.head_joint_lateral;
-      for (int k = 0; k < c.value_count; ++k) {
-        if (arg(k) == "lambda") {
-          o.lambda = value(k);
-        } else if (arg(k) == "head_amplitude") {
-          o.head_amplitude_Nm = value(k);
-        } else if (arg(k) == "head_frequency") {
-          o.head_frequency_rad_s = value(k);
-        } else if (arg(k) == "max_torque") {
-          o.max_torque_Nm = value(k);
-        } else {
-          SetReason("sliding has no argument ", arg(k));
-          return false;
-        }
-      }
-      const gaits::Sliding motion(o);
+    } else {
+      const gaits::Sliding motion(o.sliding);
       roll_.reset();
       sliding_.emplace(motion);
       gains = &sliding_->module_gains();
-    } else {
-      SetReason("no torque motion is called ", name);
-      return false;
     }
-  } catch (const std::exception& e) {
-    SetReason(e.what());
+  } catch (const std::exception& ex) {
+    SetReason(ex.what());
     return false;
   }
   if (mode_ == MotionMode::kCompliant) StopCompliance();
@@ -701,6 +676,9 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
   RunThermal(time_s, feedback);
   st.supervisor = supervisor_.Cycle(thermal_ ? std::span<const drivers::JointFeedback>(supervised_) : feedback,
                                     commands, inputs);
+  // An e-stop or disarm in this very cycle: the supervisor's hold goes out now, so the position
+  // gains must go with it, not a cycle later (the torque motion runs without a position loop).
+  if (mode_ == MotionMode::kTorque && supervisor_.state() != LifecycleState::kArmed) EndTorqueMotion();
   ++cycles_;
   return st;
 }

@@ -289,16 +289,18 @@ struct Daemon::Impl final : CliHandler {
       }
     };
     if (cycle->TakeGains(&g)) {
-      gains_outstanding = chain->group->SetGains(g);
       char kp[16], kd[16];
       gain(g.position_kp_Nm_rad, kp, sizeof kp);
       gain(g.position_kd_Nms_rad, kd, sizeof kd);
-      if (gains_outstanding) {
+      if (chain->group->SetGains(g)) {
+        gains_outstanding = true;
         std::snprintf(text, sizeof text, "module gains sent to %d modules: kp %s N*m/rad, kd %s N*m*s/rad",
                       chain->group->size(), kp, kd);
       } else {
-        // MissionHost refuses gains on a group that cannot send them: not reached in practice.
-        std::snprintf(text, sizeof text, "module gains refused by the chain's group I/O");
+        // A CAN chain (MissionHost refuses a mission's `gains` there, but the configured gains
+        // at start and a torque motion's reach here): the modules keep the gains they have.
+        std::snprintf(text, sizeof text, "module gains not sent (kp %s, kd %s): this chain's group I/O cannot send them",
+                      kp, kd);
       }
     } else if (gains_outstanding && chain->group->GainsPending() == 0) {
       gains_outstanding = false;
@@ -461,6 +463,8 @@ struct Daemon::Impl final : CliHandler {
                                 "0x2100-0x2102), which snaked does not send yet";
     }
     ho.rate_hz = o.config.control().rate_hz();
+    ho.module_count = chain->expected_modules;
+    ho.head_joint_lateral = cycle->options().gait.head_joint_lateral;
     ho.motion_refusal = [this] { return EnsureArmed(); };
     MissionHost host(schema, telemetry, commands, ho);
     struct Active {

@@ -5,6 +5,7 @@
 #include <stdexcept>
 
 #include "snake/daemon/mission_schema.h"
+#include "snake/daemon/torque_motion.h"
 
 namespace snake::daemon {
 namespace {
@@ -196,6 +197,12 @@ scripting::SinkResult MissionHost::Submit(const scripting::Command& c) {
         }
         CopyName(out.names[static_cast<std::size_t>(out.value_count)].text, sizeof out.names[0].text, a.name);
         out.values[static_cast<std::size_t>(out.value_count++)] = a.value;
+      }
+      // The library's own checks (nu = 0, head_amplitude over max_torque, ...) here, off the
+      // control thread, with its message.
+      if (c.kind == CommandKind::kMotion) {
+        if (std::string why = TorqueMotionProblem(out, options_.module_count, options_.head_joint_lateral); !why.empty())
+          return Refuse(why);
       }
       return Push(out);
     }

@@ -84,6 +84,7 @@ void TcpLink::StartConnect(Connection& c, int64_t now_ns) {
   ++tcp_stats_.connects_started;
   c.fd = ::socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
   if (c.fd < 0) {
+    if (errno == EMFILE || errno == ENFILE) ++tcp_stats_.out_of_descriptors;
     Fail(c, now_ns, false);
     return;
   }
@@ -190,6 +191,7 @@ bool TcpLink::Send(const MetaAddress& to, std::span<const uint8_t> payload) {
   }
   c->tx_size += protocol::EncodeDelimited(payload, std::span<uint8_t>(c->tx.data() + c->tx_size, c->tx.size() - c->tx_size));
   FlushTx(*c, now);
+  if (c->state == State::kIdle) return false;  // the stream failed under it (counted by FlushTx)
   ++stats_.sent;
   return true;
 }
@@ -197,13 +199,17 @@ bool TcpLink::Send(const MetaAddress& to, std::span<const uint8_t> payload) {
 bool TcpLink::Receive(MetaRx* out) {
   const size_t n = conns_.size();
   bool pending = false;  // a connect in progress or bytes waiting to leave
+  // A bounded amount of reading per call: a stream flooding with frames it skips (oversize)
+  // cannot hold the caller past its deadline, which it checks between calls.
+  size_t budget = 16 * options_.rx_buffer_bytes;
   for (size_t k = 0; k < n; ++k) {
     const size_t i = (next_rx_ + k) % n;
     Connection& c = *conns_[i];
     pending |= c.state == State::kConnecting || c.tx_done < c.tx_size;
     while (c.state == State::kConnected) {
       if (c.rx_pos == c.rx_size) {
-        const ssize_t r = ::recv(c.fd, c.rx.data(), c.rx.size(), MSG_DONTWAIT);
+        if (budget == 0) return false;
+        const ssize_t r = ::recv(c.fd, c.rx.data(), std::min(c.rx.size(), budget), MSG_DONTWAIT);
         if (r < 0 && errno == EINTR) continue;
         if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
         if (r <= 0) {  // 0: the module closed the stream; < 0: reset
@@ -213,6 +219,7 @@ bool TcpLink::Receive(MetaRx* out) {
         }
         c.rx_size = static_cast<size_t>(r);
         c.rx_pos = 0;
+        budget -= c.rx_size;
       }
       const uint8_t* begin = c.rx.data() + c.rx_pos;
       const auto [result, next] = c.parser.Consume(begin, c.rx.data() + c.rx_size);
@@ -287,6 +294,23 @@ void TcpLink::Pump(int64_t deadline_ns) {
 }
 
 void TcpLink::WaitReadable(int64_t deadline_ns) { Pump(deadline_ns); }
+
+void TcpLink::CloseExcept(std::span<const MetaAddress> keep) {
+  std::vector<std::unique_ptr<Connection>> kept;
+  kept.reserve(options_.max_connections);
+  for (auto& c : conns_) {
+    const bool wanted = std::any_of(keep.begin(), keep.end(), [&](const MetaAddress& a) { return Key(a) == Key(c->peer); });
+    if (wanted) {
+      kept.push_back(std::move(c));
+    } else if (c->fd >= 0) {
+      ::close(c->fd);
+    }
+  }
+  conns_ = std::move(kept);
+  index_.clear();
+  for (size_t i = 0; i < conns_.size(); ++i) index_.emplace(Key(conns_[i]->peer), i);
+  next_rx_ = 0;
+}
 
 void TcpLink::FlushQueues() {
   for (auto& cp : conns_) {

@@ -289,18 +289,23 @@ ControlCommand Gains(std::initializer_list<std::pair<const char*, double>> value
 TEST(ControlCycleTest, GainsAreHandedToTheGroupOnceAndUnknownOnesRefused) {
   Harness h;
   drivers::GainsRequest g;
-  EXPECT_FALSE(h.dut().TakeGains(&g));
+  // From the start: the configured position gaits' gains (the firmware defaults 5, 0, 0.5).
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 5.0f);
+  EXPECT_FLOAT_EQ(g.position_kd_Nms_rad, 0.0f);
+  EXPECT_FLOAT_EQ(g.velocity_kp_Nms_rad, 0.5f);
+  EXPECT_FALSE(h.dut().TakeGains(&g)) << "taken once";
   ASSERT_TRUE(h.dut().Apply(Gains({{"kp", 20.0}, {"kd", 0.5}})));
   ASSERT_TRUE(h.dut().TakeGains(&g));
   EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 20.0f);
   EXPECT_FLOAT_EQ(g.position_kd_Nms_rad, 0.5f);
-  EXPECT_TRUE(std::isnan(g.velocity_kp_Nms_rad));
+  EXPECT_FLOAT_EQ(g.velocity_kp_Nms_rad, 0.5f);
   EXPECT_FALSE(h.dut().TakeGains(&g)) << "taken once";
-  // Only kp: kd stays as the modules have it.
+  // Only kp: the whole set goes, kd as snaked last set it.
   ASSERT_TRUE(h.dut().Apply(Gains({{"kp", 8.0}})));
   ASSERT_TRUE(h.dut().TakeGains(&g));
   EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 8.0f);
-  EXPECT_TRUE(std::isnan(g.position_kd_Nms_rad));
+  EXPECT_FLOAT_EQ(g.position_kd_Nms_rad, 0.5f);
   EXPECT_FALSE(h.dut().Apply(Gains({{"ki", 1.0}})));
   EXPECT_EQ(h.dut().reason(), "no module gain is called ki");
   EXPECT_FALSE(h.dut().Apply(Gains({})));
@@ -358,6 +363,43 @@ TEST(ControlCycleTest, RollInShapeCommandsTorquesFromTheMeasuredShapeAndStopRest
   for (int i = 0; i < kModules; ++i) {  // it holds where the motion left it
     EXPECT_FLOAT_EQ(h.cmd()[static_cast<std::size_t>(i)].position_rad, static_cast<float>(i % 2 == 0 ? a : b)) << i;
   }
+}
+
+// A stop and a kd-only gains in the same cycle: the restore that ends the torque motion is not
+// cut down to kd (the modules would keep the motion's kp = 0 under the position gaits).
+TEST(ControlCycleTest, GainsAfterATorqueMotionEndsInTheSameCycleKeepTheWholeRestore) {
+  Harness h;
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Motion("roll_in_shape", {{"nu", 1.0}})));
+  h.Step();
+  drivers::GainsRequest g;
+  h.dut().TakeGains(&g);
+  ControlCommand stop;
+  stop.kind = ControlCommand::Kind::kStop;
+  ASSERT_TRUE(h.dut().Apply(stop));
+  ASSERT_TRUE(h.dut().Apply(Gains({{"kd", 0.2}})));
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 5.0f);
+  EXPECT_FLOAT_EQ(g.position_kd_Nms_rad, 0.2f);
+  EXPECT_FLOAT_EQ(g.velocity_kp_Nms_rad, 0.5f);
+}
+
+// An e-stop while a torque motion runs: the very cycle that engages it writes the hold and
+// ends the motion, so the position gains go out with the hold, not a cycle later.
+TEST(ControlCycleTest, AnEStopDuringATorqueMotionRestoresThePositionGainsInThatCycle) {
+  Harness h;
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Motion("roll_in_shape", {{"nu", 1.0}})));
+  h.Step();
+  drivers::GainsRequest g;
+  h.dut().TakeGains(&g);
+  h.dut().supervisor().RequestEStop();
+  const ControlCycleStatus st = h.Step();
+  EXPECT_TRUE(st.supervisor.estopped);
+  EXPECT_EQ(h.dut().mode(), MotionMode::kIdle);
+  ASSERT_TRUE(h.dut().TakeGains(&g));
+  EXPECT_FLOAT_EQ(g.position_kp_Nm_rad, 5.0f);
+  for (const auto& c : h.cmd()) EXPECT_TRUE(std::isfinite(c.position_rad)) << "the e-stop holds position";
 }
 
 TEST(ControlCycleTest, SlidingDrivesTheHeadAndBadMotionsAreRefusedWithTheReason) {

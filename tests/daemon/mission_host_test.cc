@@ -119,6 +119,29 @@ TEST_F(MissionHostTest, GainsGoToTheControlThreadOrAreRefusedWithTheChainsReason
   EXPECT_TRUE(Drain().empty());
 }
 
+// A torque motion is checked by the gaits library here, off the control thread: its options'
+// ranges are its own (nu = 0 has no rolling direction; the head drive within max_torque).
+TEST_F(MissionHostTest, TorqueMotionsAreCheckedWithTheLibrarysMessage) {
+  auto& ok = Run("motion roll_in_shape nu = 1.5Nm/rad, max_torque = 5Nm\n");
+  ASSERT_EQ(ok.state(), MissionState::kCompleted);
+  auto commands = Drain();
+  ASSERT_EQ(commands.size(), 1u);
+  EXPECT_EQ(commands[0].kind, ControlCommand::Kind::kMotion);
+  EXPECT_STREQ(commands[0].motion, "roll_in_shape");
+  auto& zero = Run("motion roll_in_shape nu = 0Nm/rad\n");
+  EXPECT_EQ(zero.state(), MissionState::kFailed);
+  ASSERT_TRUE(zero.error());
+  EXPECT_EQ(zero.error()->diagnostic.message.rfind("motion roll_in_shape was refused: RollInShapeOptions::nu_Nm_rad = 0", 0), 0u)
+      << zero.error()->diagnostic.message;
+  EXPECT_NE(zero.error()->diagnostic.message.find("nu_Nm_rad"), std::string::npos) << zero.error()->diagnostic.message;
+  auto& head = Run("motion sliding lambda = -1Nm, head_amplitude = 3Nm, max_torque = 2Nm\n");
+  EXPECT_EQ(head.state(), MissionState::kFailed);
+  ASSERT_TRUE(head.error());
+  EXPECT_NE(head.error()->diagnostic.message.find("head_amplitude"), std::string::npos)
+      << head.error()->diagnostic.message;
+  EXPECT_TRUE(Drain().empty());
+}
+
 TEST_F(MissionHostTest, OutOfRangeValuesGetTheLibrarysMessage) {
   TelemetrySnapshot s = telemetry_.Read();
   s.gait_running = true;

@@ -397,7 +397,12 @@ TEST_F(SnakedE2e, AMissionsGainsAreTakenByEveryModule) {
                             "N*m/rad, kd 0.2 N*m*s/rad'"),
             1)
       << Query(db, "SELECT text FROM events");
-  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains taken by all 16 modules'"), 1)
+  // At start (the configured gains, 5 / 0 / 0.5) and after the mission's.
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains sent to 16 modules: kp 5 N*m/rad, "
+                            "kd 0 N*m*s/rad'"),
+            1)
+      << Query(db, "SELECT text FROM events");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains taken by all 16 modules'"), 2)
       << Query(db, "SELECT text FROM events");
   for (int i = 0; i < 16; ++i) {
     drivers::TcpConfigClient client("127.0.8." + std::to_string(10 + i), 17182);
@@ -405,7 +410,7 @@ TEST_F(SnakedE2e, AMissionsGainsAreTakenByEveryModule) {
     const snake::v1::Info info = client.ReadInfo();
     EXPECT_FLOAT_EQ(info.gains().position().kp(), 20.0f) << client.peer();
     EXPECT_FLOAT_EQ(info.gains().position().kd(), 0.2f) << client.peer();
-    EXPECT_FLOAT_EQ(info.gains().velocity().kp(), 0.5f) << "left as it was: " << client.peer();
+    EXPECT_FLOAT_EQ(info.gains().velocity().kp(), 0.5f) << "the configured default: " << client.peer();
   }
   sim.Signal(SIGTERM);
   EXPECT_EQ(sim.Wait(10s), 0);
@@ -435,11 +440,12 @@ wait 0.5s
                             "kd unchanged N*m*s/rad'"),
             1)
       << events;
+  // At start and at the motion's end.
   EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains sent to 16 modules: kp 5 N*m/rad, "
                             "kd 0 N*m*s/rad'"),
-            1)
+            2)
       << events;
-  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains taken by all 16 modules'"), 2) << events;
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text = 'module gains taken by all 16 modules'"), 3) << events;
   // While it ran the commands were torques (mode 3) and not all zero: the helix's bend drove them.
   const double t0 = QueryNumber(db, "SELECT MIN(time_s) FROM commands WHERE mode = 3");
   EXPECT_GT(t0, 2.5);
@@ -599,6 +605,17 @@ TEST_F(SnakedE2e, ABadConfigurationIsRefusedWithItsPlace) {
   Process usage({SNAKED_BINARY, "--frobnicate"}, dir_, "usage", Env());
   EXPECT_EQ(usage.Wait(10s), 2);
   EXPECT_NE(usage.err().find("unknown option '--frobnicate'"), std::string::npos);
+  // A TCP chain whose discovery would need more sockets than the process may open is refused
+  // at start with the reason, not discovered with the addresses past the limit "silent".
+  const fs::path wide = Write("wide.conf", "chains { name: \"wide\" expected_modules: 16 tcp { addresses: "
+                                           "\"127.0.11.1-127.0.12.200\" port: 17200 } }\n" + CliSection());
+  Process limited({"/bin/sh", "-c", "ulimit -n 256 && exec \"$0\" --config \"$1\"", SNAKED_BINARY, wide.string()}, dir_,
+                  "limited", Env());
+  EXPECT_EQ(limited.Wait(20s), 1);
+  EXPECT_NE(limited.err().find("chain 'wide': tcp: discovery needs a socket for each of the 456 addresses, and this "
+                               "process may open 256 files (RLIMIT_NOFILE)"),
+            std::string::npos)
+      << limited.err();
 }
 
 }  // namespace

@@ -320,8 +320,15 @@ TEST(MetaGroupTest, GainsReachEveryModuleAndGoAgainToARebootedOne) {
     EXPECT_EQ(group.link_stats(i).commands_sent, 0u) << i;
     EXPECT_TRUE(std::isnan(m.firmware_status().position_command_rad)) << i;
   }
+  // A set with kd alone merges into the one the group keeps: kp 20 stays in it.
+  GainsRequest kd;
+  kd.position_kd_Nms_rad = 0.3f;
+  ASSERT_TRUE(group.SetGains(kd));
+  RunCycles(group, loop, 5, 10 * kMs, 8 * kMs);
+  EXPECT_EQ(group.GainsPending(), 0);
+  EXPECT_NEAR(PositionGains(sim.emulator().chain().module(0)).second, 0.3, 1e-6);
   // Module 2 forgets them (as unsaved settings are on real firmware) and reboots at 1.2 s: the
-  // group sees the reboot and sends them again.
+  // group sees the reboot and sends the whole set again (kp 20 too, not only the last kd).
   sim.emulator().chain().module(2).WithConfig([](vcan_sim::FirmwareConfig* c) { c->position.kp = 5.0; });
   ASSERT_LT(sim.emulator().now_s(), 1.15) << "too slow a machine: the reboot came before the test was ready";
   RunCycles(group, loop, 100, 10 * kMs, 8 * kMs);

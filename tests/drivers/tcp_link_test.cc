@@ -6,6 +6,7 @@
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -88,6 +89,34 @@ TEST(TcpLinkTest, DiscoversAndNumbersTheChainInPhysicalOrder) {
   EXPECT_GE(link.tcp_stats().connect_failures, 2u);
   EXPECT_EQ(link.tcp_stats().disconnects, 0u);
   EXPECT_EQ(link.tcp_stats().framing_errors, 0u);
+  // After numbering, only the modules keep a stream; the cycles run on them as before.
+  const Registry reg = Number(d, 16);
+  std::vector<MetaAddress> members;
+  for (const ModuleRecord* m : reg.Ordered()) members.push_back(m->address);
+  link.CloseExcept(members);
+  EXPECT_EQ(link.connections(), 16u);
+  EXPECT_EQ(link.established(), 16u);
+  MetaGroup group(&link, MetaGroup::MembersFrom(reg));
+  std::vector<JointCommand> commands(16);
+  std::vector<JointFeedback> feedback(16);
+  EXPECT_GE(RunCycles(group, commands, feedback, 20, 5 * kMs, 4 * kMs), 18);
+}
+
+// More addresses than the process may open files: the connects past the limit are counted as
+// such (the daemon refuses such a chain at start: chain_connection.cc).
+TEST(TcpLinkTest, RunningOutOfDescriptorsIsCounted) {
+  rlimit saved{};
+  ASSERT_EQ(getrlimit(RLIMIT_NOFILE, &saved), 0);
+  rlimit low = saved;
+  low.rlim_cur = 64;
+  ASSERT_EQ(setrlimit(RLIMIT_NOFILE, &low), 0);
+  TcpLink link;
+  const uint8_t hello[] = {1};
+  for (uint32_t i = 0; i < 100; ++i) link.Send(MetaAddress{0x7f00b000u + i, 9, 0}, hello);  // 127.0.176.x:9
+  EXPECT_GT(link.tcp_stats().out_of_descriptors, 0u);
+  link.CloseExcept({});
+  EXPECT_EQ(link.connections(), 0u);
+  ASSERT_EQ(setrlimit(RLIMIT_NOFILE, &saved), 0);
 }
 
 TEST(TcpLinkTest, GroupCyclesCloseThePositionLoopWithoutAllocating) {

@@ -89,6 +89,10 @@ struct MissionHostOptions {
   std::string module_gains_refusal;
   /// The control rate: `lifetime` must be at least 3 periods (0: only [10 ms, 60 s]).
   double rate_hz = 0;
+  /// The chain a torque motion is checked for (TorqueMotionProblem), as the control cycle
+  /// will build it.
+  int module_count = 16;
+  bool head_joint_lateral = true;
   /// Asked before every motion command (gait, set, compliance, motion, gains): "" lets it
   /// through, anything else refuses it with that reason (snaked: the chain is not armed).
   std::function<std::string()> motion_refusal;

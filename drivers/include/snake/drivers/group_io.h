@@ -127,10 +127,11 @@ class GroupIo {
     r.status = CycleStatus::kNotConfigured;
     return r;
   }
-  /// Module gains: sends `gains` to every module with the next cycles, until each has
-  /// acknowledged them (answered a request that carried them, without a rejection); a module
-  /// whose reboot is detected gets them again. False when this group cannot send gains (CAN:
-  /// they go by SDO); nothing changes then. Never allocates or throws.
+  /// Module gains: merges `gains` (its non-NaN fields) into the set the group keeps and sends
+  /// that set to every module with the next cycles, until each has acknowledged it (answered a
+  /// request that carried it, without a rejection); a module whose reboot is detected gets it
+  /// again. False when this group cannot send gains (CAN: they go by SDO) or a gain is negative
+  /// or not finite; nothing changes then. Never allocates or throws.
   virtual bool SupportsGains() const { return false; }
   virtual bool SetGains(const GainsRequest& /*gains*/) { return false; }
   /// Modules that have not yet acknowledged the last SetGains.

@@ -44,6 +44,7 @@ struct TcpLinkStats {
   uint64_t connect_failures = 0; // refused, unreachable or timed out
   uint64_t disconnects = 0;      // established connections that closed or failed
   uint64_t framing_errors = 0;   // streams closed for a length prefix that is no varint
+  uint64_t out_of_descriptors = 0;  // connects not even started: the process's fd limit (EMFILE)
 };
 
 class TcpLink final : public MetaLink {
@@ -80,6 +81,9 @@ class TcpLink final : public MetaLink {
   size_t established() const;
   /// Whether the connection to `to` is established (false for an address never sent to).
   bool IsConnected(const MetaAddress& to) const;
+  /// Setup, after discovery: closes and forgets every connection but those to `keep` (the
+  /// numbered modules), so addresses that did not answer are not retried and hold no socket.
+  void CloseExcept(std::span<const MetaAddress> keep);
 
  private:
   enum class State : uint8_t { kIdle, kConnecting, kConnected };
