@@ -430,6 +430,21 @@ TEST(ControlCycleTest, SlidingDrivesTheHeadAndBadMotionsAreRefusedWithTheReason)
   EXPECT_EQ(h.dut().mode(), MotionMode::kGait) << "a refused motion changes nothing";
 }
 
+// The emulated modules' firmware state as this cycle's feedback (what the group I/O delivers).
+void ReadFeedback(vcan_sim::Chain& chain, int64_t rx_ns, std::vector<drivers::JointFeedback>& fb) {
+  for (int i = 0; i < kModules; ++i) {
+    const vcan_sim::FirmwareStatus s = chain.module(i).firmware_status();
+    drivers::JointFeedback& f = fb[static_cast<std::size_t>(i)];
+    f.fresh = true;
+    f.rx_ns = rx_ns;
+    f.position_rad = static_cast<float>(s.position_rad);
+    f.velocity_rad_s = static_cast<float>(s.velocity_rad_s);
+    f.torque_Nm = static_cast<float>(s.torque_Nm);
+    f.winding_temperature_C = static_cast<float>(s.winding_C);
+    f.fault_flags = s.fault_mask;
+  }
+}
+
 // Closed loop against vcan_sim's chain: from an arc in the lateral joints (phi = 0), roll-in-
 // shape turns the clocking angle phi = atan2(kappa_y, kappa_x) with the sign of nu (9.1;
 // gaits/low_impedance.h), the dorsal joints moved by the torques alone.
@@ -457,16 +472,7 @@ double ClockingAfterRollInShape(double nu) {
   EXPECT_EQ(dut.supervisor().RequestArm(a), "");
   int64_t deadline = 1'000'000'000;
   for (int k = 0; k < 150; ++k) {  // 0.3 s at 500 Hz
-    for (int i = 0; i < kModules; ++i) {
-      const vcan_sim::FirmwareStatus s = chain.module(i).firmware_status();
-      drivers::JointFeedback& f = fb[static_cast<std::size_t>(i)];
-      f.fresh = true;
-      f.rx_ns = deadline;
-      f.position_rad = static_cast<float>(s.position_rad);
-      f.velocity_rad_s = static_cast<float>(s.velocity_rad_s);
-      f.torque_Nm = static_cast<float>(s.torque_Nm);
-      f.winding_temperature_C = static_cast<float>(s.winding_C);
-    }
+    ReadFeedback(chain, deadline, fb);
     if (k == 1) {
       EXPECT_TRUE(dut.Apply(Motion("roll_in_shape", {{"nu", nu}}))) << dut.reason();
     }
@@ -651,17 +657,7 @@ TEST(ControlCycleTest, TheEmulatedChainFollowsTheCommandedGait) {
     if (k == 1) {
       ASSERT_TRUE(dut.Apply(Gait(p, 1)));
     }
-    for (int i = 0; i < kModules; ++i) {
-      const vcan_sim::FirmwareStatus s = chain.module(i).firmware_status();
-      drivers::JointFeedback& f = fb[static_cast<std::size_t>(i)];
-      f.fresh = true;
-      f.rx_ns = deadline;
-      f.position_rad = static_cast<float>(s.position_rad);
-      f.velocity_rad_s = static_cast<float>(s.velocity_rad_s);
-      f.torque_Nm = static_cast<float>(s.torque_Nm);
-      f.winding_temperature_C = static_cast<float>(s.winding_C);
-      f.fault_flags = s.fault_mask;
-    }
+    ReadFeedback(chain, deadline, fb);
     CycleInputs in;
     in.deadline_ns = deadline;
     dut.Step(static_cast<double>(deadline) * 1e-9, fb, cmd, in);
