@@ -226,12 +226,13 @@ class TcpServer::Session : public std::enable_shared_from_this<Session> {
           std::lock_guard<std::mutex> lock(server_->stats_mu_);
           ++server_->stats_.received;
         }
-        std::vector<uint8_t> reply(protocol::kDefaultMaxTcpPayload);
+        // One reply buffer per session: a 64 KiB buffer per message was most of the cost of a
+        // request (16 modules at 1 kHz), worst under the sanitizers.
         const size_t r = server_->chain_->module(static_cast<int>(module_))
-                             .HandleMeta(parser_.payload(), server_->clock_(), reply);
+                             .HandleMeta(parser_.payload(), server_->clock_(), reply_);
         if (r == 0) continue;
         std::vector<uint8_t> framed(protocol::DelimitedMaxSize(r));
-        framed.resize(protocol::EncodeDelimited({reply.data(), r}, framed));
+        framed.resize(protocol::EncodeDelimited({reply_.data(), r}, framed));
         Queue(std::move(framed));
       }
       Read();
@@ -259,6 +260,7 @@ class TcpServer::Session : public std::enable_shared_from_this<Session> {
   size_t module_;
   protocol::DelimitedParser parser_;
   std::array<uint8_t, 4096> buffer_{};
+  std::vector<uint8_t> reply_ = std::vector<uint8_t>(protocol::kDefaultMaxTcpPayload);
   std::deque<std::vector<uint8_t>> writes_;
 };
 
