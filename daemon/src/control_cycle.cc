@@ -295,8 +295,7 @@ bool ControlCycle::Apply(const ControlCommand& c) noexcept {
         SetReason("gains during a torque motion, which set its own: stop it first");
         return false;
       }
-      if (!std::isnan(g.position_kp_Nm_rad)) position_gains_.position_kp_Nm_rad = g.position_kp_Nm_rad;
-      if (!std::isnan(g.position_kd_Nms_rad)) position_gains_.position_kd_Nms_rad = g.position_kd_Nms_rad;
+      position_gains_.Merge(g);
       // The whole set: a gain left out keeps what snaked runs with, and a set still waiting
       // (say, the one that ends a torque motion) is not cut down to the fields given here.
       QueueGains(position_gains_);

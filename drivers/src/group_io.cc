@@ -8,6 +8,12 @@ bool GainsRequest::any() const {
   return !std::isnan(position_kp_Nm_rad) || !std::isnan(position_kd_Nms_rad) || !std::isnan(velocity_kp_Nms_rad);
 }
 
+void GainsRequest::Merge(const GainsRequest& other) {
+  if (!std::isnan(other.position_kp_Nm_rad)) position_kp_Nm_rad = other.position_kp_Nm_rad;
+  if (!std::isnan(other.position_kd_Nms_rad)) position_kd_Nms_rad = other.position_kd_Nms_rad;
+  if (!std::isnan(other.velocity_kp_Nms_rad)) velocity_kp_Nms_rad = other.velocity_kp_Nms_rad;
+}
+
 const char* ToString(CycleStatus s) {
   switch (s) {
     case CycleStatus::kOk: return "ok";

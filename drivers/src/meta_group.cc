@@ -265,9 +265,7 @@ bool MetaGroup::SetGains(const GainsRequest& gains) {
   }
   // Merged into what the modules should hold: a set that leaves a gain out does not undo an
   // earlier one still on its way (and a rebooted module gets the whole of it).
-  if (!std::isnan(gains.position_kp_Nm_rad)) gains_.position_kp_Nm_rad = gains.position_kp_Nm_rad;
-  if (!std::isnan(gains.position_kd_Nms_rad)) gains_.position_kd_Nms_rad = gains.position_kd_Nms_rad;
-  if (!std::isnan(gains.velocity_kp_Nms_rad)) gains_.velocity_kp_Nms_rad = gains.velocity_kp_Nms_rad;
+  gains_.Merge(gains);
   for (Member& m : members_) m.gains_pending = true;
   return true;
 }

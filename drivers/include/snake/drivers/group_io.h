@@ -60,6 +60,8 @@ struct GainsRequest {
   float position_kd_Nms_rad = kNotCommanded;
   float velocity_kp_Nms_rad = kNotCommanded;
   bool any() const;
+  /// Takes every gain `other` gives (its non-NaN fields); the others stay.
+  void Merge(const GainsRequest& other);
 };
 
 /// Per-module link statistics, kept from Configure() on.
