@@ -13,6 +13,7 @@ snake_add_library(NAME drivers
     src/latency_histogram.cc
     src/lss_master.cc
     src/meta_group.cc
+    src/segmented_group.cc
     src/meta_link.cc
     src/registry.cc
     src/socketcan_bus.cc

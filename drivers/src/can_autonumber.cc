@@ -475,7 +475,7 @@ AutonumberReport CanAutonumber::Run() {
   }
 
   // 5. Physical order.
-  r.order = registry_.Number(options_.expected_count);
+  r.order = registry_.Number(options_.expected_count, options_.segment);
   for (const OrderIssue& i : r.order.issues) {
     r.issues.push_back({CanIssueKind::kChainOrder, i.error, std::string(OrderKindName(i.kind)) + ": " + i.message, i.kind});
   }

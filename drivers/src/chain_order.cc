@@ -26,7 +26,7 @@ std::string ChainOrder::Summary() const {
   return s;
 }
 
-ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_count) {
+ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_count, bool segment) {
   ChainOrder out;
   const auto issue = [&](IssueKind k, bool error, std::string m) { out.issues.push_back({k, error, std::move(m)}); };
   std::map<uint32_t, const ModuleReport*> by_serial;
@@ -48,6 +48,12 @@ ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_cou
   // Successor and predecessor from each side's view.
   std::map<uint32_t, uint32_t> next, prev;
   std::set<uint32_t> reported_missing;
+  struct Missing {
+    uint32_t serial;    // the neighbour that did not answer
+    uint32_t reporter;  // who reports it
+    bool distal;        // on the reporter's distal port
+  };
+  std::vector<Missing> missing;  // judged once the order is known (segment mode)
   for (const auto& [serial, m] : by_serial) {
     for (const bool distal : {true, false}) {
       const std::optional<NeighborReport>& n = distal ? m->distal : m->proximal;
@@ -63,11 +69,7 @@ ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_cou
       }
       const auto other = by_serial.find(n->serial);
       if (other == by_serial.end()) {
-        if (reported_missing.insert(n->serial).second) {
-          issue(IssueKind::kMissingModule, true,
-                "module " + Hex(n->serial) + " is reported as the " + my_port + " neighbour of " + name(serial) +
-                    " but did not answer discovery");
-        }
+        if (reported_missing.insert(n->serial).second) missing.push_back({n->serial, serial, distal});
         continue;
       }
       const std::optional<NeighborReport>& back = distal ? other->second->proximal : other->second->distal;
@@ -88,6 +90,17 @@ ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_cou
       next[from] = to;
       prev[to] = from;
     }
+  }
+  // Missing neighbours: errors, except beyond a segment's ends in segment mode (decided below).
+  std::vector<Missing> beyond;
+  for (const Missing& x : missing) {
+    if (segment) {
+      beyond.push_back(x);
+      continue;
+    }
+    issue(IssueKind::kMissingModule, true,
+          "module " + Hex(x.serial) + " is reported as the " + (x.distal ? "distal" : "proximal") + " neighbour of " +
+              name(x.reporter) + " but did not answer discovery");
   }
   // Segments: follow successors from every module without a predecessor.
   std::set<uint32_t> placed;
@@ -137,8 +150,53 @@ ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_cou
       }
     }
   }
+  for (const Missing& x : beyond) {
+    const std::vector<uint32_t>* seg = out.segments.size() == 1 ? &out.segments[0] : nullptr;
+    const bool at_head = seg != nullptr && !x.distal && x.reporter == seg->front();
+    const bool at_tail = seg != nullptr && x.distal && x.reporter == seg->back();
+    if (at_head) out.beyond_head = x.serial;
+    if (at_tail) out.beyond_tail = x.serial;
+    issue(IssueKind::kMissingModule, !(at_head || at_tail),
+          "module " + Hex(x.serial) + " is reported as the " + (x.distal ? "distal" : "proximal") + " neighbour of " +
+              name(x.reporter) +
+              (at_head   ? " and is beyond this chain's head end (the previous chain's)"
+               : at_tail ? " and is beyond this chain's tail end (the next chain's)"
+                         : " but did not answer discovery, and is not beyond this segment's ends"));
+  }
   const bool errors = std::any_of(out.issues.begin(), out.issues.end(), [](const OrderIssue& i) { return i.error; });
   if (!errors && out.segments.size() == 1) out.order = out.segments[0];
+  return out;
+}
+
+std::string SegmentJoins(const std::vector<SegmentEnds>& chains) {
+  std::string out;
+  const auto add = [&](const std::string& line) { out += (out.empty() ? "" : "\n") + line; };
+  if (chains.empty()) return "no chains";
+  if (chains.front().beyond_head) {
+    add("chain '" + chains.front().chain + "' is first, but its first module " + Hex(chains.front().first_serial) +
+        " reports " + Hex(*chains.front().beyond_head) + " before it: the snake's head end is on another chain");
+  }
+  if (chains.back().beyond_tail) {
+    add("chain '" + chains.back().chain + "' is last, but its last module " + Hex(chains.back().last_serial) +
+        " reports " + Hex(*chains.back().beyond_tail) + " after it: the snake's tail end is on another chain");
+  }
+  for (size_t i = 0; i + 1 < chains.size(); ++i) {
+    const SegmentEnds& a = chains[i];
+    const SegmentEnds& b = chains[i + 1];
+    const std::string where = "chains '" + a.chain + "' and '" + b.chain + "'";
+    if (a.beyond_tail && *a.beyond_tail != b.first_serial) {
+      add(where + " do not join: " + Hex(a.last_serial) + " (last of '" + a.chain + "') reports " +
+          Hex(*a.beyond_tail) + " after it, and '" + b.chain + "' starts at " + Hex(b.first_serial));
+    }
+    if (b.beyond_head && *b.beyond_head != a.last_serial) {
+      add(where + " do not join: " + Hex(b.first_serial) + " (first of '" + b.chain + "') reports " +
+          Hex(*b.beyond_head) + " before it, and '" + a.chain + "' ends at " + Hex(a.last_serial));
+    }
+    if (!a.beyond_tail && !b.beyond_head) {
+      add(where + ": neither end reports the other (" + Hex(a.last_serial) + " has no distal neighbour, " +
+          Hex(b.first_serial) + " no proximal one), so the order of the chains is not confirmed");
+    }
+  }
   return out;
 }
 

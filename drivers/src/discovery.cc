@@ -250,7 +250,7 @@ DiscoveryResult Discover(MetaLink& link, const DiscoveryOptions& o, TimeSource& 
       for (const ModuleRecord& m : result.modules) {
         reports.push_back({m.identity.serial, m.identity.type, m.address_text, m.proximal, m.distal});
       }
-      result.order = OrderChain(reports, o.expected_count);
+      result.order = OrderChain(reports, o.expected_count, o.segment);
       const bool count_ok = o.expected_count <= 0 || static_cast<int>(result.modules.size()) >= o.expected_count;
       if (result.order.complete() && count_ok) {
         if (complete_since < 0) complete_since = time.NowNs();
@@ -285,7 +285,8 @@ std::string RefreshResult::Summary() const {
   return s;
 }
 
-RefreshResult RefreshRegistry(Registry& registry, const DiscoveryResult& discovery, int expected_count) {
+RefreshResult RefreshRegistry(Registry& registry, const DiscoveryResult& discovery, int expected_count,
+                              bool segment) {
   RefreshResult out;
   std::set<uint32_t> answered;
   std::vector<std::pair<uint32_t, int>> before;
@@ -330,7 +331,7 @@ RefreshResult RefreshRegistry(Registry& registry, const DiscoveryResult& discove
   int64_t oldest_answer = newest;
   for (const ModuleRecord& m : discovery.modules) oldest_answer = std::min(oldest_answer, m.last_seen_ns);
   registry.MarkStale(discovery.modules.empty() ? INT64_MAX : oldest_answer);
-  out.order = registry.Number(expected_count);
+  out.order = registry.Number(expected_count, segment);
   for (const auto& [serial, index] : before) {
     const ModuleRecord* m = registry.Find(serial);
     if (m != nullptr && m->chain_index != index && index >= 0) out.renumbered = true;

@@ -153,12 +153,21 @@ bool MetaGroup::Accept(int index, const MetaRx& rx, JointFeedback* out, CycleRes
 
 CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t deadline_ns,
                              std::span<JointFeedback> feedback) {
-  CycleResult result;
+  const CycleResult r = Begin(commands, feedback);
+  if (!open_) return r;
+  Collect(deadline_ns, feedback);
+  return End(feedback);
+}
+
+CycleResult MetaGroup::Begin(std::span<const JointCommand> commands, std::span<JointFeedback> feedback) {
+  if (open_) End(feedback);  // the previous cycle's accounting, before this one starts
+  CycleResult& result = pending_;
+  result = CycleResult{};
   const size_t n = members_.size();
   result.started_ns = time_.NowNs();
+  result.finished_ns = result.started_ns;
   if (flushed_ || commands.size() != n || feedback.size() != n) {
     result.status = CycleStatus::kNotConfigured;
-    result.finished_ns = result.started_ns;
     return result;
   }
   size_t sent = 0;
@@ -215,8 +224,17 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
       m.answered = true;  // nothing to wait for
     }
   }
-  size_t waiting = sent;
-  while (waiting > 0) {
+  sent_ = sent;
+  waiting_ = sent;
+  open_ = true;
+  result.status = CycleStatus::kOk;  // sent (or not); End() gives the cycle's verdict
+  return result;
+}
+
+bool MetaGroup::Collect(int64_t deadline_ns, std::span<JointFeedback> feedback) {
+  if (!open_ || feedback.size() != members_.size()) return false;
+  CycleResult& result = pending_;
+  while (waiting_ > 0) {
     MetaRx rx;
     if (!link_->Receive(&rx)) {
       if (time_.NowNs() >= deadline_ns) break;
@@ -230,9 +248,21 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
     if (Accept(m, rx, &out, &result)) {
       out.fresh = true;
       out.missed_cycles = 0;
-      --waiting;
+      --waiting_;
     }
   }
+  return waiting_ == 0;
+}
+
+CycleResult MetaGroup::End(std::span<JointFeedback> feedback) {
+  const size_t n = members_.size();
+  if (!open_ || feedback.size() != n) {
+    CycleResult r;
+    r.status = CycleStatus::kNotConfigured;
+    return r;
+  }
+  open_ = false;
+  CycleResult& result = pending_;
   for (size_t i = 0; i < n; ++i) {
     Member& m = members_[i];
     JointFeedback& out = feedback[i];
@@ -247,7 +277,7 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
     }
   }
   result.finished_ns = time_.NowNs();
-  if (sent == 0) {
+  if (sent_ == 0) {
     result.status = CycleStatus::kSendFailed;
   } else if (result.missing == 0) {
     result.status = CycleStatus::kOk;
@@ -258,11 +288,7 @@ CycleResult MetaGroup::Cycle(std::span<const JointCommand> commands, int64_t dea
 }
 
 bool MetaGroup::SetGains(const GainsRequest& gains) {
-  const auto ok = [](float v) { return std::isnan(v) || (std::isfinite(v) && v >= 0); };
-  if (!gains.any() || !ok(gains.position_kp_Nm_rad) || !ok(gains.position_kd_Nms_rad) ||
-      !ok(gains.velocity_kp_Nms_rad)) {
-    return false;
-  }
+  if (!gains.valid()) return false;
   // Merged into what the modules should hold: a set that leaves a gain out does not undo an
   // earlier one still on its way (and a rebooted module gets the whole of it).
   gains_.Merge(gains);

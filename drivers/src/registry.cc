@@ -94,13 +94,13 @@ std::vector<uint32_t> Registry::MarkStale(int64_t cutoff_ns) {
   return out;
 }
 
-ChainOrder Registry::Number(int expected_count) {
+ChainOrder Registry::Number(int expected_count, bool segment) {
   std::vector<ModuleReport> reports;
   for (const ModuleRecord& m : modules_) {
     if (m.stale) continue;
     reports.push_back({m.identity.serial, m.identity.type, m.address_text, m.proximal, m.distal});
   }
-  ChainOrder order = OrderChain(reports, expected_count);
+  ChainOrder order = OrderChain(reports, expected_count, segment);
   if (!order.complete()) return order;
   if (armed_) {
     // An armed chain is never renumbered: compare, and refuse any change.

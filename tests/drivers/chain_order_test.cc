@@ -126,5 +126,99 @@ TEST(ChainOrderTest, RingAndWrongEnds) {
   EXPECT_TRUE(OrderChain(wrong, 3).has(IssueKind::kWrongEnd));
 }
 
+// Segment mode (one snake on several chains): a 16-module snake wired head to tail, its
+// modules 0..6 on one chain and 7..15 on another. Each chain hears the other's end module on
+// its boundary port, and that neighbour did not answer its discovery.
+struct SplitSnake {
+  std::vector<uint32_t> serials;
+  std::vector<ModuleReport> front, rear;
+};
+
+SplitSnake Split(uint32_t seed, size_t at = 7) {
+  std::mt19937 rng(seed);
+  SplitSnake s;
+  s.serials = RandomSerials(16, rng);
+  const auto all = Wired(s.serials);
+  s.front.assign(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(at));
+  s.rear.assign(all.begin() + static_cast<std::ptrdiff_t>(at), all.end());
+  std::shuffle(s.front.begin(), s.front.end(), rng);
+  std::shuffle(s.rear.begin(), s.rear.end(), rng);
+  return s;
+}
+
+TEST(ChainOrderTest, SegmentModeAcceptsNeighboursBeyondTheEndsOnly) {
+  const SplitSnake s = Split(41);
+  // Without segment mode, the boundary neighbour is a missing module: no order.
+  const ChainOrder whole = OrderChain(s.front, 7);
+  EXPECT_FALSE(whole.complete());
+  EXPECT_TRUE(whole.has(IssueKind::kMissingModule));
+
+  const ChainOrder front = OrderChain(s.front, 7, true);
+  ASSERT_TRUE(front.complete()) << front.Summary();
+  EXPECT_EQ(front.order, std::vector<uint32_t>(s.serials.begin(), s.serials.begin() + 7));
+  EXPECT_FALSE(front.beyond_head.has_value());
+  ASSERT_TRUE(front.beyond_tail.has_value());
+  EXPECT_EQ(*front.beyond_tail, s.serials[7]);
+  ASSERT_EQ(front.issues.size(), 1u);
+  EXPECT_FALSE(front.issues[0].error);
+  EXPECT_NE(front.issues[0].message.find("beyond this chain's tail end"), std::string::npos) << front.Summary();
+
+  const ChainOrder rear = OrderChain(s.rear, 9, true);
+  ASSERT_TRUE(rear.complete()) << rear.Summary();
+  EXPECT_EQ(rear.order, std::vector<uint32_t>(s.serials.begin() + 7, s.serials.end()));
+  ASSERT_TRUE(rear.beyond_head.has_value());
+  EXPECT_EQ(*rear.beyond_head, s.serials[6]);
+  EXPECT_FALSE(rear.beyond_tail.has_value());
+}
+
+TEST(ChainOrderTest, SegmentModeStillRefusesAMissingModuleInside) {
+  SplitSnake s = Split(42);
+  // Module 3 of the front chain does not answer: its neighbours report it from inside the
+  // segment, which leaves two pieces and a missing module that is not beyond an end.
+  std::erase_if(s.front, [&](const ModuleReport& m) { return m.serial == s.serials[3]; });
+  const ChainOrder o = OrderChain(s.front, 6, true);
+  EXPECT_FALSE(o.complete());
+  EXPECT_TRUE(o.has(IssueKind::kMissingModule));
+  const bool inside_error = std::any_of(o.issues.begin(), o.issues.end(), [](const OrderIssue& i) {
+    return i.kind == IssueKind::kMissingModule && i.error;
+  });
+  EXPECT_TRUE(inside_error) << o.Summary();
+}
+
+SegmentEnds EndsOf(const std::string& name, const ChainOrder& o) {
+  return SegmentEnds{name, o.order.front(), o.order.back(), o.beyond_head, o.beyond_tail};
+}
+
+TEST(ChainOrderTest, SegmentJoinsChecksTheBoundaries) {
+  const SplitSnake s = Split(43);
+  const ChainOrder front = OrderChain(s.front, 7, true);
+  const ChainOrder rear = OrderChain(s.rear, 9, true);
+  ASSERT_TRUE(front.complete() && rear.complete());
+  EXPECT_EQ(SegmentJoins({EndsOf("front", front), EndsOf("rear", rear)}), "");
+
+  // Configured the wrong way round: the head end is on the second chain.
+  const std::string swapped = SegmentJoins({EndsOf("rear", rear), EndsOf("front", front)});
+  EXPECT_NE(swapped.find("chain 'rear' is first"), std::string::npos) << swapped;
+  EXPECT_NE(swapped.find("chain 'front' is last"), std::string::npos) << swapped;
+  EXPECT_NE(swapped.find("not confirmed"), std::string::npos) << swapped;  // the snake's real ends meet there
+
+  // One side silent on its boundary port: accepted on the other side's word.
+  SegmentEnds r = EndsOf("rear", rear);
+  r.beyond_head.reset();
+  EXPECT_EQ(SegmentJoins({EndsOf("front", front), r}), "");
+  // Both silent: the order is not confirmed.
+  SegmentEnds f = EndsOf("front", front);
+  f.beyond_tail.reset();
+  const std::string silent = SegmentJoins({f, r});
+  EXPECT_NE(silent.find("not confirmed"), std::string::npos) << silent;
+  // A boundary that names a third module.
+  f = EndsOf("front", front);
+  f.beyond_tail = 0x12345678u;
+  const std::string wrong = SegmentJoins({f, EndsOf("rear", rear)});
+  EXPECT_NE(wrong.find("reports 12345678 after it"), std::string::npos) << wrong;
+  // A whole snake on one chain joins trivially.
+  EXPECT_EQ(SegmentJoins({EndsOf("all", OrderChain(Wired(s.serials), 16, true))}), "");
+}
+
 }  // namespace
 }  // namespace snake::drivers

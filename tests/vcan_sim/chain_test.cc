@@ -66,6 +66,39 @@ TEST(ChainTest, IdentitiesAreUniqueAndShuffled) {
   EXPECT_EQ(a.module(5).identity().serial, b.module(5).identity().serial);
 }
 
+// Address blocks: one snake spread over several chains, each on its own address range.
+TEST(ChainTest, AddressBlocksKeepEachBlockOnItsOwnAddresses) {
+  ChainConfig c = Config(16, 4);
+  c.address_blocks = {7, 9};
+  Chain chain(c);
+  std::vector<uint32_t> front, rear;
+  for (int i = 0; i < 16; ++i) (i < 7 ? front : rear).push_back(chain.module(i).identity().ipv4 & 0xffu);
+  // Modules 0..6 on hosts 10..16, modules 7..15 on 17..25, shuffled within each.
+  EXPECT_EQ(*std::min_element(front.begin(), front.end()), 10u);
+  EXPECT_EQ(*std::max_element(front.begin(), front.end()), 16u);
+  EXPECT_EQ(std::set<uint32_t>(front.begin(), front.end()).size(), 7u);
+  EXPECT_EQ(*std::min_element(rear.begin(), rear.end()), 17u);
+  EXPECT_EQ(*std::max_element(rear.begin(), rear.end()), 25u);
+  EXPECT_EQ(std::set<uint32_t>(rear.begin(), rear.end()).size(), 9u);
+  EXPECT_FALSE(std::is_sorted(front.begin(), front.end()));
+  EXPECT_FALSE(std::is_sorted(rear.begin(), rear.end()));
+  // One block of the whole chain is no blocks: the same identities for the seed as before.
+  ChainConfig one = Config(16, 4);
+  one.address_blocks = {16};
+  Chain plain(Config(16, 4)), single(one);
+  for (int i = 0; i < 16; ++i) EXPECT_EQ(plain.module(i).identity().ipv4, single.module(i).identity().ipv4) << i;
+  // Blocks that do not add up to the chain, or an empty block, are refused by name.
+  c.address_blocks = {7, 8};
+  try {
+    Chain bad(c);
+    ADD_FAILURE() << "no error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "chain: address blocks add up to 15 modules, the chain has 16");
+  }
+  c.address_blocks = {16, 0};
+  EXPECT_THROW(Chain{c}, std::invalid_argument);
+}
+
 // T27: within 3 announcement periods (0.3 s) every module knows both neighbours, and the
 // proximal/distal pairing reproduces the wiring order.
 TEST(ChainTest, NeighbourTablesRecoverTheWiringT27) {

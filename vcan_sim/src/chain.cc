@@ -30,6 +30,17 @@ Chain::Chain(const ChainConfig& config, std::unique_ptr<World> world)
                                 " (must be 1..64)");
   }
   if (!(config_.tick_s > 0)) throw std::invalid_argument("chain: tick_s must be positive");
+  if (!config_.address_blocks.empty()) {
+    int sum = 0;
+    for (const int b : config_.address_blocks) {
+      if (b < 1) throw std::invalid_argument("chain: address block of " + std::to_string(b) + " modules (must be >= 1)");
+      sum += b;
+    }
+    if (sum != config_.num_modules) {
+      throw std::invalid_argument("chain: address blocks add up to " + std::to_string(sum) + " modules, the chain has " +
+                                  std::to_string(config_.num_modules));
+    }
+  }
   if (!world_) throw std::invalid_argument("chain: no world model");
   BuildIdentities();
   const size_t n = modules_.size();
@@ -62,11 +73,18 @@ void Chain::BuildIdentities() {
     serials.push_back(s);
   }
   if (n >= 3 && std::is_sorted(serials.begin(), serials.end())) std::swap(serials[0], serials[1]);
-  // Addresses: a shuffled permutation, never the identity (for n >= 2).
+  // Addresses: a shuffled permutation, never the identity (for n >= 2), within each block.
+  std::vector<int> blocks = config_.address_blocks;
+  if (blocks.empty()) blocks = {n};
   std::vector<int> perm(static_cast<size_t>(n));
   std::iota(perm.begin(), perm.end(), 0);
-  for (int i = n - 1; i > 0; --i) std::swap(perm[static_cast<size_t>(i)], perm[rng.Below(static_cast<uint64_t>(i) + 1)]);
-  if (n >= 2 && std::is_sorted(perm.begin(), perm.end())) std::swap(perm[0], perm[1]);
+  int first = 0;
+  for (const int size : blocks) {
+    int* p = perm.data() + first;
+    for (int i = size - 1; i > 0; --i) std::swap(p[i], p[rng.Below(static_cast<uint64_t>(i) + 1)]);
+    if (size >= 2 && std::is_sorted(p, p + size)) std::swap(p[0], p[1]);
+    first += size;
+  }
 
   for (int i = 0; i < n; ++i) {
     ModuleIdentity id;

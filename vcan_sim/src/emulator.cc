@@ -184,6 +184,17 @@ void ValidateScenario(const sim::v1::Scenario& s, const std::string& src) {
   const auto& t = s.transports();
   if (t.has_udp()) {
     if (t.udp().has_first_address()) ParseIpv4(src, "transports.udp.first_address", t.udp().first_address());
+    if (t.udp().address_blocks_size() > 0) {
+      uint64_t sum = 0;
+      for (const uint32_t b : t.udp().address_blocks()) {
+        if (b < 1) Bad(src, "transports.udp.address_blocks", "a block of 0 modules");
+        sum += b;
+      }
+      if (sum != n) {
+        Bad(src, "transports.udp.address_blocks",
+            "the blocks add up to " + std::to_string(sum) + " modules, the chain has " + std::to_string(n));
+      }
+    }
     if (t.udp().has_port()) CheckRange(src, "transports.udp.port", t.udp().port(), 1, 65535);
     if (t.udp().has_discovery_port()) CheckRange(src, "transports.udp.discovery_port", t.udp().discovery_port(), 1, 65535);
     CheckLink(src, "transports.udp.to_module", t.udp().to_module());
@@ -311,6 +322,7 @@ Emulator::Emulator(const sim::v1::Scenario& scenario) : scenario_(scenario) {
     c.ipv4_base = ParseIpv4(src, "transports.udp.first_address", t.udp().first_address());
     c.ipv4_first_host = 0;
   }
+  for (const uint32_t b : t.udp().address_blocks()) c.address_blocks.push_back(static_cast<int>(b));
   if (t.serial().has_baud()) c.serial_baud = t.serial().baud();
 
   // World.

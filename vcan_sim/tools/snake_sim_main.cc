@@ -46,6 +46,9 @@ Transports
   --udp [ADDRESS]        each module on its own address from ADDRESS (default 127.0.0.10,
                          shuffled), port --udp-port; discovery on --discovery-port
   --udp-port P           (default 7100)
+  --address-blocks A,B,..  the chain's modules in consecutive blocks of these sizes (head
+                         first), each on the next block of addresses, shuffled within it:
+                         one snake spread over several chains (sizes add up to --modules)
   --discovery-port P     (default 7101)
   --io-busy-poll         the I/O thread spins instead of sleeping: answers in microseconds on
                          machines whose idle CPUs wake slowly (VMs); costs one core
@@ -131,6 +134,15 @@ Scenario ParseArgs(int argc, char** argv) {
     } else if (flag == "--udp") {
       t->mutable_udp()->set_enabled(true);
       if (i + 1 < argc && argv[i + 1][0] != '-') t->mutable_udp()->set_first_address(argv[++i]);
+    } else if (flag == "--address-blocks") {
+      const std::string list = value();
+      std::size_t at = 0;
+      while (at <= list.size()) {
+        const std::size_t comma = std::min(list.find(',', at), list.size());
+        const std::string item = list.substr(at, comma - at);
+        t->mutable_udp()->add_address_blocks(static_cast<uint32_t>(Number(flag, item.c_str(), 1, 64)));
+        at = comma + 1;
+      }
     } else if (flag == "--udp-port") {
       t->mutable_udp()->set_port(static_cast<uint32_t>(Number(flag, value(), 1, 65535)));
     } else if (flag == "--discovery-port") {

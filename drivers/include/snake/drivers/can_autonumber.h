@@ -100,6 +100,7 @@ class CanAutonumber {
  public:
   struct Options {
     int expected_count = 0;        // <= 0: no count check
+    bool segment = false;          // one chain of several on one snake (OrderChain's segment mode)
     uint8_t first_node_id = 1;     // the head's node-ID
     /// Step 1's NMT reset communication. Without it, configured nodes are found only by the
     /// heartbeats they send within boot_wait_s (set that above their heartbeat period).

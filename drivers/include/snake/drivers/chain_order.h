@@ -55,13 +55,38 @@ struct ChainOrder {
   /// segment starting at the head module first, the one ending at the tail module last.
   std::vector<std::vector<uint32_t>> segments;
   std::vector<OrderIssue> issues;
+  /// Segment mode only: the neighbour reported beyond this chain's first module (on its
+  /// proximal port) and beyond its last (distal port), which did not answer this chain's
+  /// discovery: the modules of the chains before and after it on the snake. Empty at a real
+  /// end of the snake, or when nothing is reported there.
+  std::optional<uint32_t> beyond_head;
+  std::optional<uint32_t> beyond_tail;
   bool complete() const { return !order.empty(); }
   bool has(IssueKind k) const;
   /// All issues, one per line.
   std::string Summary() const;
 };
 
-/// `expected_count` <= 0: no count check.
-ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_count = 0);
+/// `expected_count` <= 0: no count check. `segment`: the modules are one segment of a snake
+/// whose other segments are on other chains (other buses): a neighbour that did not answer is
+/// then accepted, with a warning, on the first module's proximal port and the last module's
+/// distal port (beyond_head, beyond_tail); anywhere else it is still an error.
+ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_count = 0, bool segment = false);
+
+/// One chain's ends, for SegmentJoins.
+struct SegmentEnds {
+  std::string chain;  // its name, for messages
+  uint32_t first_serial = 0;
+  uint32_t last_serial = 0;
+  std::optional<uint32_t> beyond_head;
+  std::optional<uint32_t> beyond_tail;
+};
+
+/// Whether chains, in the given order (head segment first), join into one snake: the first
+/// has nothing beyond its head, the last nothing beyond its tail, and at each boundary the
+/// neighbour reports across it name the other chain's end module. A boundary that one side
+/// reports and the other does not is accepted (as a one-sided link within a chain); one that
+/// neither side reports is not. "" when they join; otherwise every problem, one per line.
+std::string SegmentJoins(const std::vector<SegmentEnds>& chains);
 
 }  // namespace snake::drivers

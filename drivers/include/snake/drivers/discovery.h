@@ -37,6 +37,9 @@ struct DiscoveryOptions {
   uint16_t module_port = 7100;
   /// Modules expected (0: unknown). Discovery ends early once this many order completely.
   int expected_count = 0;
+  /// The modules are one segment of a snake spread over several chains (OrderChain's segment
+  /// mode): neighbours beyond the segment's ends do not keep the order from completing.
+  bool segment = false;
   double timeout_s = 1.0;
   /// Requests are repeated at this period to modules (and addresses) not yet complete.
   double retry_period_s = 0.02;
@@ -100,6 +103,8 @@ struct RefreshResult {
 /// Folds a new discovery into `registry`: every answer is checked against the record of its
 /// serial, modules that did not answer become stale, and the chain is renumbered unless the
 /// registry is armed (then a changed order is an error event and the indices stay).
-RefreshResult RefreshRegistry(Registry& registry, const DiscoveryResult& discovery, int expected_count);
+/// `segment`: as DiscoveryOptions::segment.
+RefreshResult RefreshRegistry(Registry& registry, const DiscoveryResult& discovery, int expected_count,
+                              bool segment = false);
 
 }  // namespace snake::drivers

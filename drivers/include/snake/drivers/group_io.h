@@ -60,6 +60,8 @@ struct GainsRequest {
   float position_kd_Nms_rad = kNotCommanded;
   float velocity_kp_Nms_rad = kNotCommanded;
   bool any() const;
+  /// any(), and every gain given is finite and not negative: what a group accepts.
+  bool valid() const;
   /// Takes every gain `other` gives (its non-NaN fields); the others stay.
   void Merge(const GainsRequest& other);
 };

@@ -52,6 +52,14 @@ class MetaGroup final : public GroupIo {
   int size() const override { return static_cast<int>(members_.size()); }
   CycleResult Cycle(std::span<const JointCommand> commands, int64_t deadline_ns,
                     std::span<JointFeedback> feedback) override;
+  /// Split phase (GroupIo): Cycle() is Begin() + Collect(deadline) + End(). Begin() sends to
+  /// every module and returns at once; Collect() receives until all answered or the deadline;
+  /// End() closes the cycle (a module that did not answer has missed it). A group of several
+  /// chains collects from them all at once (SegmentedGroup).
+  bool SupportsSplitPhase() const override { return true; }
+  CycleResult Begin(std::span<const JointCommand> commands, std::span<JointFeedback> feedback) override;
+  bool Collect(int64_t deadline_ns, std::span<JointFeedback> feedback) override;
+  CycleResult End(std::span<JointFeedback> feedback) override;
   bool SupportsGains() const override { return true; }
   bool SetGains(const GainsRequest& gains) override;
   int GainsPending() const override;
@@ -90,6 +98,10 @@ class MetaGroup final : public GroupIo {
   Options options_;
   TimeSource& time_;
   bool flushed_ = false;
+  bool open_ = false;      // Begin() sent a cycle that End() has not closed
+  size_t sent_ = 0;        // requests the open cycle sent
+  size_t waiting_ = 0;     // of them, not yet answered
+  CycleResult pending_;    // the open cycle's result so far
   GainsRequest gains_;  // the last SetGains (any(): a rebooted module gets them again)
   snake::v1::MetaMessage request_;
   snake::v1::MetaMessage reply_;

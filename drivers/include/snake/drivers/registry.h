@@ -64,7 +64,8 @@ class Registry {
   /// Physical numbering from the neighbour reports. When the chain is armed the indices never
   /// change: the order is computed and compared, and any change is returned as an error issue
   /// instead of being applied.
-  ChainOrder Number(int expected_count);
+  /// `segment`: OrderChain's segment mode (one chain of several on one snake).
+  ChainOrder Number(int expected_count, bool segment = false);
   /// Marks modules not seen since `cutoff_ns` as stale; returns their serials.
   std::vector<uint32_t> MarkStale(int64_t cutoff_ns);
 

@@ -54,6 +54,9 @@ struct ChainConfig {
   /// Module i gets 127.0.0.(first_host + p(i)) for a shuffled p, unless ipv4_base is changed.
   uint32_t ipv4_base = 0x7f000000;  // 127.0.0.0
   int ipv4_first_host = 10;
+  /// Addresses in blocks of these sizes, head first, shuffled within each block only (a
+  /// block is then one chain of a snake on several). Empty: one block. Must sum to num_modules.
+  std::vector<int> address_blocks;
   double serial_baud = 1e6;            // RS-485 neighbour links, 10 bits per byte
   double serial_latency_s = 50e-6;     // per hop, processing included
 };
