@@ -170,8 +170,18 @@ CandumpParse ParseCandumpLine(std::string_view line) {
 }
 
 CandumpLogWriter::CandumpLogWriter(const std::string& path, std::string interface)
-    : path_(path), interface_(std::move(interface)) {
-  if (!ValidInterface(interface_)) throw std::invalid_argument("candump log: bad interface name '" + interface_ + "'");
+    : CandumpLogWriter(path, std::vector<std::string>{std::move(interface)}) {}
+
+CandumpLogWriter::CandumpLogWriter(const std::string& path, std::vector<std::string> interfaces)
+    : path_(path), interfaces_(std::move(interfaces)) {
+  if (interfaces_.empty()) throw std::invalid_argument("candump log: no interface");
+  for (std::size_t i = 0; i < interfaces_.size(); ++i) {
+    const std::string& name = interfaces_[i];
+    if (!ValidInterface(name)) throw std::invalid_argument("candump log: bad interface name '" + name + "'");
+    for (std::size_t j = 0; j < i; ++j) {
+      if (interfaces_[j] == name) throw std::invalid_argument("candump log: interface '" + name + "' is given twice");
+    }
+  }
   file_ = std::fopen(path_.c_str(), "a");
   if (file_ == nullptr) throw std::runtime_error("candump log: cannot open '" + path_ + "': " + std::strerror(errno));
 }
@@ -182,7 +192,8 @@ CandumpLogWriter::~CandumpLogWriter() {
 
 bool CandumpLogWriter::Write(const CanLogFrame& frame) {
   char buf[kMaxCandumpLine];
-  const std::size_t n = FormatCandumpLine(frame, interface_, buf);
+  if (frame.bus >= interfaces_.size()) return false;
+  const std::size_t n = FormatCandumpLine(frame, interfaces_[frame.bus], buf);
   if (n == 0) return false;
   if (std::fwrite(buf, 1, n, file_) != n) return false;
   ++lines_written_;

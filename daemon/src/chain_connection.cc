@@ -82,6 +82,7 @@ void OpenMeta(const Chain& chain, ChainConnection* c,
               const std::function<void(std::string_view)>& log) {
   drivers::DiscoveryOptions d;
   d.expected_count = c->expected_modules;
+  d.segment = c->segment;
   d.timeout_s = chain.discovery_timeout_s();
   d.groups.clear();
   const bool sim_tcp = chain.has_sim() && chain.sim().link() == SimTransport::TCP;
@@ -136,7 +137,7 @@ void OpenMeta(const Chain& chain, ChainConnection* c,
   // A sim chain's emulator needs a moment to bind its sockets: discovery retries until its
   // timeout, so that is covered by the timeout.
   const drivers::DiscoveryResult found = drivers::Discover(*c->link, d);
-  const drivers::RefreshResult numbered = drivers::RefreshRegistry(c->registry, found, c->expected_modules);
+  const drivers::RefreshResult numbered = drivers::RefreshRegistry(c->registry, found, c->expected_modules, c->segment);
   c->discovery_s = found.elapsed_s;
   std::ostringstream report;
   report << "discovered " << found.modules.size() << " modules over " << c->link->name() << " in "
@@ -146,6 +147,7 @@ void OpenMeta(const Chain& chain, ChainConnection* c,
     throw ChainError(chain.name(), "the chain cannot be numbered: " + c->discovery_report + "\n" + found.Summary());
   }
   log(c->discovery_report);
+  c->SetEnds(numbered.order);
   if (auto* tcp = dynamic_cast<drivers::TcpLink*>(c->link.get())) {
     // Only the numbered modules keep a stream: the addresses that did not answer are let go.
     std::vector<drivers::MetaAddress> members;
@@ -158,7 +160,7 @@ void OpenMeta(const Chain& chain, ChainConnection* c,
 }
 
 void OpenCan(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainConnection* c,
-             const std::function<void(std::string_view)>& log, TelemetryLog* raw_can) {
+             const std::function<void(std::string_view)>& log, TelemetryLog* raw_can, int raw_can_bus) {
   double bitrate = 1e6;
   if (chain.has_sim()) {
     c->can_bus = c->emulator->ConnectCan("snaked");
@@ -175,10 +177,13 @@ void OpenCan(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainCo
     bitrate = chain.can().bitrate_bps();
     c->io_divider = static_cast<int>(chain.can().cycle_divider());
   }
-  if (raw_can != nullptr) c->can_bus = std::make_shared<RecordingCanBus>(c->can_bus, raw_can);
+  if (raw_can != nullptr) {
+    c->can_bus = std::make_shared<RecordingCanBus>(c->can_bus, raw_can, static_cast<uint8_t>(raw_can_bus));
+  }
   c->master = std::make_unique<drivers::CanopenMaster>(*c->can_bus, drivers::MonotonicClock::Instance());
   drivers::CanAutonumber::Options ao;
   ao.expected_count = c->expected_modules;
+  ao.segment = c->segment;
   // The fastscan window, and the answer timeouts scaled with it (as snake-chain's
   // --lss-window-ms): the defaults are for 2 ms. The in-process bus is bit-timed in the
   // emulator's thread: 4 ms.
@@ -200,6 +205,7 @@ void OpenCan(const snaked::v1::DaemonConfig& config, const Chain& chain, ChainCo
   c->discovery_report = report.str();
   if (!r.ok) throw ChainError(chain.name(), "the chain cannot be numbered: " + c->discovery_report + "\n" + r.Summary());
   log(c->discovery_report);
+  c->SetEnds(r.order);
   drivers::CanGroup::Options go;
   go.node_ids = r.node_ids();
   go.bitrate_bps = bitrate;
@@ -235,6 +241,16 @@ std::vector<ManifestEntry> ChainConnection::ManifestEntries() const {
   return out;
 }
 
+void ChainConnection::SetEnds(const drivers::ChainOrder& order) {
+  ends.chain = name;
+  if (!order.order.empty()) {
+    ends.first_serial = order.order.front();
+    ends.last_serial = order.order.back();
+  }
+  ends.beyond_head = order.beyond_head;
+  ends.beyond_tail = order.beyond_tail;
+}
+
 std::string ChainConnection::ManifestMismatch() const {
   if (manifest.may_arm()) return "";
   return "chain '" + name + "' differs from its manifest " + manifest_path + ": " + manifest.message +
@@ -262,8 +278,13 @@ void RecordingCanBus::Record(const protocol::CanFrame& frame) noexcept {
   f.extended = frame.extended();
   f.rtr = (frame.can_id & protocol::kCanRtrFlag) != 0;
   f.len = static_cast<uint8_t>(std::min<unsigned>(frame.len, 8));
+  f.bus = bus_index_;
   for (size_t i = 0; i < f.len; ++i) f.data[i] = frame.data[i];
   log_->Push(f);  // a full ring drops the frame and counts it (stats().can_frames.dropped)
+}
+
+bool OnCan(const snaked::v1::Chain& chain) {
+  return chain.has_can() || (chain.has_sim() && chain.sim().link() == SimTransport::IN_PROCESS);
 }
 
 std::string CandumpInterfaceName(const snaked::v1::Chain& chain) {
@@ -271,14 +292,27 @@ std::string CandumpInterfaceName(const snaked::v1::Chain& chain) {
   return "vcan_sim";
 }
 
+std::vector<std::string> CandumpInterfaces(const snaked::v1::DaemonConfig& config) {
+  std::vector<std::string> out;
+  for (const Chain& chain : config.chains()) {
+    if (!OnCan(chain)) continue;
+    const std::string base = CandumpInterfaceName(chain);
+    std::string name = base;
+    for (int k = 1; std::find(out.begin(), out.end(), name) != out.end(); ++k) name = base + std::to_string(k);
+    out.push_back(name);
+  }
+  return out;
+}
+
 std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& config, int index,
                                            const std::function<void(std::string_view)>& log,
-                                           TelemetryLog* raw_can) {
+                                           TelemetryLog* raw_can, int raw_can_bus) {
   const Chain& chain = config.chains(index);
   auto c = std::make_unique<ChainConnection>();
   c->name = chain.name();
   c->expected_modules = static_cast<int>(chain.expected_modules());
   c->manifest_path = chain.manifest_file();
+  c->segment = config.chains_size() > 1;
   try {
     switch (chain.transport_case()) {
       case Chain::kSim:
@@ -291,14 +325,14 @@ std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& confi
           OpenMeta(chain, c.get(), log);
         } else {
           c->transport = "sim/can";
-          OpenCan(config, chain, c.get(), log, raw_can);
+          OpenCan(config, chain, c.get(), log, raw_can, raw_can_bus);
         }
         break;
       case Chain::kUdp: c->transport = "udp"; OpenMeta(chain, c.get(), log); break;
       case Chain::kSerial: c->transport = "serial"; OpenMeta(chain, c.get(), log); break;
       case Chain::kCan:
         c->transport = chain.can().hub_socket().empty() ? "can" : "can-hub";
-        OpenCan(config, chain, c.get(), log, raw_can);
+        OpenCan(config, chain, c.get(), log, raw_can, raw_can_bus);
         break;
       case Chain::kTcp: c->transport = "tcp"; OpenMeta(chain, c.get(), log); break;
       case Chain::TRANSPORT_NOT_SET: throw ChainError(chain.name(), "no transport");

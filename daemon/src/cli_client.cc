@@ -371,8 +371,15 @@ void PrintReply(const Reply& reply, std::ostream& out, std::ostream& err) {
       for (const auto& c : reply.chain().chains()) {
         out << "chain " << c.name() << " (" << c.transport() << "), " << c.serials_size() << " modules, manifest "
             << (c.manifest_ok() ? "ok" : "NOT ok") << "\n";
-        for (int i = 0; i < c.serials_size(); ++i) out << "  " << i << "  " << c.serials(i) << "\n";
+        // The snake's index (the chains before this one's modules first), as `modules` shows.
+        for (int i = 0; i < c.serials_size(); ++i) {
+          out << "  " << c.first_module() + static_cast<uint32_t>(i) << "  " << c.serials(i) << "\n";
+        }
         if (!c.gait().empty()) out << "  gait " << c.gait() << " " << SortedValues(c.gait_parameters()) << "\n";
+      }
+      if (reply.chain().chains_size() > 1) {
+        out << (reply.chain().joins().empty() ? "the chains join into one snake in this order\n"
+                                              : "the chains do NOT join in this order: " + reply.chain().joins() + "\n");
       }
       break;
     case Reply::kText:

@@ -463,6 +463,24 @@ void Validate(const DaemonConfig& c, const pb::TextFormat::ParseInfoTree* tree, 
   std::set<std::string> names;
   Resources resources;
   for (int i = 0; i < c.chains_size(); ++i) CheckChain(p, c, i, root.Field("chains", i), &names, &resources);
+  // Several chains are the segments of one snake (the first holds the head): one body for the
+  // estimator, the gaits and the safety limits.
+  if (c.chains_size() > 1) {
+    uint64_t modules = 0;
+    for (const auto& ch : c.chains()) modules += ch.expected_modules();
+    if (modules > kMaxModules) {
+      p.Add(root.Field("chains", c.chains_size() - 1),
+            "the chains have " + std::to_string(modules) + " modules in all; they make one snake of at most " +
+                std::to_string(kMaxModules));
+    }
+    for (int i = 0; i < c.chains_size(); ++i) {
+      if (c.chains(i).has_sim()) {
+        p.Add(root.Field("chains", i).Field("sim"),
+              "an emulated chain is a whole snake of its own, and several chains are the segments of one snake; run "
+              "one snake-sim with --address-blocks and give each segment as a udp or tcp chain");
+      }
+    }
+  }
 
   const Where we = root.Field("estimator");
   const auto& est = c.estimator();

@@ -93,10 +93,12 @@ std::string_view ToString(MotionMode mode) {
   return "?";
 }
 
-ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig& config, int chain_index) {
-  const auto& chain = config.chains(chain_index);
+ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig& config) {
+  std::vector<ChainExtent> chains;
+  for (const auto& c : config.chains()) chains.push_back({c.name(), static_cast<int>(c.expected_modules())});
   ControlCycleOptions o;
-  o.module_count = static_cast<int>(chain.expected_modules());
+  o.safety = FromConfig(config.safety(), config.control().rate_hz(), chains);
+  o.module_count = o.safety.module_count;  // the whole snake: every chain, the first's head first
   o.rate_hz = config.control().rate_hz();
   o.gait.joint_count = o.module_count;
   o.gait.blend_time_s = config.gaits().blend_time_s();
@@ -106,7 +108,6 @@ ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig
   o.gait.min_joint_angle_rad = config.safety().joint_position().min_rad();
   o.gait.max_joint_angle_rad = config.safety().joint_position().max_rad();
   o.initial_gait = gaits::DefaultParameters(GaitKindByLibraryName(config.gaits().default_gait()));
-  o.safety = FromConfig(config.safety(), o.module_count, o.rate_hz, chain.name());
   o.pose = estimators::RefinedPoseFilter({});
   switch (config.estimator().filter()) {
     case snaked::v1::Estimator::EKF: o.pose.kind = estimators::PoseFilterKind::kEkf; break;

@@ -32,6 +32,7 @@
 #include "snake/daemon/signal_set.h"
 #include "snake/daemon/systemd_notify.h"
 #include "snake/daemon/telemetry_log.h"
+#include "snake/drivers/segmented_group.h"
 #include "snake/protocol/fault_codes.h"
 #include "snake/scripting/compiler.h"
 #include "snake/scripting/diagnostics.h"
@@ -96,7 +97,14 @@ struct Daemon::Impl final : CliHandler {
 
   std::string db_path;
   std::unique_ptr<TelemetryLog> tlog;
-  std::unique_ptr<ChainConnection> chain;
+  // The snake: its chains in configured order (the first holds the head), each a segment of
+  // the one body; `group` cycles them all (the one chain's own group, or a SegmentedGroup).
+  std::vector<std::unique_ptr<ChainConnection>> chains;
+  std::unique_ptr<drivers::SegmentedGroup> segmented;
+  drivers::GroupIo* group_io = nullptr;
+  int io_divider = 1;       // the slowest chain's: the chains are exchanged together
+  int module_total = 0;     // all chains' modules
+  std::string joins;        // SegmentJoins of the chains ("" = they join); fixed after start
   std::unique_ptr<ControlCycle> cycle;
   std::unique_ptr<ControlLoop> loop;
   std::unique_ptr<CliServer> cli;
@@ -204,7 +212,7 @@ struct Daemon::Impl final : CliHandler {
     in.bus = last_io_failed ? BusState::kBusOff : BusState::kOk;
     const ControlCycleStatus st = cycle->Step(t, fb, cmd, in);
     GainsStep(t);
-    const int divider = chain->io_divider;
+    const int divider = io_divider;
     const int64_t io_start_ns = drivers::MonotonicClock::Instance().NowNs();  // the commands leave now
     const auto account = [&](const drivers::CycleResult& r) {
       io_cycles.fetch_add(1, std::memory_order_relaxed);
@@ -213,7 +221,7 @@ struct Daemon::Impl final : CliHandler {
     };
     const uint64_t phase = index % static_cast<uint64_t>(divider);
     const int64_t window_ns = loop->period_ns() * 85 / 100;
-    if (divider > 1 && chain->group->SupportsSplitPhase()) {
+    if (divider > 1 && group_io->SupportsSplitPhase()) {
       // A group cycle every divider-th cycle whose replies may take several periods on the bus
       // (16 modules at 1 Mbit/s: 5-7 ms): split phase, so the loop keeps its period. The
       // commands go out at phase 0; each cycle then collects within its own 85 %; the cycle is
@@ -221,12 +229,12 @@ struct Daemon::Impl final : CliHandler {
       // that engages an e-stop sends at once, whatever its phase (Begin closes an open cycle).
       const bool estop_now = st.supervisor.estopped && !was_estopped;
       if (phase == 0 || estop_now) {
-        const drivers::CycleResult b = chain->group->Begin(cmd, fb);
+        const drivers::CycleResult b = group_io->Begin(cmd, fb);
         io_open = b.status == drivers::CycleStatus::kOk;
         if (!io_open) account(b);
       }
-      if (io_open && (chain->group->Collect(deadline_ns + window_ns, fb) || phase + 1 == static_cast<uint64_t>(divider))) {
-        account(chain->group->End(fb));
+      if (io_open && (group_io->Collect(deadline_ns + window_ns, fb) || phase + 1 == static_cast<uint64_t>(divider))) {
+        account(group_io->End(fb));
         io_open = false;
       }
     } else if (phase == 0) {
@@ -234,7 +242,7 @@ struct Daemon::Impl final : CliHandler {
       // The group sends after the controller ran (the SSUKF takes ~0.4 ms of a 2 ms period)
       // and collects until 85 % of the period: the modules get the rest of the period to
       // answer; it returns as soon as every one did.
-      account(chain->group->Cycle(cmd, deadline_ns + period * 85 / 100, fb));
+      account(group_io->Cycle(cmd, deadline_ns + period * 85 / 100, fb));
     }
     // Publish.
     cycle->FillSnapshot(fb, &snap);
@@ -292,19 +300,19 @@ struct Daemon::Impl final : CliHandler {
       char kp[16], kd[16];
       gain(g.position_kp_Nm_rad, kp, sizeof kp);
       gain(g.position_kd_Nms_rad, kd, sizeof kd);
-      if (chain->group->SetGains(g)) {
+      if (group_io->SetGains(g)) {
         gains_outstanding = true;
         std::snprintf(text, sizeof text, "module gains sent to %d modules: kp %s N*m/rad, kd %s N*m*s/rad",
-                      chain->group->size(), kp, kd);
+                      group_io->size(), kp, kd);
       } else {
         // A CAN chain (MissionHost refuses a mission's `gains` there, but the configured gains
         // at start and a torque motion's reach here): the modules keep the gains they have.
         std::snprintf(text, sizeof text, "module gains not sent (kp %s, kd %s): this chain's group I/O cannot send them",
                       kp, kd);
       }
-    } else if (gains_outstanding && chain->group->GainsPending() == 0) {
+    } else if (gains_outstanding && group_io->GainsPending() == 0) {
       gains_outstanding = false;
-      std::snprintf(text, sizeof text, "module gains taken by all %d modules", chain->group->size());
+      std::snprintf(text, sizeof text, "module gains taken by all %d modules", group_io->size());
     } else {
       return;
     }
@@ -456,14 +464,18 @@ struct Daemon::Impl final : CliHandler {
     };
     ho.compliance_any_gait = false;
     ho.torque_motions = true;
-    ho.module_gains = chain->group->SupportsGains();
+    ho.module_gains = group_io->SupportsGains();
     if (!ho.module_gains) {
-      ho.module_gains_refusal = "chain '" + chain->name + "' (" + chain->transport +
-                                ") cannot take module gains from snaked: on CAN they go by SDO (objects "
-                                "0x2100-0x2102), which snaked does not send yet";
+      std::string which;
+      for (const auto& c : chains) {
+        if (c->group->SupportsGains()) continue;
+        which += (which.empty() ? "" : ", ") + ("chain '" + c->name + "' (" + c->transport + ")");
+      }
+      ho.module_gains_refusal = which + " cannot take module gains from snaked: on CAN they go by SDO (objects "
+                                        "0x2100-0x2102), which snaked does not send yet";
     }
     ho.rate_hz = o.config.control().rate_hz();
-    ho.module_count = chain->expected_modules;
+    ho.module_count = module_total;
     ho.head_joint_lateral = cycle->options().gait.head_joint_lateral;
     ho.motion_refusal = [this] { return EnsureArmed(); };
     MissionHost host(schema, telemetry, commands, ho);
@@ -644,10 +656,10 @@ struct Daemon::Impl final : CliHandler {
       case Request::kClearFaults:
         cycle->supervisor().ReleaseEStop();
         if (request.clear_faults().has_module()) {
-          if (request.clear_faults().module() >= static_cast<uint32_t>(chain->expected_modules)) {
+          if (request.clear_faults().module() >= static_cast<uint32_t>(module_total)) {
             return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT,
-                              "module " + std::to_string(request.clear_faults().module()) + " is not in the chain (0.." +
-                                  std::to_string(chain->expected_modules - 1) + ")");
+                              "module " + std::to_string(request.clear_faults().module()) + " is not in the " +
+                                  (chains.size() > 1 ? "snake" : "chain") + " (0.." + std::to_string(module_total - 1) + ")");
           }
           cycle->supervisor().RequestClear(static_cast<int>(request.clear_faults().module()));
         } else {
@@ -672,15 +684,22 @@ struct Daemon::Impl final : CliHandler {
     r.set_ok(true);
     auto* st = r.mutable_status();
     st->set_state(WireState(static_cast<LifecycleState>(s.lifecycle_state), s.gait_running || s.torque_motion[0] != '\0'));
-    auto* c = st->add_chains();
-    c->set_name(chain->name);
-    c->set_transport(chain->transport);
-    int present = 0;
-    for (int i = 0; i < s.module_count; ++i) present += s.modules[static_cast<std::size_t>(i)].present;
-    c->set_modules(static_cast<uint32_t>(present));
-    c->set_expected_modules(static_cast<uint32_t>(chain->expected_modules));
-    if (s.gait_running) c->set_gait(std::string(gaits::ToString(gaits::KindOf(s.gait))));
-    if (s.torque_motion[0] != '\0') c->set_gait(s.torque_motion);
+    int first = 0;
+    for (const auto& ch : chains) {
+      auto* c = st->add_chains();
+      c->set_name(ch->name);
+      c->set_transport(ch->transport);
+      int present = 0;
+      for (int i = first; i < first + ch->expected_modules && i < s.module_count; ++i) {
+        present += s.modules[static_cast<std::size_t>(i)].present;
+      }
+      first += ch->expected_modules;
+      c->set_modules(static_cast<uint32_t>(present));
+      c->set_expected_modules(static_cast<uint32_t>(ch->expected_modules));
+      // One snake: the gait runs on every chain of it.
+      if (s.gait_running) c->set_gait(std::string(gaits::ToString(gaits::KindOf(s.gait))));
+      if (s.torque_motion[0] != '\0') c->set_gait(s.torque_motion);
+    }
     const LoopStatistics ls = loop->statistics();
     auto* l = st->mutable_loop();
     l->set_rate_hz(o.config.control().rate_hz());
@@ -706,29 +725,41 @@ struct Daemon::Impl final : CliHandler {
   }
 
   Reply ModulesReply(const std::string& which) {
-    if (!which.empty() && which != chain->name) {
-      return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, "no chain '" + which + "' (chains: " + chain->name + ")");
+    std::string names;
+    bool known = which.empty();
+    for (const auto& c : chains) {
+      names += (names.empty() ? "" : ", ") + c->name;
+      known = known || c->name == which;
     }
+    if (!known) return ErrorReply(0, snaked::v1::ERROR_INVALID_ARGUMENT, "no chain '" + which + "' (chains: " + names + ")");
     const TelemetrySnapshot s = telemetry.Read();
     const SupervisorStatus sup = cycle->supervisor().published_status();
     Reply r;
     r.set_ok(true);
+    int first = 0;
+    for (const auto& chain : chains) {
+      const int offset = first;
+      first += chain->expected_modules;
+      if (!which.empty() && which != chain->name) continue;
     for (const drivers::ModuleRecord* m : chain->registry.Ordered()) {
+      const int index = offset + m->chain_index;  // on the snake
       auto* x = r.mutable_modules()->add_modules();
       x->set_chain(chain->name);
-      x->set_index(static_cast<uint32_t>(m->chain_index));
+      x->set_index(static_cast<uint32_t>(index));
+      x->set_chain_index(static_cast<uint32_t>(m->chain_index));
       char serial[16];
       std::snprintf(serial, sizeof serial, "%08x", m->identity.serial);
       x->set_serial(serial);
       x->set_type(m->identity.type == 1 ? "head" : m->identity.type == 3 ? "tail" : "body");
       x->set_address(m->address_text);
-      const auto& t = s.modules[static_cast<std::size_t>(m->chain_index)];
+      const auto& t = s.modules[static_cast<std::size_t>(index)];
       x->set_position_rad(t.position_rad);
       x->set_velocity_rad_s(t.velocity_rad_s);
       x->set_torque_nm(t.torque_Nm);
       x->set_temperature_c(t.winding_temperature_degC);
-      if ((sup.lost_mask >> m->chain_index) & 1U) x->add_faults("module_lost");
+      if ((sup.lost_mask >> index) & 1U) x->add_faults("module_lost");
       if (t.faulted) x->add_faults("fault");
+    }
     }
     return r;
   }
@@ -738,37 +769,69 @@ struct Daemon::Impl final : CliHandler {
     if (static_cast<LifecycleState>(telemetry.Read().lifecycle_state) == LifecycleState::kArmed) {
       return ErrorReply(0, snaked::v1::ERROR_UNAVAILABLE, "the chain is armed; a manifest is accepted only disarmed");
     }
+    std::string text;
     try {
       std::lock_guard<std::mutex> lock(manifest_mutex);
-      drivers::AcceptManifest(chain->registry, chain->manifest_path, chain->name, chain->transport);
-      chain->manifest = drivers::CheckManifest(chain->registry, chain->manifest_path, chain->name, chain->transport);
+      for (const auto& chain : chains) {
+        drivers::AcceptManifest(chain->registry, chain->manifest_path, chain->name, chain->transport);
+        chain->manifest = drivers::CheckManifest(chain->registry, chain->manifest_path, chain->name, chain->transport);
+        const std::string line = "chain '" + chain->name + "': the current numbering is the manifest now (" +
+                                 chain->manifest_path + "), accepted by " + client.name;
+        log.Notice(line);
+        LogEvent(EventKind::kStateChange, kNoModule, line);
+        text += (text.empty() ? "" : "\n") + line;
+      }
     } catch (const std::exception& e) {
       return ErrorReply(0, snaked::v1::ERROR_INTERNAL, e.what());
     }
-    const std::string text = "chain '" + chain->name + "': the current numbering is the manifest now (" +
-                             chain->manifest_path + "), accepted by " + client.name;
-    log.Notice(text);
-    LogEvent(EventKind::kStateChange, kNoModule, text);
-    tlog->WriteManifest(Now(), chain->ManifestEntries());
+    tlog->WriteManifest(Now(), ManifestEntries());
     return Ok(text);
   }
 
+  // Why the discovered snake may not be armed: a chain that differs from its manifest, or
+  // chains that do not join in the configured order. "" when neither.
   std::string ManifestMismatch() {
     std::lock_guard<std::mutex> lock(manifest_mutex);
-    return chain->ManifestMismatch();
+    std::string out = joins;
+    for (const auto& chain : chains) {
+      const std::string m = chain->ManifestMismatch();
+      if (!m.empty()) out += (out.empty() ? "" : "; ") + m;
+    }
+    return out;
   }
   bool ManifestOk() {
     std::lock_guard<std::mutex> lock(manifest_mutex);
-    return chain->manifest.may_arm();
+    for (const auto& chain : chains) {
+      if (!chain->manifest.may_arm()) return false;
+    }
+    return true;
+  }
+  // Every chain's manifest entries, numbered on the snake, the chain named with the address.
+  std::vector<ManifestEntry> ManifestEntries() const {
+    std::vector<ManifestEntry> out;
+    int offset = 0;
+    for (const auto& chain : chains) {
+      for (ManifestEntry e : chain->ManifestEntries()) {
+        e.module += offset;
+        if (chains.size() > 1) e.address = chain->name + "/" + e.address;
+        out.push_back(std::move(e));
+      }
+      offset += chain->expected_modules;
+    }
+    return out;
   }
 
   Reply ChainReplyNow() {
     const TelemetrySnapshot s = telemetry.Read();
     Reply r;
     r.set_ok(true);
+    int first = 0;
+    for (const auto& chain : chains) {
     auto* c = r.mutable_chain()->add_chains();
     c->set_name(chain->name);
     c->set_transport(chain->transport);
+    c->set_first_module(static_cast<uint32_t>(first));
+    first += chain->expected_modules;
     for (const ManifestEntry& e : chain->ManifestEntries()) c->add_serials(e.serial);
     if (s.gait_running) {
       const gaits::GaitKind kind = gaits::KindOf(s.gait);
@@ -777,7 +840,12 @@ struct Daemon::Impl final : CliHandler {
         (*c->mutable_gait_parameters())[std::string(p.name)] = gaits::GetParameter(s.gait, p.name).value_or(0.0);
       }
     }
-    c->set_manifest_ok(ManifestOk());
+    {
+      std::lock_guard<std::mutex> lock(manifest_mutex);
+      c->set_manifest_ok(chain->manifest.may_arm());
+    }
+    }
+    r.mutable_chain()->set_joins(joins);
     return r;
   }
 
@@ -974,7 +1042,7 @@ struct Daemon::Impl final : CliHandler {
         if (schema.telemetry[g].fields[k].name != field) continue;
         const scripting::Reading r = cli_view->Read(static_cast<int>(g), static_cast<int>(k), index);
         *known = !(g < schema.telemetry.size() && schema.telemetry[g].name == "module" &&
-                   (index < 1 || index > chain->expected_modules));
+                   (index < 1 || index > module_total));
         if (!r.ok) {
           *why = std::string(r.reason);
           return false;
@@ -1089,11 +1157,10 @@ struct Daemon::Impl final : CliHandler {
   int Run() {
     SignalSet signals;  // before any thread: they all inherit the blocked mask
     const auto& cfg = o.config;
-    if (cfg.chains_size() != 1) {
-      log.Error("snaked drives one chain so far; the configuration has " + std::to_string(cfg.chains_size()));
-      return 1;
-    }
-    log.Notice("starting: " + std::to_string(cfg.control().rate_hz()) + " Hz, chain '" + cfg.chains(0).name() + "'");
+    std::string names;
+    for (const auto& c : cfg.chains()) names += (names.empty() ? "'" : ", '") + c.name() + "'";
+    log.Notice("starting: " + std::to_string(cfg.control().rate_hz()) + " Hz, " +
+               (cfg.chains_size() == 1 ? "chain " : "one snake on chains ") + names);
     notifier.Status("starting: opening the telemetry log");
     try {
       std::filesystem::create_directories(cfg.log().directory());
@@ -1105,7 +1172,9 @@ struct Daemon::Impl final : CliHandler {
       to.retention.max_rows = RetentionRows(cfg.log().max_size_mb());
       if (cfg.log().raw_can()) {
         to.candump_path = (std::filesystem::path(cfg.log().directory()) / "can.log").string();
-        to.can_interface = CandumpInterfaceName(cfg.chains(0));
+        // One file for every CAN chain; each line names its own bus's interface.
+        to.can_interfaces = CandumpInterfaces(cfg);
+        if (to.can_interfaces.empty()) to.can_interfaces = {"vcan_sim"};  // no CAN chain: the file stays empty
       }
       tlog = std::make_unique<TelemetryLog>(to);
       if (tlog->migrated_from_version() != 0) {
@@ -1113,20 +1182,52 @@ struct Daemon::Impl final : CliHandler {
                    " migrated to " + std::to_string(kTelemetrySchemaVersion) + " (feedback gained the IMU columns)");
       }
       LogEvent(EventKind::kStateChange, kNoModule, "configuring");
-      notifier.Status("discovering chain '" + cfg.chains(0).name() + "'");
-      chain = OpenChain(cfg, 0, [this](std::string_view line) { log.Notice(std::string(line)); },
-                        cfg.log().raw_can() ? tlog.get() : nullptr);
-      if (cfg.log().raw_can() && !chain->can_bus) {
-        log.Warning("log.raw_can: chain '" + chain->name + "' is not on CAN; the raw CAN log stays empty");
+      int can_bus_index = 0;  // the candump log's bus of the next CAN chain
+      for (int k = 0; k < cfg.chains_size(); ++k) {
+        notifier.Status("discovering chain '" + cfg.chains(k).name() + "'");
+        chains.push_back(OpenChain(cfg, k, [this](std::string_view line) { log.Notice(std::string(line)); },
+                                   cfg.log().raw_can() ? tlog.get() : nullptr, can_bus_index));
+        can_bus_index += OnCan(cfg.chains(k)) ? 1 : 0;
+        ChainConnection& chain = *chains.back();
+        if (cfg.log().raw_can() && !chain.can_bus) {
+          log.Warning("log.raw_can: chain '" + chain.name + "' is not on CAN; its frames are not in the raw CAN log");
+        }
+        module_total += chain.expected_modules;
+        io_divider = std::max(io_divider, chain.io_divider);
+        if (!chain.manifest.may_arm()) log.Warning(chain.ManifestMismatch());  // before any other thread
       }
-      tlog->WriteManifest(Now(), chain->ManifestEntries());
-      if (!chain->manifest.may_arm()) log.Warning(chain->ManifestMismatch());  // before any other thread
-      ControlCycleOptions cco = ControlCycleOptionsFromConfig(cfg, 0);
+      if (chains.size() == 1) {
+        group_io = chains[0]->group.get();
+      } else {
+        std::vector<drivers::GroupIo*> parts;
+        std::vector<drivers::SegmentEnds> ends;
+        for (const auto& c : chains) {
+          parts.push_back(c->group.get());
+          ends.push_back(c->ends);
+        }
+        drivers::SegmentedGroup::Options so;
+        so.name = "snake";
+        segmented = std::make_unique<drivers::SegmentedGroup>(parts, so);
+        group_io = segmented.get();
+        joins = drivers::SegmentJoins(ends);
+        if (joins.empty()) {
+          log.Notice("the " + std::to_string(chains.size()) + " chains join into one snake of " +
+                     std::to_string(module_total) + " modules in the configured order");
+        } else {
+          log.Warning("the chains do not join as configured, so the snake is not armed: " + joins);
+        }
+        if (io_divider > 1) {
+          log.Notice("the chains are exchanged together every " + std::to_string(io_divider) +
+                     " control cycles (the slowest chain's cycle_divider): one sample of the whole body");
+        }
+      }
+      tlog->WriteManifest(Now(), ManifestEntries());
+      ControlCycleOptions cco = ControlCycleOptionsFromConfig(cfg);
       cco.estimator_thread = true;
       cycle = std::make_unique<ControlCycle>(cco);
-      fb.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointFeedback{});
+      fb.assign(static_cast<std::size_t>(module_total), drivers::JointFeedback{});
       logged_rx_ns.assign(fb.size(), 0);
-      cmd.assign(static_cast<std::size_t>(chain->expected_modules), drivers::JointCommand{});
+      cmd.assign(static_cast<std::size_t>(module_total), drivers::JointCommand{});
       ControlLoopOptions lo;
       lo.rate_hz = cfg.control().rate_hz();
       lo.realtime_priority = static_cast<int>(cfg.control().realtime_priority());
@@ -1288,7 +1389,9 @@ struct Daemon::Impl final : CliHandler {
     const double took = std::chrono::duration<double>(Clock::now() - begin).count();
     log.Notice("stopped in " + Fixed(took, 2) + " s");
     if (o.print_summary) PrintSummary(stats, ts);
-    chain.reset();
+    segmented.reset();
+    group_io = nullptr;
+    chains.clear();
     if (startup_failed) return 1;
     std::lock_guard<std::mutex> lock(mission_mutex);
     if (!o.mission_path.empty() && !mission_given_completed) return 3;
@@ -1303,10 +1406,16 @@ struct Daemon::Impl final : CliHandler {
     const uint64_t ioc = io_cycles.load();
     std::ostringstream out;
     out << "\n== snaked summary\n";
-    out << "chain '" << chain->name << "' over " << chain->transport << ": " << chain->registry.Ordered().size()
-        << " modules discovered and numbered in " << Fixed(chain->discovery_s * 1e3, 0) << " ms; " << present << " of "
-        << chain->expected_modules << " answering at the end\n";
-    out << "manifest " << chain->manifest_path << ": " << (ManifestOk() ? "agrees" : "DIFFERS") << "\n";
+    for (const auto& chain : chains) {
+      out << "chain '" << chain->name << "' over " << chain->transport << ": " << chain->registry.Ordered().size()
+          << " modules discovered and numbered in " << Fixed(chain->discovery_s * 1e3, 0) << " ms\n";
+      out << "manifest " << chain->manifest_path << ": " << (chain->manifest.may_arm() ? "agrees" : "DIFFERS") << "\n";
+    }
+    if (chains.size() > 1) {
+      out << "one snake of " << module_total << " modules on " << chains.size() << " chains: "
+          << (joins.empty() ? "they join in the configured order" : "they do NOT join as configured: " + joins) << "\n";
+    }
+    out << present << " of " << module_total << " modules answering at the end\n";
     out << "control loop: " << o.config.control().rate_hz() << " Hz, " << l.cycles << " cycles, " << l.overruns
         << " overruns; period error p50 " << Fixed(static_cast<double>(l.period_error_p50_ns) * 1e-3, 0) << " us, p99 "
         << Fixed(static_cast<double>(l.period_error_p99_ns) * 1e-3, 0) << " us, max "
@@ -1314,8 +1423,8 @@ struct Daemon::Impl final : CliHandler {
         << Fixed(static_cast<double>(l.cycle_time_p50_ns) * 1e-3, 0) << " us, p99 "
         << Fixed(static_cast<double>(l.cycle_time_p99_ns) * 1e-3, 0) << " us; " << loop->realtime().scheduler << "\n";
     int64_t rt50 = 0, rt99 = 0, rtmax = 0;
-    for (int i = 0; i < chain->group->size(); ++i) {
-      const drivers::LatencyHistogram& h = chain->group->link_stats(i).round_trip;
+    for (int i = 0; i < group_io->size(); ++i) {
+      const drivers::LatencyHistogram& h = group_io->link_stats(i).round_trip;
       rt50 = std::max(rt50, h.QuantileNs(0.5));
       rt99 = std::max(rt99, h.QuantileNs(0.99));
       rtmax = std::max(rtmax, h.max_ns());
@@ -1328,7 +1437,7 @@ struct Daemon::Impl final : CliHandler {
     const double cpu_s = static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
                          static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) * 1e-6;
     out << "CPU: " << Fixed(100.0 * cpu_s / Now(), 1) << " % of one core over " << Fixed(Now(), 1)
-        << " s (the whole process" << (chain->emulator ? ", the emulator included" : "") << ")\n";
+        << " s (the whole process" << (!chains.empty() && chains[0]->emulator ? ", the emulator included" : "") << ")\n";
     out << "feedback missed: "
         << Fixed(ioc > 0 ? 100.0 * static_cast<double>(io_missing.load()) / (static_cast<double>(ioc) * static_cast<double>(fb.size())) : 0.0, 3)
         << " % of " << ioc << " group cycles\n";

@@ -235,9 +235,10 @@ void Validate(const SupervisorOptions& o) {
   }
 }
 
-SupervisorOptions FromConfig(const snaked::v1::Safety& s, int module_count, double rate_hz, std::string_view chain) {
+SupervisorOptions FromConfig(const snaked::v1::Safety& s, double rate_hz, const std::vector<ChainExtent>& chains) {
   SupervisorOptions o;
-  o.module_count = module_count;
+  o.module_count = 0;
+  for (const ChainExtent& c : chains) o.module_count += c.modules;
   o.rate_hz = rate_hz;
   if (s.joint_position().has_min_rad()) o.min_position_rad = s.joint_position().min_rad();
   if (s.joint_position().has_max_rad()) o.max_position_rad = s.joint_position().max_rad();
@@ -251,8 +252,21 @@ SupervisorOptions FromConfig(const snaked::v1::Safety& s, int module_count, doub
   o.temperature_strategy = FromProto(s.temperature().strategy(), LimitStrategy::kStop);
   o.estop_action = FromProto(s.estop_action());
   for (const auto& ov : s.estop_overrides()) {
-    if (!chain.empty() && ov.chain() != chain) continue;
-    o.estop_overrides.emplace_back(static_cast<int>(ov.module()), FromProto(ov.action()));
+    int offset = 0;
+    const ChainExtent* chain = nullptr;
+    for (const ChainExtent& c : chains) {
+      if (c.name == ov.chain()) {
+        chain = &c;
+        break;
+      }
+      offset += c.modules;
+    }
+    if (chain == nullptr) throw std::invalid_argument("safety.estop_overrides: '" + ov.chain() + "' is not a chain");
+    if (static_cast<int>(ov.module()) >= chain->modules) {
+      throw std::invalid_argument("safety.estop_overrides: module " + std::to_string(ov.module()) + " is not in chain '" +
+                                  ov.chain() + "' (" + std::to_string(chain->modules) + " modules)");
+    }
+    o.estop_overrides.emplace_back(offset + static_cast<int>(ov.module()), FromProto(ov.action()));
   }
   if (s.has_command_lifetime_ms()) o.command_lifetime_ns = static_cast<int64_t>(s.command_lifetime_ms()) * 1'000'000;
   o.module_loss = s.module_loss() == snaked::v1::DEGRADE ? ModuleLossPolicy::kDegrade : ModuleLossPolicy::kStopChain;

@@ -318,7 +318,7 @@ TelemetryLog::TelemetryLog(TelemetryLogOptions options) : options_(std::move(opt
           "VALUES(?1, ?2, ?3, ?4, ?5, ?6)",
           &s.ins_manifest, s.path);
   if (!options_.candump_path.empty())
-    s.candump = std::make_unique<CandumpLogWriter>(options_.candump_path, options_.can_interface);
+    s.candump = std::make_unique<CandumpLogWriter>(options_.candump_path, options_.can_interfaces);
   writer_ = std::thread([this] { WriterLoop(); });
 }
 

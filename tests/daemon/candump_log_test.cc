@@ -153,6 +153,32 @@ TEST(CandumpLogTest, WriterAppendsLinesToAFile) {
   EXPECT_THROW(CandumpLogWriter(path, ""), std::invalid_argument);
 }
 
+// Several CAN chains: each frame's line names the interface of the bus it was on.
+TEST(CandumpLogTest, WriterNamesEachFramesBus) {
+  const std::string path = ::testing::TempDir() + "candump_buses_" + std::to_string(::getpid()) + ".log";
+  std::remove(path.c_str());
+  {
+    CandumpLogWriter dut(path, std::vector<std::string>{"can0", "can1"});
+    CanLogFrame a = Frame(1702900000000001, 0x181, {0x01});
+    CanLogFrame b = Frame(1702900000000002, 0x181, {0x02});
+    b.bus = 1;
+    CanLogFrame c = Frame(1702900000000003, 0x181, {0x03});
+    c.bus = 2;  // no such bus: refused, nothing written
+    EXPECT_TRUE(dut.Write(a));
+    EXPECT_TRUE(dut.Write(b));
+    EXPECT_FALSE(dut.Write(c));
+  }
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  EXPECT_EQ(text.str(),
+            "(1702900000.000001) can0 181#01\n"
+            "(1702900000.000002) can1 181#02\n");
+  std::remove(path.c_str());
+  EXPECT_THROW(CandumpLogWriter(path, std::vector<std::string>{}), std::invalid_argument);
+  EXPECT_THROW(CandumpLogWriter(path, std::vector<std::string>{"can0", "can0"}), std::invalid_argument);
+}
+
 // can-utils itself reads what the writer wrote: log2long parses a candump -l file with the same
 // lib.c parse_canframe() that canplayer uses (canplayer itself needs AF_CAN, which this kernel
 // lacks). Skipped when can-utils is not installed.

@@ -172,11 +172,11 @@ TEST(ConfigTest, ValidateWithoutTextNamesTheSourceOnly) {
 
 TEST(ConfigTest, CanInterfaceEmptyOrMissing) {
   // Given empty: the place is the value's.
-  EXPECT_EQ(ErrorOf("chains { name: \"a\" sim {} }\n"
+  EXPECT_EQ(ErrorOf("chains { name: \"a\" udp { addresses: \"10.0.0.1\" } expected_modules: 1 }\n"
                     "chains {\n  name: \"b\"\n  can {\n    interface: \"\"\n    cycle_divider: 2\n  }\n  expected_modules: 4\n}\n"),
             "snaked.conf:5:5: chains[1].can.interface: empty; name the SocketCAN interface (e.g. can0), or a vcan_sim hub_socket");
   // Missing: the place is the enclosing block's.
-  EXPECT_EQ(ErrorOf("chains { name: \"a\" sim {} }\n"
+  EXPECT_EQ(ErrorOf("chains { name: \"a\" udp { addresses: \"10.0.0.1\" } expected_modules: 1 }\n"
                     "chains {\n  name: \"b\"\n  can { bitrate_bps: 500000 cycle_divider: 3 }\n  expected_modules: 4\n}\n"),
             "snaked.conf:4:3: chains[1].can.interface: empty; name the SocketCAN interface (e.g. can0), or a vcan_sim hub_socket");
   EXPECT_EQ(ErrorOf("chains { can { interface: \"can_interface_10\" cycle_divider: 2 } expected_modules: 4 }"),
@@ -224,9 +224,21 @@ TEST(ConfigTest, EmulatedChainModuleCountsMustAgree) {
 TEST(ConfigTest, ChainNamesAndSharedResources) {
   EXPECT_EQ(ErrorOf("chains { name: \"a b\" }"),
             "snaked.conf:1:10: chains[0].name: 'a b' is not a chain name (1 to 32 letters, digits, '_' or '-')");
-  // (The second on other loopback addresses: two default sim chains also share 127.0.0.10.)
-  EXPECT_EQ(ErrorOf("chains { name: \"a\" }\nchains { name: \"a\" sim { udp_first_address: \"127.0.1.10\" } }"),
+  EXPECT_EQ(ErrorOf("chains { name: \"a\" udp { addresses: \"10.0.0.1\" } expected_modules: 1 }\n"
+                    "chains { name: \"a\" udp { addresses: \"10.0.0.2\" } expected_modules: 1 }"),
             "snaked.conf:2:10: chains[1].name: 'a' names two chains");
+  // Several chains are the segments of one snake: an emulated chain, a whole snake of its
+  // own, is not one of them, and the segments together are at most 64 modules.
+  EXPECT_EQ(ErrorOf("chains { name: \"a\" }\nchains { name: \"b\" sim { udp_first_address: \"127.0.1.10\" } }"),
+            "snaked.conf:1:1: chains[0].sim: an emulated chain is a whole snake of its own, and several chains are the "
+            "segments of one snake; run one snake-sim with --address-blocks and give each segment as a udp or tcp "
+            "chain\n"
+            "snaked.conf:2:20: chains[1].sim: an emulated chain is a whole snake of its own, and several chains are the "
+            "segments of one snake; run one snake-sim with --address-blocks and give each segment as a udp or tcp "
+            "chain");
+  EXPECT_EQ(ErrorOf("chains { name: \"a\" udp { addresses: \"10.0.0.1-40\" } expected_modules: 40 }\n"
+                    "chains { name: \"b\" udp { addresses: \"10.0.1.1-40\" } expected_modules: 40 }"),
+            "snaked.conf:2:1: chains[1]: the chains have 80 modules in all; they make one snake of at most 64");
   EXPECT_EQ(ErrorOf("chains { name: \"a\" can { interface: \"can0\" } expected_modules: 2 }\n"
                     "chains { name: \"b\" can { interface: \"can0\" } expected_modules: 2 }"),
             "snaked.conf:2:26: chains[1].can.interface: 'can0' is already chains[0]'s bus");
@@ -251,20 +263,22 @@ TEST(ConfigTest, UdpAddressesParseAndDoNotOverlap) {
   // An emulated chain on UDP occupies its modules' addresses too.
   EXPECT_EQ(ErrorOf("chains { name: \"s\" sim { modules: 16 link: UDP } }\n"
                     "chains { name: \"b\" udp { addresses: \"127.0.0.25\" } expected_modules: 1 }"),
+            "snaked.conf:1:20: chains[0].sim: an emulated chain is a whole snake of its own, and several chains are the "
+            "segments of one snake; run one snake-sim with --address-blocks and give each segment as a udp or tcp "
+            "chain\n"
             "snaked.conf:2:20: chains[1].udp: addresses overlap chains[0].sim's (127.0.0.25:7100 is in both)");
   EXPECT_EQ(ErrorOf("chains { tcp { } expected_modules: 1 }"),
             "snaked.conf:1:10: chains[0].tcp.addresses: none; give the modules' addresses (e.g. \"192.168.1.10-25\")");
 }
 
 TEST(ConfigTest, TcpChainsGetTheirDefaultsAndTimesAreChecked) {
-  const DaemonConfig c = ParseConfig("chains { tcp { addresses: \"10.0.0.5-8\" } expected_modules: 4 }\n"
-                                     "chains { name: \"s\" sim { link: TCP udp_first_address: \"127.0.1.10\" } }",
-                                     "x", kEnv);
+  const DaemonConfig c = ParseConfig("chains { tcp { addresses: \"10.0.0.5-8\" } expected_modules: 4 }", "x", kEnv);
   EXPECT_EQ(c.chains(0).tcp().port(), 7102u);
   EXPECT_DOUBLE_EQ(c.chains(0).tcp().connect_timeout_s(), 1.0);
   EXPECT_DOUBLE_EQ(c.chains(0).tcp().reconnect_period_s(), 0.2);
-  EXPECT_EQ(c.chains(1).sim().link(), snaked::v1::SimTransport::TCP);
-  EXPECT_EQ(c.chains(1).sim().tcp_port(), 7102u);
+  const DaemonConfig s = ParseConfig("chains { name: \"s\" sim { link: TCP udp_first_address: \"127.0.1.10\" } }", "x", kEnv);
+  EXPECT_EQ(s.chains(0).sim().link(), snaked::v1::SimTransport::TCP);
+  EXPECT_EQ(s.chains(0).sim().tcp_port(), 7102u);
   EXPECT_EQ(ErrorOf("chains { tcp { addresses: \"10.0.0.5\" connect_timeout_s: 0 reconnect_period_s: 11 } "
                     "expected_modules: 1 }"),
             "snaked.conf:1:38: chains[0].tcp.connect_timeout_s = 0 is outside (0, 10]\n"

@@ -375,6 +375,115 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTcpAgainstASeparateEmulator) {
   EXPECT_EQ(sim.Wait(10s), 0);
 }
 
+// One snake on two chains: snake-sim's 16 modules on two address blocks (7 + 9), the front
+// chain over UDP and the rear over TCP. snaked numbers each chain as a segment, checks that they
+// join in the configured order, and drives them as one body: the demo's rolling gait moves
+// every module, the e-stop reaches all 16 in its cycle, and the log numbers them 0..15.
+TEST_F(SnakedE2e, OneSnakeOnAUdpAndATcpChainRunsAsOneBody) {
+  Process sim({SNAKE_SIM_BINARY, "--modules", "16", "--address-blocks", "7,9", "--udp", "127.0.11.10", "--udp-port",
+               "17210", "--discovery-port", "17211", "--tcp", "--tcp-port", "17212", "--status-period", "60"},
+              dir_, "sim");
+  std::this_thread::sleep_for(300ms);
+  const std::string front =
+      "chains { name: \"front\" expected_modules: 7 udp { addresses: \"127.0.11.10-16\" port: 17210 "
+      "discovery_port: 17211 local_address: \"127.0.0.1\" } }\n";
+  const std::string rear =
+      "chains { name: \"rear\" expected_modules: 9 tcp { addresses: \"127.0.11.17-25\" port: 17212 } }\n";
+  const fs::path conf = Write("two.conf", front + rear + CliSection());
+  Process snaked({SNAKED_BINARY, "--config", conf.string()}, dir_, "snaked", Env());
+  const Reply ready = WaitReady(snaked);
+  ASSERT_TRUE(ready.ok()) << snaked.err();
+  ASSERT_EQ(ready.status().chains_size(), 2);
+  EXPECT_EQ(ready.status().chains(0).transport(), "udp");
+  EXPECT_EQ(ready.status().chains(0).modules(), 7u);
+  EXPECT_EQ(ready.status().chains(1).transport(), "tcp");
+  EXPECT_EQ(ready.status().chains(1).modules(), 9u);
+  Request chain;
+  chain.mutable_chain();
+  const Reply c = Ask(chain);
+  ASSERT_EQ(c.chain().chains_size(), 2);
+  EXPECT_EQ(c.chain().joins(), "");
+  EXPECT_EQ(c.chain().chains(1).first_module(), 7u);
+  Request modules;
+  modules.mutable_modules();
+  const Reply m = Ask(modules);
+  ASSERT_EQ(m.modules().modules_size(), 16);
+  for (int i = 0; i < 16; ++i) {
+    EXPECT_EQ(m.modules().modules(i).index(), static_cast<uint32_t>(i));
+    EXPECT_EQ(m.modules().modules(i).chain(), i < 7 ? "front" : "rear");
+    EXPECT_EQ(m.modules().modules(i).chain_index(), static_cast<uint32_t>(i < 7 ? i : i - 7));
+  }
+  EXPECT_EQ(m.modules().modules(0).type(), "head");
+  EXPECT_EQ(m.modules().modules(15).type(), "tail");
+  Request only_rear;
+  only_rear.mutable_modules()->set_chain("rear");
+  EXPECT_EQ(Ask(only_rear).modules().modules_size(), 9);
+
+  Request gait;
+  gait.mutable_gait()->set_name("rolling");
+  const Reply g = Ask(gait);
+  ASSERT_TRUE(g.ok()) << g.error().message();
+  std::this_thread::sleep_for(2s);
+  EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_MOVING);
+  Request estop;
+  estop.mutable_estop();
+  ASSERT_TRUE(Ask(estop).ok());
+  std::this_thread::sleep_for(300ms);
+  snaked.Signal(SIGTERM);
+  EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
+  EXPECT_NE(snaked.err().find("the 2 chains join into one snake of 16 modules"), std::string::npos) << snaked.err();
+  const std::string db = Db();
+  EXPECT_EQ(Query(db, "PRAGMA integrity_check"), "ok\n");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM events WHERE text LIKE 'e-stop written to 16 of 16 modules%'"), 1)
+      << Query(db, "SELECT text FROM events");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM manifest WHERE address LIKE 'front/udp:127.0.11.%' AND module < 7"), 7)
+      << Query(db, "SELECT module, address FROM manifest");
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(*) FROM manifest WHERE address LIKE 'rear/tcp:127.0.11.%' AND module >= 7"), 9)
+      << Query(db, "SELECT module, address FROM manifest");
+  // Rolling moved every module of both chains, and feedback came back from all 16.
+  EXPECT_GT(QueryNumber(db, "SELECT MIN(span) FROM (SELECT MAX(position_rad) - MIN(position_rad) AS span FROM "
+                            "feedback GROUP BY module)"),
+            0.3);
+  EXPECT_EQ(QueryNumber(db, "SELECT COUNT(DISTINCT module) FROM feedback WHERE accel_z_m_s2 IS NOT NULL"), 16);
+  sim.Signal(SIGTERM);
+  EXPECT_EQ(sim.Wait(10s), 0);
+}
+
+// The same two chains configured the wrong way round: each numbers as a segment, but the
+// neighbour links show the head end on the second chain, so the snake is never armed and the
+// refusal says why.
+TEST_F(SnakedE2e, TwoChainsThatDoNotJoinAsConfiguredAreNotArmed) {
+  Process sim({SNAKE_SIM_BINARY, "--modules", "16", "--address-blocks", "7,9", "--udp", "127.0.12.10", "--udp-port",
+               "17220", "--discovery-port", "17221", "--status-period", "60"},
+              dir_, "sim");
+  std::this_thread::sleep_for(300ms);
+  const auto udp = [](const std::string& name, int modules, const std::string& range) {
+    return "chains { name: \"" + name + "\" expected_modules: " + std::to_string(modules) + " udp { addresses: \"" +
+           range + "\" port: 17220 discovery_port: 17221 local_address: \"127.0.0.1\" } }\n";
+  };
+  const fs::path conf = Write("swapped.conf", udp("rear", 9, "127.0.12.17-25") + udp("front", 7, "127.0.12.10-16") +
+                                                  CliSection());
+  Process snaked({SNAKED_BINARY, "--config", conf.string()}, dir_, "snaked", Env());
+  const Reply ready = WaitReady(snaked);
+  ASSERT_TRUE(ready.ok()) << snaked.err();
+  EXPECT_EQ(ready.status().state(), snaked::v1::STATE_IDLE);
+  Request chain;
+  chain.mutable_chain();
+  const std::string joins = Ask(chain).chain().joins();
+  EXPECT_NE(joins.find("chain 'rear' is first"), std::string::npos) << joins;
+  Request gait;
+  gait.mutable_gait()->set_name("rolling");
+  const Reply refused = Ask(gait);
+  EXPECT_FALSE(refused.ok());
+  EXPECT_NE(refused.error().message().find("the snake's head end is on another chain"), std::string::npos)
+      << refused.error().message();
+  snaked.Signal(SIGTERM);
+  EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
+  EXPECT_NE(snaked.err().find("the chains do not join as configured"), std::string::npos) << snaked.err();
+  sim.Signal(SIGTERM);
+  EXPECT_EQ(sim.Wait(10s), 0);
+}
+
 // A mission's `gains` reach every module: snaked (over UDP) sends them with its cycles until
 // each module has taken them, and the modules' own settings echo says so afterwards (read over
 // TCP from the emulator in its own process).

@@ -120,7 +120,7 @@ bool HasEvent(const std::vector<SupervisorEvent>& events, SupervisorEventKind ki
 
 TEST(SupervisorOptionsTest, FromTheDefaultConfiguration) {
   const DaemonConfig config = DefaultSimConfig();
-  const SupervisorOptions o = FromConfig(config.safety(), 16, 500, "sim");
+  const SupervisorOptions o = FromConfig(config.safety(), 500, {{"sim", 16}});
   EXPECT_EQ(o.module_count, 16);
   EXPECT_DOUBLE_EQ(o.min_position_rad, -std::numbers::pi / 2);
   EXPECT_DOUBLE_EQ(o.max_position_rad, std::numbers::pi / 2);
@@ -142,8 +142,8 @@ TEST(SupervisorOptionsTest, FromTheDefaultConfiguration) {
 
 TEST(SupervisorOptionsTest, FromAConfigurationWithEveryField) {
   const DaemonConfig config = ParseConfig(R"(
-    chains { name: "body" sim { modules: 8 } }
-    chains { name: "arm" sim { modules: 4 udp_first_address: "127.0.1.10" } }
+    chains { name: "body" udp { addresses: "10.0.0.1-8" } expected_modules: 8 }
+    chains { name: "tail" udp { addresses: "10.0.1.1-4" } expected_modules: 4 }
     gaits { max_joint_velocity_rad_s: 2 }
     safety {
       joint_position { min_rad: -1 max_rad: 1.2 strategy: HOLD }
@@ -152,13 +152,13 @@ TEST(SupervisorOptionsTest, FromAConfigurationWithEveryField) {
       temperature { warn_c: 70 max_c: 80 strategy: RELEASE }
       estop_action: ESTOP_RELEASE
       estop_overrides { chain: "body" module: 3 action: ESTOP_HOLD }
-      estop_overrides { chain: "arm" module: 1 action: ESTOP_HOLD }
+      estop_overrides { chain: "tail" module: 1 action: ESTOP_HOLD }
       command_lifetime_ms: 100
       module_loss: DEGRADE
       module_loss_cycles: 4
     })",
                                           "test.conf");
-  const SupervisorOptions o = FromConfig(config.safety(), 8, 500, "body");
+  const SupervisorOptions o = FromConfig(config.safety(), 500, {{"body", 8}, {"tail", 4}});
   EXPECT_DOUBLE_EQ(o.min_position_rad, -1);
   EXPECT_DOUBLE_EQ(o.max_position_rad, 1.2);
   EXPECT_EQ(o.position_strategy, LimitStrategy::kHold);
@@ -170,9 +170,16 @@ TEST(SupervisorOptionsTest, FromAConfigurationWithEveryField) {
   EXPECT_DOUBLE_EQ(o.max_temperature_C, 80);
   EXPECT_EQ(o.temperature_strategy, LimitStrategy::kRelease);
   EXPECT_EQ(o.estop_action, EStopAction::kRelease);
-  ASSERT_EQ(o.estop_overrides.size(), 1u);  // the arm's override is not the body's
+  // The chains are one snake: the tail chain's module 1 is the snake's module 8 + 1.
+  EXPECT_EQ(o.module_count, 12);
+  ASSERT_EQ(o.estop_overrides.size(), 2u);
   EXPECT_EQ(o.estop_overrides[0].first, 3);
   EXPECT_EQ(o.estop_overrides[0].second, EStopAction::kHold);
+  EXPECT_EQ(o.estop_overrides[1].first, 9);
+  EXPECT_EQ(o.estop_overrides[1].second, EStopAction::kHold);
+  // An override of a chain that is not given, or past its modules, is named.
+  EXPECT_THROW(FromConfig(config.safety(), 500, {{"body", 8}}), std::invalid_argument);
+  EXPECT_THROW(FromConfig(config.safety(), 500, {{"body", 8}, {"tail", 1}}), std::invalid_argument);
   EXPECT_EQ(o.command_lifetime_ns, 100'000'000);
   EXPECT_EQ(o.module_loss, ModuleLossPolicy::kDegrade);
   EXPECT_EQ(o.module_loss_cycles, 4);

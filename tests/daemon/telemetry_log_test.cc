@@ -643,7 +643,7 @@ TEST(TelemetryLogTest, WritesTheRawCanLogInCandumpFormat) {
   {
     TelemetryLogOptions o = Options(tmp);
     o.candump_path = can_path;
-    o.can_interface = "vcan0";
+    o.can_interfaces = {"vcan0"};
     TelemetryLog dut(o);
     CanLogFrame f;
     f.time_us = 1702900000123456;

@@ -180,7 +180,7 @@ TEST(SegmentedGroupTest, AUdpAndATcpChainCollectTogetherWithoutAllocating) {
 }
 
 TEST(SegmentedGroupTest, ASilentChainLeavesTheOtherFreshAndIsCountedMissing) {
-  const SimSlot slot{28};
+  const SimSlot slot{30};
   RunningSim sim(SplitScenario(slot));
   UdpLink front_link(Loopback()), rear_link(Loopback());
   const Segment front = DiscoverSegment(front_link, slot, 10, kFront, slot.module_port());

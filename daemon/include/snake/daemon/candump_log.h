@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <string>
 #include <string_view>
+#include <vector>
 
 // The raw CAN frame log in can-utils' candump `-l` format, which canplayer replays:
 //
@@ -28,6 +29,7 @@ struct CanLogFrame {
   bool rtr{};              ///< remote transmission request (no data; `len` is the DLC)
   std::uint8_t len{};      ///< 0..8
   std::array<std::uint8_t, 8> data{};
+  std::uint8_t bus{};      ///< which of the writer's interfaces it was on (several CAN chains)
 };
 
 /// Longest line FormatCandumpLine writes, with the newline and a 15-character interface name.
@@ -58,11 +60,15 @@ class CandumpLogWriter {
   /// Opens (appends to, creating) `path`. Throws std::runtime_error naming the path and errno's
   /// text, or std::invalid_argument for a bad interface name.
   CandumpLogWriter(const std::string& path, std::string interface);
+  /// The same with one interface per bus: a frame's line names interfaces[frame.bus]. Also
+  /// std::invalid_argument for none, or a name given twice (canplayer could not tell them apart).
+  CandumpLogWriter(const std::string& path, std::vector<std::string> interfaces);
   ~CandumpLogWriter();
   CandumpLogWriter(const CandumpLogWriter&) = delete;
   CandumpLogWriter& operator=(const CandumpLogWriter&) = delete;
 
-  /// Writes one line; false when the frame is invalid (nothing written) or the write failed.
+  /// Writes one line; false when the frame is invalid or its bus has no interface (nothing
+  /// written) or the write failed.
   bool Write(const CanLogFrame& frame);
   /// Flushes the stdio buffer to the kernel.
   void Flush();
@@ -72,7 +78,7 @@ class CandumpLogWriter {
 
  private:
   std::string path_;
-  std::string interface_;
+  std::vector<std::string> interfaces_;
   std::FILE* file_{};
   std::uint64_t lines_written_{};
 };

@@ -31,7 +31,9 @@ namespace snake::daemon {
 /// (discovery, then the control thread), as TelemetryLog's single producer needs.
 class RecordingCanBus final : public drivers::CanBus {
  public:
-  RecordingCanBus(std::shared_ptr<drivers::CanBus> bus, TelemetryLog* log) : bus_(std::move(bus)), log_(log) {}
+  /// `bus_index`: the frames' CanLogFrame::bus (the log's interface name for this bus).
+  RecordingCanBus(std::shared_ptr<drivers::CanBus> bus, TelemetryLog* log, uint8_t bus_index = 0)
+      : bus_(std::move(bus)), log_(log), bus_index_(bus_index) {}
   bool TrySend(const protocol::CanFrame& frame) override;
   size_t Poll(std::span<drivers::CanRxFrame> out) override;
   size_t FlushTx() override { return bus_->FlushTx(); }
@@ -43,6 +45,7 @@ class RecordingCanBus final : public drivers::CanBus {
   void Record(const protocol::CanFrame& frame) noexcept;
   std::shared_ptr<drivers::CanBus> bus_;
   TelemetryLog* log_;
+  uint8_t bus_index_;
 };
 
 struct ChainConnection {
@@ -61,6 +64,11 @@ struct ChainConnection {
   std::string discovery_report;    // multi-line, for the log
   /// The group runs every io_divider-th control cycle (CAN's cycle_divider; 1 otherwise).
   int io_divider = 1;
+  /// One of several chains of one snake: numbered in segment mode (drivers::OrderChain), and
+  /// `ends` says what its end modules hear beyond it (drivers::SegmentJoins checks the joins).
+  bool segment = false;
+  drivers::SegmentEnds ends;
+  void SetEnds(const drivers::ChainOrder& order);
 
   // Owned resources, in construction order (destroyed in reverse by the destructor).
   std::unique_ptr<vcan_sim::Emulator> emulator;
@@ -79,12 +87,19 @@ struct ChainConnection {
 /// Brings up chain `index` of a validated configuration. `log` gets progress lines.
 /// @throws std::runtime_error naming the chain when it cannot be opened, discovered or
 /// numbered (the message includes the discovery report).
-/// `raw_can`: when not null, a CAN chain's frames are recorded there (RecordingCanBus).
+/// `raw_can`: when not null, a CAN chain's frames are recorded there (RecordingCanBus) as bus
+/// `raw_can_bus` (CandumpInterfaces gives each CAN chain's).
 std::unique_ptr<ChainConnection> OpenChain(const snaked::v1::DaemonConfig& config, int index,
                                            const std::function<void(std::string_view)>& log,
-                                           TelemetryLog* raw_can = nullptr);
+                                           TelemetryLog* raw_can = nullptr, int raw_can_bus = 0);
+/// True for the chains on a CAN bus (SocketCAN, a hub, the emulator's in-process bus).
+bool OnCan(const snaked::v1::Chain& chain);
 /// The interface name a chain's frames carry in the candump log: its SocketCAN interface, or
 /// "vcan_hub" / "vcan_sim" for vcan_sim's buses.
 std::string CandumpInterfaceName(const snaked::v1::Chain& chain);
+/// The candump log's interface names, one per CAN chain in configured order (CanLogFrame::bus
+/// is the index): CandumpInterfaceName, with a number added where a name would repeat (two
+/// hub sockets). Empty without CAN chains.
+std::vector<std::string> CandumpInterfaces(const snaked::v1::DaemonConfig& config);
 
 }  // namespace snake::daemon

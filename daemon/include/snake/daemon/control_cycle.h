@@ -75,9 +75,10 @@ struct EstimateView {
   uint64_t inputs_dropped = 0;  // threaded: readings the estimator thread had no room for
 };
 
-/// The chain's options from a validated configuration (control, estimator, gaits, safety).
+/// The snake's options from a validated configuration (control, estimator, gaits, safety):
+/// every chain, in order, is one segment of it (module_count is all their modules).
 /// @throws std::invalid_argument as the libraries' Validate().
-ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig& config, int chain_index);
+ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig& config);
 
 /// What the gait in force is doing.
 enum class MotionMode : uint8_t {

@@ -74,10 +74,18 @@ struct SupervisorOptions {
   int event_capacity = 1024;
 };
 
-/// The chain `chain`'s options from the validated configuration's safety section (the
-/// estop_overrides naming other chains are skipped). @throws std::invalid_argument as Validate.
-SupervisorOptions FromConfig(const snaked::v1::Safety& safety, int module_count, double rate_hz,
-                             std::string_view chain = {});
+/// One chain of the snake as the configuration names it. The chains, in order, make one snake
+/// (the first holds the head): chain k's module m is the snake's module m plus the modules of
+/// the chains before k.
+struct ChainExtent {
+  std::string name;
+  int modules = 0;
+};
+
+/// The snake's options from the validated configuration's safety section: module_count is the
+/// chains' modules together, and each estop_override's (chain, module) becomes its snake index.
+/// An override naming no chain of `chains` is an error. @throws std::invalid_argument as Validate.
+SupervisorOptions FromConfig(const snaked::v1::Safety& safety, double rate_hz, const std::vector<ChainExtent>& chains);
 
 /// @throws std::invalid_argument naming the first bad field and its valid range, e.g.
 /// "SupervisorOptions::max_velocity_rad_s = 0 is outside (0, 10]".

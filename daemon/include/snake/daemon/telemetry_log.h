@@ -177,7 +177,8 @@ struct TelemetryLogOptions {
   std::size_t can_frame_queue_capacity{65536};
   RetentionOptions retention;
   std::string candump_path;  ///< empty: no raw CAN log
-  std::string can_interface{"can0"};
+  /// The interface name of each bus (CanLogFrame::bus) in the candump lines.
+  std::vector<std::string> can_interfaces{"can0"};
   /// Test hook: the writer sleeps this long after each batch, to make it fall behind.
   double test_writer_delay_s{0.0};
 };
