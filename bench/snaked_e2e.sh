@@ -10,6 +10,8 @@
 # LOSS_CYCLES=N sets safety.module_loss_cycles (default 10: a module silent for 10 cycles is lost).
 # TRANSPORT=tcp: snaked reaches the modules over TCP, a stream per module (tcp { addresses }),
 # instead of UDP (the default); BUSY_POLL then applies to snake-sim only.
+# CHAINS=N: the snake on N chains (segments of one snake, snake-sim --address-blocks), each over
+# the transport on its own block of addresses and its own socket(s), cycled as one body.
 set -euo pipefail
 build="${1:?usage: bench/snaked_e2e.sh BUILD_DIR [RATE_HZ] [DURATION_S] [MODULES]}"
 rate="${2:-500}"
@@ -23,6 +25,15 @@ extra=()
 busy=false
 if [ "${BUSY_POLL:-0}" = 1 ]; then extra+=(--io-busy-poll); busy=true; fi
 transport="${TRANSPORT:-udp}"
+chains="${CHAINS:-1}"
+if ! [[ "$chains" =~ ^[0-9]+$ ]] || [ "$chains" -lt 1 ] || [ "$chains" -gt "$modules" ]; then
+  echo "bench/snaked_e2e.sh: CHAINS='$chains' is not 1..$modules" >&2
+  exit 2
+fi
+# Block sizes: as even as they go, the first ones one larger.
+blocks=()
+for ((k = 0; k < chains; ++k)); do blocks+=($((modules / chains + (k < modules % chains ? 1 : 0)))); done
+if [ "$chains" -gt 1 ]; then extra+=(--address-blocks "$(IFS=,; echo "${blocks[*]}")"); fi
 case "$transport" in
   udp) ;;
   tcp) extra+=(--tcp --tcp-port $((port + 2))) ;;
@@ -33,17 +44,22 @@ esac
 sim=$!
 trap 'kill -TERM "$sim" 2>/dev/null || true; wait "$sim" 2>/dev/null || true; rm -rf "$run"' EXIT
 sleep 0.5
-last=$((10 + modules - 1))
 safety=""
 if [ -n "${LOSS_CYCLES:-}" ]; then safety="safety { module_loss_cycles: $LOSS_CYCLES }"; fi
-if [ "$transport" = tcp ]; then
-  link="tcp { addresses: \"127.0.4.10-$last\" port: $((port + 2)) }"
-else
-  link="udp { addresses: \"127.0.4.10-$last\" port: $port discovery_port: $((port + 1)) local_address: \"127.0.0.1\" busy_poll: $busy }"
-fi
+chain_blocks=""
+first=10
+for ((k = 0; k < chains; ++k)); do
+  last=$((first + blocks[k] - 1))
+  if [ "$transport" = tcp ]; then
+    link="tcp { addresses: \"127.0.4.$first-$last\" port: $((port + 2)) }"
+  else
+    link="udp { addresses: \"127.0.4.$first-$last\" port: $port discovery_port: $((port + 1)) local_address: \"127.0.0.1\" busy_poll: $busy }"
+  fi
+  chain_blocks+="chains { name: \"bench$k\" expected_modules: ${blocks[k]} $link }"$'\n'
+  first=$((last + 1))
+done
 cat > "$run/bench.conf" <<CONF
-chains { name: "bench" expected_modules: $modules
-  $link }
+$chain_blocks
 control { rate_hz: $rate }
 cli { group: "" }
 $safety
@@ -55,6 +71,6 @@ compliance on amplitude = 0.1rad
 wait ${duration}s
 stop
 MISSION
-echo "== snaked at $rate Hz, $modules modules over ${transport^^} (snake-sim in its own process), pole climbing with compliance, ${duration} s"
+echo "== snaked at $rate Hz, $modules modules over ${transport^^} on $chains chain(s) (snake-sim in its own process), pole climbing with compliance, ${duration} s"
 STATE_DIRECTORY="$run/state" RUNTIME_DIRECTORY="$run/run" "$build/daemon/snaked" --config "$run/bench.conf" \
   --mission "$run/bench.mission" --exit-after-mission 2> "$run/snaked.log" || { tail -20 "$run/snaked.log"; exit 1; }

@@ -460,7 +460,7 @@ TEST(ConfigTest, WithEmulatedChainReplacesTheChains) {
   const DaemonConfig sim = WithEmulatedChain(hw, kEnv);
   ASSERT_EQ(sim.chains_size(), 1);
   EXPECT_EQ(sim.chains(0).name(), "sim");
-  EXPECT_EQ(sim.safety().estop_overrides_size(), 0);  // the override named chain "arm"
+  EXPECT_EQ(sim.safety().estop_overrides_size(), 0);  // the override named chain "tip"
   EXPECT_EQ(sim.log().directory(), hw.log().directory());
   EXPECT_NO_THROW(ValidateConfig(sim, "sim"));
 }
