@@ -126,6 +126,41 @@ ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig
   return o;
 }
 
+LiveSettings LiveSettingsFromConfig(const snaked::v1::DaemonConfig& config) {
+  LiveSettings s;
+  s.limits = LimitsOf(ControlCycleOptionsFromConfig(config).safety);
+  s.estimator_divider = static_cast<int>(config.estimator().rate_divider());
+  s.gait_max_joint_velocity_rad_s = config.gaits().max_joint_velocity_rad_s();
+  return s;
+}
+
+uint64_t ControlCycle::RequestLiveSettings(const LiveSettings& settings) noexcept {
+  live_.Write(settings);
+  return live_requested_.fetch_add(1, std::memory_order_acq_rel) + 1;
+}
+
+void ControlCycle::ApplyLiveSettings() noexcept {
+  const uint64_t g = live_requested_.load(std::memory_order_acquire);
+  if (g == live_seen_) return;
+  live_seen_ = g;
+  const LiveSettings s = live_.Read();
+  const bool divider_ok = s.estimator_divider >= 1 && s.estimator_divider <= 100 && s.gait_max_joint_velocity_rad_s > 0;
+  const bool thermal_ok = !thermal_ || (s.limits.warn_temperature_C >= 0 &&
+                                        s.limits.warn_temperature_C < s.limits.max_temperature_C);
+  // All or nothing: the supervisor checks its limits before it takes any.
+  if (!divider_ok || !thermal_ok || !supervisor_.SetLimits(s.limits)) {
+    live_refused_.fetch_add(1, std::memory_order_acq_rel);
+    return;
+  }
+  if (thermal_) thermal_->SetLevels(s.limits.warn_temperature_C, s.limits.max_temperature_C);
+  options_.estimator_divider = s.estimator_divider;
+  generator_.SetMaxJointVelocity(s.gait_max_joint_velocity_rad_s);
+  for (gaits::CompliantController* c : {helix_ctl_.get(), pipe_ctl_.get()}) {
+    if (c != nullptr) c->SetMaxJointVelocity(s.gait_max_joint_velocity_rad_s);
+  }
+  live_applied_.store(g, std::memory_order_release);
+}
+
 ControlCycle::ControlCycle(const ControlCycleOptions& options)
     : options_(options),
       n_(options.module_count),
@@ -576,6 +611,7 @@ ControlCycleStatus ControlCycle::Step(double time_s, std::span<const drivers::Jo
     st.supervisor = supervisor_.status();
     return st;
   }
+  ApplyLiveSettings();
   for (std::size_t i = 0; i < n; ++i) {
     st.fresh_modules += feedback[i].fresh;
     if (Finite(feedback[i].position_rad)) measured_[i] = feedback[i].position_rad;

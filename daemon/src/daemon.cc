@@ -1121,20 +1121,42 @@ struct Daemon::Impl final : CliHandler {
       const ReloadPlan plan = PlanReload(o.config, next);
       log.Notice(why + ": " + plan.Describe());
       LogEvent(EventKind::kStateChange, kNoModule, "reload: " + plan.Describe());
-      // What the running daemon applies live: the log's retention and the CLI socket's
-      // permissions. The plan's other live-safe changes are kept as the running configuration
-      // and take effect at the next start; the log says which.
-      if (plan.result.cli().mode() != o.config.cli().mode() || plan.result.cli().group() != o.config.cli().group()) {
-        cli->SetPermissions(ParseSocketMode(plan.result.cli().mode()), plan.result.cli().group());
-      }
-      tlog->SetRetention(plan.result.log().max_age_days() * 86400.0, RetentionRows(plan.result.log().max_size_mb()));
-      std::string later;
+      // Every live change is applied here: the control loop's (the safety limits that tighten,
+      // the estimator's divider) through the control cycle, which confirms them; the log's
+      // retention; the CLI socket's permissions.
+      DaemonConfig result = plan.result;
+      std::string to_loop;
       for (const ConfigChange& c : plan.applied) {
-        if (c.field.rfind("log.max_", 0) == 0 || c.field.rfind("cli.", 0) == 0) continue;
-        later += (later.empty() ? "" : ", ") + c.field;
+        if (c.field.rfind("safety.", 0) == 0 || c.field == "estimator.rate_divider" ||
+            c.field == "gaits.max_joint_velocity_rad_s") {
+          to_loop += (to_loop.empty() ? "" : ", ") + c.field;
+        }
       }
-      if (!later.empty()) log.Notice(why + ": not applied to the running loop, in effect at the next start: " + later);
-      o.config = plan.result;
+      if (!to_loop.empty()) {
+        const uint64_t refused = cycle->live_settings_refused();
+        const uint64_t g = cycle->RequestLiveSettings(LiveSettingsFromConfig(result));
+        const auto until = Clock::now() + std::chrono::seconds(1);  // the loop runs at >= 100 Hz
+        while (cycle->live_settings_applied() < g && cycle->live_settings_refused() == refused && Clock::now() < until) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(2));
+        }
+        if (cycle->live_settings_applied() >= g) {
+          log.Notice(why + ": in effect in the running loop: " + to_loop);
+          LogEvent(EventKind::kStateChange, kNoModule, "reload: in effect in the running loop: " + to_loop);
+        } else {
+          // The running configuration keeps what the loop runs with.
+          *result.mutable_safety() = o.config.safety();
+          result.mutable_estimator()->set_rate_divider(o.config.estimator().rate_divider());
+          result.mutable_gaits()->set_max_joint_velocity_rad_s(o.config.gaits().max_joint_velocity_rad_s());
+          log.Error(why + ": the control loop did not take " + to_loop + " (" +
+                    (cycle->live_settings_refused() != refused ? "out of range" : "no answer within 1 s") +
+                    "); they stay as they were");
+        }
+      }
+      if (result.cli().mode() != o.config.cli().mode() || result.cli().group() != o.config.cli().group()) {
+        cli->SetPermissions(ParseSocketMode(result.cli().mode()), result.cli().group());
+      }
+      tlog->SetRetention(result.log().max_age_days() * 86400.0, RetentionRows(result.log().max_size_mb()));
+      o.config = result;
     } catch (const std::exception& e) {
       log.Error(why + ": the new configuration is refused, the running one stays: " + std::string(e.what()));
     }

@@ -706,6 +706,39 @@ void Supervisor::CheckLimits(int i, const drivers::JointFeedback& fb, drivers::J
   if (clamped != 0) m.flags |= kModuleClamped;
 }
 
+SupervisorLimits LimitsOf(const SupervisorOptions& o) {
+  SupervisorLimits l;
+  l.min_position_rad = o.min_position_rad;
+  l.max_position_rad = o.max_position_rad;
+  l.max_velocity_rad_s = o.max_velocity_rad_s;
+  l.max_torque_Nm = o.max_torque_Nm;
+  l.warn_temperature_C = o.warn_temperature_C;
+  l.max_temperature_C = o.max_temperature_C;
+  l.module_loss = o.module_loss;
+  l.module_loss_cycles = o.module_loss_cycles;
+  return l;
+}
+
+bool Supervisor::SetLimits(const SupervisorLimits& l) noexcept {
+  // Validate()'s ranges, without its messages (they allocate): the reload checked them first.
+  const double pi = std::numbers::pi;
+  const bool ok = l.min_position_rad >= -pi && l.max_position_rad <= pi && l.min_position_rad < l.max_position_rad &&
+                  l.max_velocity_rad_s > 0 && l.max_velocity_rad_s <= 10 && l.max_torque_Nm > 0 &&
+                  l.max_torque_Nm <= 12 && l.max_temperature_C > 0 && l.max_temperature_C <= 100 &&
+                  l.warn_temperature_C >= 0 && l.warn_temperature_C < l.max_temperature_C &&
+                  l.module_loss_cycles >= 1 && l.module_loss_cycles <= 1000;
+  if (!ok) return false;
+  options_.min_position_rad = l.min_position_rad;
+  options_.max_position_rad = l.max_position_rad;
+  options_.max_velocity_rad_s = l.max_velocity_rad_s;
+  options_.max_torque_Nm = l.max_torque_Nm;
+  options_.warn_temperature_C = l.warn_temperature_C;
+  options_.max_temperature_C = l.max_temperature_C;
+  options_.module_loss = l.module_loss;
+  options_.module_loss_cycles = l.module_loss_cycles;
+  return true;
+}
+
 void Supervisor::set_command_lifetime_ns(int64_t lifetime_ns) noexcept {
   const auto period_ns = static_cast<int64_t>(1e9 / options_.rate_hz);
   options_.command_lifetime_ns = std::clamp<int64_t>(lifetime_ns, std::max<int64_t>(10'000'000, 3 * period_ns),

@@ -62,6 +62,14 @@ ThermalEstimator::ThermalEstimator(const ThermalOptions& options) : options_(opt
   modules_.resize(static_cast<std::size_t>(o.num_modules));
 }
 
+bool ThermalEstimator::SetLevels(double warn_C, double max_C) noexcept {
+  if (!(warn_C >= 0 && warn_C < max_C && std::isfinite(max_C))) return false;
+  options_.warn_C = warn_C;
+  options_.max_C = max_C;
+  options_.clear_C = std::min(options_.clear_C, warn_C);
+  return true;
+}
+
 double ThermalEstimator::Derating(double winding_C, double warn_C, double max_C) {
   if (winding_C <= warn_C) return 1.0;
   if (winding_C >= max_C) return 0.0;

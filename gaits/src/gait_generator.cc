@@ -105,6 +105,12 @@ std::string_view ToString(GaitStatus status) {
   return "unknown";
 }
 
+bool GaitGenerator::SetMaxJointVelocity(double max_joint_velocity_rad_s) noexcept {
+  if (!(max_joint_velocity_rad_s > 0)) return false;  // NaN too
+  options_.max_joint_velocity_rad_s = max_joint_velocity_rad_s;
+  return true;
+}
+
 GaitGenerator::GaitGenerator(const GaitGeneratorOptions& options, const GaitParameters& initial)
     : options_((Validate(options), options)),
       serpenoid_(MakeFunction(options, GaitModel::kSerpenoid)),

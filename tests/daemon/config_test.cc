@@ -548,19 +548,35 @@ TEST(ReloadTest, NoChanges) {
 TEST(ReloadTest, LiveSafeChangesApply) {
   const DaemonConfig running = Parse("");
   const DaemonConfig next = Parse(
-      "log { max_age_days: 7 max_size_mb: 64 raw_can: true }\n"
-      "estimator { outlier_threshold: 30 outlier_detection: false rate_divider: 2 }\n"
-      "gaits { default_gait: \"rolling\" blend_time_s: 2 }\n"
+      "log { max_age_days: 7 max_size_mb: 64 }\n"
+      "estimator { rate_divider: 2 }\n"
       "cli { mode: \"0600\" group: \"robot\" }\n");
   const ReloadPlan plan = PlanReload(running, next);
   EXPECT_TRUE(plan.refused.empty()) << plan.Describe();
-  EXPECT_EQ(Fields(plan.applied),
-            (std::vector<std::string>{"estimator.outlier_detection", "estimator.outlier_threshold", "estimator.rate_divider",
-                                      "gaits.default_gait", "gaits.blend_time_s", "log.max_age_days", "log.max_size_mb",
-                                      "log.raw_can", "cli.mode", "cli.group"}));
+  EXPECT_EQ(Fields(plan.applied), (std::vector<std::string>{"estimator.rate_divider", "log.max_age_days",
+                                                             "log.max_size_mb", "cli.mode", "cli.group"}));
   EXPECT_TRUE(Equal(plan.result, next));
-  EXPECT_EQ(Lines(plan.Describe())[0], "applied estimator.outlier_detection: true -> false");
-  EXPECT_EQ(Lines(plan.Describe())[5], "applied log.max_age_days: 30 -> 7");
+  EXPECT_EQ(Lines(plan.Describe())[0], "applied estimator.rate_divider: 10 -> 2");
+  EXPECT_EQ(Lines(plan.Describe())[1], "applied log.max_age_days: 30 -> 7");
+}
+
+// What the running daemon cannot change in place is refused with the reason, never reported
+// as applied and left for later.
+TEST(ReloadTest, FieldsBuiltIntoTheRunningPartsNeedARestart) {
+  const DaemonConfig running = Parse("");
+  const DaemonConfig next = Parse(
+      "log { raw_can: true }\n"
+      "estimator { outlier_threshold: 30 outlier_detection: false }\n"
+      "gaits { default_gait: \"rolling\" blend_time_s: 2 }\n");
+  const ReloadPlan plan = PlanReload(running, next);
+  EXPECT_TRUE(plan.applied.empty()) << plan.Describe();
+  EXPECT_EQ(Fields(plan.refused),
+            (std::vector<std::string>{"estimator.outlier_detection", "estimator.outlier_threshold", "gaits.default_gait",
+                                      "gaits.blend_time_s", "log.raw_can"}));
+  EXPECT_EQ(plan.refused[0].reason, "needs a restart: the pose filter is configured at start, on its own thread");
+  EXPECT_EQ(plan.refused[3].reason, "needs a restart: the gait generator is built with it at start");
+  EXPECT_EQ(plan.refused[4].reason, "needs a restart: the CAN buses are wrapped for recording at start");
+  EXPECT_TRUE(Equal(plan.result, running));
 }
 
 TEST(ReloadTest, RestartOnlyChangesAreRefusedWithReasons) {

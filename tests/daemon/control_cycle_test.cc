@@ -603,6 +603,11 @@ TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {
   const ControlCommand roll = Motion("roll_in_shape", {{"nu", 1.0}});
   const ControlCommand sliding = Motion("sliding", {{"lambda", -1.0}});
   TelemetrySnapshot snap;
+  LiveSettings live;
+  live.limits = LimitsOf(h.dut().supervisor().options());
+  live.limits.max_torque_Nm = 5;
+  live.estimator_divider = 2;
+  live.gait_max_joint_velocity_rad_s = 2;
   long allocations = 0;
   {
     snake::testing::LimitMalloc guard;
@@ -626,12 +631,68 @@ TEST(ControlCycleTest, ApplyAndStepDoNotAllocate) {
     for (int k = 0; k < 50; ++k) h.Step();
     h.dut().Apply(stop);
     h.dut().TakeGains(&g);
+    h.dut().RequestLiveSettings(live);  // a reload's limits, taken by the next Step
+    for (int k = 0; k < 5; ++k) h.Step();
     h.dut().supervisor().RequestEStop();
     for (int k = 0; k < 10; ++k) h.Step();
     h.dut().FillSnapshot(h.fb(), &snap);
     allocations = guard.allocations();
   }
   EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(h.dut().live_settings_applied(), 1u);
+}
+
+// A reload's live settings: the next Step applies them all (the joint limit clamps the gait
+// from that cycle on, the thermal levels and the divider change), or none when out of range.
+TEST(ControlCycleTest, LiveSettingsApplyAtTheNextStepOrNotAtAll) {
+  ControlCycleOptions o = Options(false);
+  o.thermal_enabled = true;
+  Harness h(o);
+  h.Arm();
+  ASSERT_TRUE(h.dut().Apply(Gait(gaits::SlitheringParameters{}, 1)));
+  double widest = 0;
+  for (int k = 0; k < 1000; ++k) {
+    h.Step();
+    for (const auto& c : h.cmd()) widest = std::max(widest, std::abs(static_cast<double>(c.position_rad)));
+  }
+  ASSERT_NEAR(widest, 0.6, 0.01);  // slithering's amplitude, inside the default +-pi/2
+
+  LiveSettings live;
+  live.limits = LimitsOf(h.dut().supervisor().options());
+  live.limits.min_position_rad = -0.25;
+  live.limits.max_position_rad = 0.25;
+  live.limits.warn_temperature_C = 60;
+  live.limits.max_temperature_C = 70;
+  live.estimator_divider = 3;
+  live.gait_max_joint_velocity_rad_s = 1.5;
+  const uint64_t g = h.dut().RequestLiveSettings(live);
+  EXPECT_EQ(g, 1u);
+  EXPECT_EQ(h.dut().live_settings_applied(), 0u);  // not before the control thread's next step
+  h.Step();
+  EXPECT_EQ(h.dut().live_settings_applied(), 1u);
+  EXPECT_DOUBLE_EQ(h.dut().supervisor().options().max_position_rad, 0.25);
+  EXPECT_EQ(h.dut().options().estimator_divider, 3);
+  ASSERT_NE(h.dut().thermal(), nullptr);
+  EXPECT_DOUBLE_EQ(h.dut().thermal()->options().warn_C, 60);
+  EXPECT_DOUBLE_EQ(h.dut().thermal()->options().max_C, 70);
+  widest = 0;
+  for (int k = 0; k < 500; ++k) {
+    h.Step();
+    for (const auto& c : h.cmd()) widest = std::max(widest, std::abs(static_cast<double>(c.position_rad)));
+  }
+  EXPECT_LE(widest, 0.25 + 1e-6);
+  EXPECT_GT(widest, 0.24);  // the gait still runs, clamped
+
+  // Out of range (warn above max): refused as a whole, nothing changes.
+  LiveSettings bad = live;
+  bad.limits.max_torque_Nm = 3;
+  bad.limits.warn_temperature_C = 80;
+  h.dut().RequestLiveSettings(bad);
+  h.Step();
+  EXPECT_EQ(h.dut().live_settings_applied(), 1u);
+  EXPECT_EQ(h.dut().live_settings_refused(), 1u);
+  EXPECT_DOUBLE_EQ(h.dut().supervisor().options().max_torque_Nm, live.limits.max_torque_Nm);
+  EXPECT_DOUBLE_EQ(h.dut().thermal()->options().warn_C, 60);
 }
 
 // The closed loop: the cycle's commands drive vcan_sim's emulated SEA modules (two 1 ms

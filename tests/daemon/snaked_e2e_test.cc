@@ -685,15 +685,34 @@ TEST_F(SnakedE2e, AChainThatDiffersFromItsManifestIsNotArmedUntilAccepted) {
   csv.mutable_log_export()->set_table("nosuch");
   EXPECT_EQ(Ask(csv).error().code(), snaked::v1::ERROR_INVALID_ARGUMENT);
 
-  // SIGHUP: the retention change is applied, the rate change refused (it needs a restart).
-  {
-    std::ofstream(dir_ / "seed2.conf", std::ios::app) << "log { max_age_days: 7 }\ncontrol { rate_hz: 250 }\n";
-  }
+  // SIGHUP: the retention change is applied, the rate change refused (it needs a restart), and
+  // the tightened joint position limit is in effect in the running loop: the rolling joints,
+  // out to more than 0.35 rad before, have their commands clamped to 0.2 rad (the position
+  // strategy CLAMP; the compliant SEA joints settle within 0.1 rad of their commands here).
+  const auto widest = [&] {
+    double w = 0;
+    for (int k = 0; k < 20; ++k) {
+      const Reply r = Ask(modules);  // kept: a range-for over a temporary's member would dangle
+      for (const auto& x : r.modules().modules()) w = std::max(w, std::abs(x.position_rad()));
+      std::this_thread::sleep_for(50ms);
+    }
+    return w;
+  };
+  EXPECT_GT(widest(), 0.35);
+  Write("seed2.conf", "chains { name: \"sim\" sim { link: UDP seed: 2 udp_first_address: \"127.0.5.10\" udp_port: 17150 } }\n"
+                      "cli { group: \"\" }\n"
+                      "safety { module_loss_cycles: 50 joint_position { min_rad: -0.2 max_rad: 0.2 } }\n"
+                      "log { max_age_days: 7 }\ncontrol { rate_hz: 250 }\n");
   snaked.Signal(SIGHUP);
   std::this_thread::sleep_for(500ms);
   EXPECT_NE(snaked.err().find("applied log.max_age_days: 30 -> 7"), std::string::npos) << snaked.err();
   EXPECT_NE(snaked.err().find("refused control.rate_hz: 500 -> 250"), std::string::npos) << snaked.err();
+  EXPECT_NE(snaked.err().find("safety.joint_position.min_rad, safety.joint_position.max_rad"),
+            std::string::npos)
+      << snaked.err();
   EXPECT_EQ(Ask(StatusRequest()).status().loop().rate_hz(), 500.0);
+  std::this_thread::sleep_for(1s);  // the joints reach the clamp (the SEA's position loop is compliant)
+  EXPECT_LT(widest(), 0.3);
 
   snaked.Signal(SIGTERM);
   EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();

@@ -90,6 +90,17 @@ enum class MotionMode : uint8_t {
 };
 std::string_view ToString(MotionMode mode);
 
+/// What a reload changes in the running cycle (the reload plan's live fields that reach the
+/// control thread): the supervisor's limits (and the thermal model's derating levels with the
+/// temperature limits), the gaits' joint speed limit and the estimator's rate divider. Trivially copyable (a SeqLock).
+struct LiveSettings {
+  SupervisorLimits limits;
+  int estimator_divider = 1;
+  double gait_max_joint_velocity_rad_s = 1;  // the generator's and the compliant controllers'
+};
+/// From a validated configuration. @throws std::invalid_argument as FromConfig.
+LiveSettings LiveSettingsFromConfig(const snaked::v1::DaemonConfig& config);
+
 struct ControlCycleStatus {
   SupervisorStatus supervisor;
   MotionMode mode = MotionMode::kIdle;
@@ -140,6 +151,12 @@ class ControlCycle {
   /// Module gains a mission asked for (kGains), once: true and `out` set when there are new
   /// ones for the group I/O to send (GroupIo::SetGains). Real-time safe.
   bool TakeGains(drivers::GainsRequest* out) noexcept;
+  /// A reload's settings, from one thread that is not the control thread (the daemon's main
+  /// thread): the next Step() applies them. Returns their generation; live_settings_applied()
+  /// reaches it once applied, live_settings_refused() counts sets out of range (none applied).
+  uint64_t RequestLiveSettings(const LiveSettings& settings) noexcept;
+  uint64_t live_settings_applied() const { return live_applied_.load(std::memory_order_acquire); }
+  uint64_t live_settings_refused() const { return live_refused_.load(std::memory_order_acquire); }
   MotionMode mode() const { return mode_; }
   /// The torque motion in force ("" unless kTorque): "roll_in_shape" or "sliding".
   std::string_view torque_motion() const;
@@ -181,6 +198,7 @@ class ControlCycle {
   void QueueGains(const drivers::GainsRequest& g) noexcept;
 
   void RunThermal(double time_s, std::span<const drivers::JointFeedback> feedback) noexcept;
+  void ApplyLiveSettings() noexcept;
 
   ControlCycleOptions options_;
   int n_;
@@ -239,6 +257,12 @@ class ControlCycle {
   double last_step_s_ = 0;
   uint64_t cycles_ = 0;
   std::array<char, 160> reason_{};
+  // Reload -> control thread: the settings, and their generation (requested, applied).
+  SeqLock<LiveSettings> live_;
+  std::atomic<uint64_t> live_requested_{0};
+  std::atomic<uint64_t> live_applied_{0};
+  std::atomic<uint64_t> live_refused_{0};
+  uint64_t live_seen_ = 0;  // control thread
 };
 
 }  // namespace snake::daemon

@@ -74,6 +74,20 @@ struct SupervisorOptions {
   int event_capacity = 1024;
 };
 
+/// The limits a reload may change while the loop runs (config.cc's live safety fields; the
+/// reload plan lets only tightening through).
+struct SupervisorLimits {
+  double min_position_rad = 0;
+  double max_position_rad = 0;
+  double max_velocity_rad_s = 0;
+  double max_torque_Nm = 0;
+  double warn_temperature_C = 0;
+  double max_temperature_C = 0;
+  ModuleLossPolicy module_loss = ModuleLossPolicy::kStopChain;
+  int module_loss_cycles = 10;
+};
+SupervisorLimits LimitsOf(const SupervisorOptions& options);
+
 /// One chain of the snake as the configuration names it. The chains, in order, make one snake
 /// (the first holds the head): chain k's module m is the snake's module m plus the modules of
 /// the chains before k.
@@ -278,6 +292,10 @@ class Supervisor {
   /// strategy (a warm module is limited, not stopped); the measured torque and the strategy
   /// still apply at the full limit. Real-time safe; out-of-range values are clamped.
   void SetTorqueLimitScale(int module, float scale) noexcept;
+  /// A reload's limits, checked from this cycle on (a module past a tightened limit meets its
+  /// strategy then). False, and nothing changes, when they are outside Validate()'s ranges.
+  /// Control thread; real-time safe.
+  bool SetLimits(const SupervisorLimits& limits) noexcept;
   float torque_limit_scale(int module) const { return modules_[static_cast<size_t>(module)].torque_scale; }
 
   // ---- setup thread, before the loop runs (or the control thread) ----

@@ -153,6 +153,10 @@ class ThermalEstimator {
 
   int num_modules() const { return static_cast<int>(modules_.size()); }
   const ThermalOptions& options() const { return options_; }
+  /// New derating levels (a reload of the daemon's temperature limits): they apply from the
+  /// next sample; clear_C is lowered to warn_C when above it. False, and nothing changes,
+  /// unless 0 <= warn_C < max_C. No allocation.
+  bool SetLevels(double warn_C, double max_C) noexcept;
 
  private:
   struct ModuleState {

@@ -114,6 +114,13 @@ class CompliantController {
   explicit CompliantController(const CompliantControllerOptions& options);
 
   const CompliantControllerOptions& options() const { return options_; }
+  /// A new joint speed limit (limits.max_joint_velocity_rad_s), from the next step. False, and
+  /// nothing changes, unless it is positive. No allocation.
+  bool SetMaxJointVelocity(double max_joint_velocity_rad_s) noexcept {
+    if (!(max_joint_velocity_rad_s > 0)) return false;
+    options_.limits.max_joint_velocity_rad_s = max_joint_velocity_rad_s;
+    return true;
+  }
   const CompliantControllerState& state() const { return state_; }
   const common::GaitFunction& gait() const { return gait_; }
   int joint_count() const { return gait_.joint_count(); }

@@ -113,6 +113,9 @@ class GaitGenerator {
 
   const GaitGeneratorOptions& options() const { return options_; }
   JointLimits limits() const { return LimitsOf(options_); }
+  /// A new joint speed limit (a daemon's reload), from the next Evaluate(). False, and nothing
+  /// changes, unless it is positive. No allocation.
+  bool SetMaxJointVelocity(double max_joint_velocity_rad_s) noexcept;
   const GaitGeneratorState& state() const { return state_; }
   int joint_count() const { return options_.joint_count; }
   GaitKind kind() const { return KindOf(state_.target); }
