@@ -471,8 +471,7 @@ struct Daemon::Impl final : CliHandler {
         if (c->group->SupportsGains()) continue;
         which += (which.empty() ? "" : ", ") + ("chain '" + c->name + "' (" + c->transport + ")");
       }
-      ho.module_gains_refusal = which + " cannot take module gains from snaked: on CAN they go by SDO (objects "
-                                        "0x2100-0x2102), which snaked does not send yet";
+      ho.module_gains_refusal = which + " cannot take module gains from snaked";
     }
     ho.rate_hz = o.config.control().rate_hz();
     ho.module_count = module_total;

@@ -130,6 +130,9 @@ void CanGroup::CheckReboots(CycleResult* result) {
     // A restarted module counts afresh; its old counter and slow-PDO phase mean nothing now.
     m.last_counter = -1;
     m.slow_phase = -1;
+    // A reboot restores the stored gains: the whole set goes again.
+    m.in_flight = -1;
+    MarkGainsDue(m, gains_);
   }
 }
 
@@ -221,6 +224,7 @@ void CanGroup::HandleRx(const CanRxFrame& rx, bool in_window, std::span<JointFee
     return;
   }
   const canopen::CobIdInfo info = canopen::ClassifyCobId(f.id());
+  if (info.service == canopen::Service::kSdoTx && HandleGainAnswer(rx)) return;
   if (info.service != canopen::Service::kTpdo) {
     master_.HandleFrame(rx);  // heartbeats, boot-ups, EMCY, SDO, error frames
     return;
@@ -386,6 +390,7 @@ CycleResult CanGroup::Begin(std::span<const JointCommand> commands, std::span<Jo
     return r;
   }
   ++stats_.syncs_sent;
+  SendGainWrites(time_.NowNs());  // after the cycle's own frames: they have the bus first
 
   r.status = CycleStatus::kOk;  // sent; End() gives the cycle's verdict
   open_ = true;
@@ -447,6 +452,119 @@ CycleResult CanGroup::End(std::span<JointFeedback> feedback) {
   r.status = r.missing == 0 ? CycleStatus::kOk : r.fresh > 0 ? CycleStatus::kPartial : CycleStatus::kNoFeedback;
   r.finished_ns = complete && last_rx_ns_ != 0 ? std::min(end, last_rx_ns_) : end;
   return r;
+}
+
+namespace {
+
+// The SDO object of gain k (0 position kp, 1 position kd, 2 velocity kp) and its value.
+struct GainObject {
+  uint16_t index;
+  uint8_t subindex;
+};
+constexpr std::array<GainObject, 3> kGainObjects{{{protocol::od::kPositionGains, 1},
+                                                  {protocol::od::kPositionGains, 3},
+                                                  {protocol::od::kVelocityGains, 1}}};
+
+float GainValue(const GainsRequest& g, int k) {
+  return k == 0 ? g.position_kp_Nm_rad : k == 1 ? g.position_kd_Nms_rad : g.velocity_kp_Nms_rad;
+}
+
+}  // namespace
+
+bool CanGroup::SetGains(const GainsRequest& gains) {
+  if (!gains.valid()) return false;
+  gains_.Merge(gains);
+  // Only what this set gives: the modules hold the others already (a reboot sends them all).
+  for (ModuleState& m : modules_) MarkGainsDue(m, gains);
+  return true;
+}
+
+void CanGroup::MarkGainsDue(ModuleState& m, const GainsRequest& which) noexcept {
+  for (int k = 0; k < 3; ++k) {
+    if (std::isnan(GainValue(which, k))) continue;
+    // Due, also when a write of it is in flight: that answer leaves it due, and the new value
+    // goes next (one transfer per module at a time).
+    m.gain_write[static_cast<size_t>(k)] = ModuleState::Write::kDue;
+    m.gain_tries[static_cast<size_t>(k)] = 0;
+  }
+}
+
+int CanGroup::GainsPending() const {
+  int n = 0;
+  for (const ModuleState& m : modules_) {
+    bool pending = m.in_flight >= 0;
+    for (const auto w : m.gain_write) pending = pending || w != ModuleState::Write::kNone;
+    n += pending;
+  }
+  return n;
+}
+
+void CanGroup::SendGainWrites(int64_t now_ns) noexcept {
+  const auto timeout_ns = static_cast<int64_t>(options_.gain_write_timeout_s * 1e9);
+  const size_t n = modules_.size();
+  int started = 0;
+  for (size_t j = 0; j < n && started < options_.gain_writes_per_cycle; ++j) {
+    const size_t i = (gain_cursor_ + j) % n;
+    ModuleState& m = modules_[i];
+    if (m.in_flight >= 0) {
+      if (now_ns - m.sent_ns < timeout_ns) continue;  // one transfer per module at a time
+      const auto k = static_cast<size_t>(m.in_flight);
+      ++can_[i].gain_writes_timed_out;
+      m.in_flight = -1;
+      if (m.gain_write[k] == ModuleState::Write::kSent) {
+        m.gain_write[k] = m.gain_tries[k] <= options_.gain_write_retries ? ModuleState::Write::kDue
+                                                                          : ModuleState::Write::kNone;
+      }
+    }
+    int k = -1;
+    for (int c = 0; c < 3 && k < 0; ++c) {
+      if (m.gain_write[static_cast<size_t>(c)] == ModuleState::Write::kDue) k = c;
+    }
+    if (k < 0) continue;
+    protocol::sdo::Message msg;
+    msg.command = protocol::sdo::Command::kDownloadInitiate;
+    msg.index = kGainObjects[static_cast<size_t>(k)].index;
+    msg.subindex = kGainObjects[static_cast<size_t>(k)].subindex;
+    msg.expedited = true;
+    msg.size_indicated = true;
+    msg.data_len = 4;
+    protocol::od::EncodeNumber(protocol::od::Type::kReal32, static_cast<double>(GainValue(gains_, k)), msg.data.data());
+    const CanFrame f = protocol::sdo::Encode(protocol::sdo::Direction::kClientToServer, m.node_id, msg);
+    if (!bus_.TrySend(f)) break;  // the queue is full: the next cycle tries again
+    ++can_[i].gain_writes;
+    ++m.gain_tries[static_cast<size_t>(k)];
+    m.gain_write[static_cast<size_t>(k)] = ModuleState::Write::kSent;
+    m.in_flight = k;
+    m.sent_ns = now_ns;
+    ++started;
+    gain_cursor_ = (i + 1) % n;
+  }
+}
+
+bool CanGroup::HandleGainAnswer(const CanRxFrame& rx) noexcept {
+  uint8_t node = 0;
+  protocol::sdo::Message msg;
+  if (protocol::sdo::Decode(protocol::sdo::Direction::kServerToClient, rx.frame, &node, &msg) != DecodeStatus::kOk) {
+    return false;
+  }
+  const int index = index_of_node_[node & 0x7f];
+  if (index < 0) return false;
+  const auto i = static_cast<size_t>(index);
+  ModuleState& m = modules_[i];
+  if (m.in_flight < 0) return false;
+  const auto k = static_cast<size_t>(m.in_flight);
+  if (msg.index != kGainObjects[k].index || msg.subindex != kGainObjects[k].subindex) return false;
+  if (msg.command == protocol::sdo::Command::kDownloadInitiate) {
+    // Taken, unless SetGains made it due again meanwhile (then the new value goes next).
+    if (m.gain_write[k] == ModuleState::Write::kSent) m.gain_write[k] = ModuleState::Write::kNone;
+  } else if (msg.command == protocol::sdo::Command::kAbort) {
+    ++can_[i].gain_writes_refused;
+    if (m.gain_write[k] == ModuleState::Write::kSent) m.gain_write[k] = ModuleState::Write::kNone;
+  } else {
+    return false;
+  }
+  m.in_flight = -1;
+  return true;
 }
 
 void CanGroup::Flush() {

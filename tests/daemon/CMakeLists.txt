@@ -70,7 +70,7 @@ snake_add_test(NAME daemon_control_cycle_test SOURCES control_cycle_test.cc DEPS
 # End to end: the snaked binary with emulators in and out of its process (UDP and the CAN hub),
 # the CLI protocol, the sqlite log, kill -9, a module's death, a fake NOTIFY_SOCKET.
 snake_add_test(NAME daemon_snaked_e2e_test SOURCES snaked_e2e_test.cc LABELS e2e SERIAL TIMEOUT 240
-  DEPS snake::daemon snake::drivers snake::tests SQLite::SQLite3)
+  DEPS snake::daemon snake::drivers snake::vcan_sim snake::tests SQLite::SQLite3)
 target_compile_definitions(daemon_snaked_e2e_test PRIVATE
   SNAKED_BINARY="$<TARGET_FILE:snaked>" SNAKE_SIM_BINARY="$<TARGET_FILE:snake-sim>"
   SNAKE_ESTIMATE_BINARY="$<TARGET_FILE:snake-estimate>" SNAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

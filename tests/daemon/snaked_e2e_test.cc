@@ -33,10 +33,13 @@
 #include "snaked_e2e_fixture.h"
 #include "snake/daemon/candump_log.h"
 #include "snake/daemon/cli_client.h"
+#include "snake/drivers/canopen_master.h"
 #include "snake/drivers/discovery.h"
 #include "snake/drivers/meta_group.h"
 #include "snake/drivers/registry.h"
 #include "snake/drivers/tcp_client.h"
+#include "snake/protocol/object_dictionary.h"
+#include "snake/vcan_sim/transports.h"
 
 namespace snake::daemon {
 namespace {
@@ -288,16 +291,29 @@ TEST_F(SnakedE2e, DiscoverNumberAndArmOverTheCrossProcessCanBus) {
   ASSERT_TRUE(g.ok()) << g.error().message();
   std::this_thread::sleep_for(2s);
   EXPECT_EQ(Ask(StatusRequest()).status().state(), snaked::v1::STATE_MOVING);
-  // Module gains go by SDO on CAN, which snaked does not send: refused with that reason.
+  // Module gains go by SDO on CAN, written from the cycle while the gait runs.
   Request gains;
-  gains.mutable_statement()->set_text("gains kp = 20Nm/rad");
+  gains.mutable_statement()->set_text("gains kp = 20Nm/rad, kd = 0.2Nm*s/rad");
   const Reply gr = Ask(gains);
-  EXPECT_FALSE(gr.ok());
-  EXPECT_NE((gr.error().message() + gr.error().diagnostics()).find("cannot take module gains from snaked: on CAN"),
-            std::string::npos)
-      << gr.error().message() << gr.error().diagnostics();
+  EXPECT_TRUE(gr.ok()) << gr.error().message() << gr.error().diagnostics();
+  std::this_thread::sleep_for(1s);
   snaked.Signal(SIGTERM);
   EXPECT_EQ(snaked.Wait(15s), 0) << snaked.err();
+  EXPECT_EQ(QueryNumber(Db(), "SELECT COUNT(*) FROM events WHERE text = 'module gains taken by all 16 modules'"), 2)
+      << Query(Db(), "SELECT text FROM events");
+  {
+    // The modules hold them: read back by SDO over the hub, as any CANopen tool would.
+    auto bus = std::make_shared<vcan_sim::UnixCanClient>(hub);
+    drivers::CanopenMaster reader(*bus, drivers::MonotonicClock::Instance());
+    reader.set_sdo_timeout(0.2);
+    for (uint8_t node = 1; node <= 16; ++node) {
+      std::array<uint8_t, 4> kp{}, kd{};
+      ASSERT_TRUE(reader.Upload(node, protocol::od::kPositionGains, 1, kp).ok()) << int{node};
+      ASSERT_TRUE(reader.Upload(node, protocol::od::kPositionGains, 3, kd).ok()) << int{node};
+      EXPECT_FLOAT_EQ(static_cast<float>(protocol::od::DecodeNumber(protocol::od::Type::kReal32, kp.data())), 20.0f);
+      EXPECT_FLOAT_EQ(static_cast<float>(protocol::od::DecodeNumber(protocol::od::Type::kReal32, kd.data())), 0.2f);
+    }
+  }
   EXPECT_NE(snaked.err().find("CAN on"), std::string::npos) << snaked.err();
   // The CAN group runs every 5th cycle and its replies take 5-7 ms of the emulated 1 Mbit/s
   // bus: split phase, the 500 Hz loop keeps its period. Waiting for them inside the cycle

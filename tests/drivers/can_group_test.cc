@@ -372,6 +372,81 @@ TEST_F(CanGroupTest, ModuleRebootMidRunIsDetected) {
   EXPECT_TRUE(feedback_[3].fresh);
 }
 
+// Module gains by SDO from the cycle: every module of the chain takes them, two transfers
+// started per cycle (5 modules x 3 gains = 15 writes: 8 cycles), with the cyclic exchange
+// going on meanwhile; a set with one gain left out keeps the others; a rebooted module (its
+// stored gains back) gets the whole set again; a gain the module refuses (kp above its range,
+// 0x2100:1 is at most 1000 in the dictionary) is counted and given up, not sent for ever.
+TEST_F(CanGroupTest, GainsGoBySdoToEveryModuleAndAgainAfterAReboot) {
+  Make(5);
+  CanAutonumber supervisor(sim_->master(), sim_->registry(), sim_->AutonumberOptions());
+  for (int k = 0; k < 3; ++k) ASSERT_EQ(Step().status, CycleStatus::kOk);
+  ASSERT_TRUE(group_->SupportsGains());
+  GainsRequest g;
+  g.position_kp_Nm_rad = 9.0f;
+  g.position_kd_Nms_rad = 0.25f;
+  g.velocity_kp_Nms_rad = 0.3f;
+  ASSERT_TRUE(group_->SetGains(g));
+  EXPECT_EQ(group_->GainsPending(), 5);
+  int cycles = 0, ok = 0;
+  while (group_->GainsPending() > 0 && cycles < 50) {
+    ok += Step().status == CycleStatus::kOk;
+    ++cycles;
+  }
+  EXPECT_EQ(group_->GainsPending(), 0);
+  EXPECT_GE(cycles, 8);   // 15 writes, 2 started per cycle
+  EXPECT_LE(cycles, 10);  // each answered within its cycle
+  EXPECT_EQ(ok, cycles);  // the cyclic exchange went on
+  const auto gains = [&](int i) {
+    std::array<double, 3> out{};
+    sim_->chain().module(i).WithConfig([&](vcan_sim::FirmwareConfig* c) {
+      out = {c->position.kp, c->position.kd, c->velocity.kp};
+    });
+    return out;
+  };
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_NEAR(gains(i)[0], 9.0, 1e-6) << i;
+    EXPECT_NEAR(gains(i)[1], 0.25, 1e-6) << i;
+    EXPECT_NEAR(gains(i)[2], 0.3, 1e-6) << i;
+    EXPECT_EQ(group_->can_stats(i).gain_writes, 3u) << i;
+  }
+  // kd alone: one write per module, kp 9 stays.
+  GainsRequest kd;
+  kd.position_kd_Nms_rad = 0.1f;
+  ASSERT_TRUE(group_->SetGains(kd));
+  for (int k = 0; k < 5; ++k) Step();
+  EXPECT_EQ(group_->GainsPending(), 0);
+  EXPECT_NEAR(gains(2)[1], 0.1, 1e-6);
+  EXPECT_NEAR(gains(2)[0], 9.0, 1e-6);
+  EXPECT_EQ(group_->can_stats(2).gain_writes, 4u);
+  // Module 3 forgets them and reboots: detected, restarted by the supervisor, and given the
+  // whole set again (kp, kd and the velocity kp).
+  supervisor.Supervise();
+  sim_->chain().module(3).WithConfig([](vcan_sim::FirmwareConfig* c) { c->position.kp = 5.0; });
+  sim_->chain().module(3).Reboot(sim_->chain().time_s());
+  for (int k = 0; k < 5; ++k) Step();
+  supervisor.Supervise();
+  for (int k = 0; k < 10; ++k) Step();
+  EXPECT_EQ(group_->link_stats(3).reboots, 1u);
+  EXPECT_EQ(group_->GainsPending(), 0);
+  EXPECT_NEAR(gains(3)[0], 9.0, 1e-6);
+  EXPECT_GE(group_->can_stats(3).gain_writes, 7u);
+  EXPECT_EQ(group_->can_stats(2).gain_writes, 4u);  // the others are left alone
+  // Refused by the modules: counted, given up.
+  GainsRequest huge;
+  huge.position_kp_Nm_rad = 5000.0f;
+  ASSERT_TRUE(group_->SetGains(huge));
+  for (int k = 0; k < 10; ++k) Step();
+  EXPECT_EQ(group_->GainsPending(), 0);
+  for (int i = 0; i < 5; ++i) EXPECT_EQ(group_->can_stats(i).gain_writes_refused, 1u) << i;
+  EXPECT_NEAR(gains(0)[0], 9.0, 1e-6);
+  // Invalid sets are refused by the group itself.
+  GainsRequest bad;
+  bad.velocity_kp_Nms_rad = -1.0f;
+  EXPECT_FALSE(group_->SetGains(bad));
+  EXPECT_FALSE(group_->SetGains(GainsRequest{}));
+}
+
 TEST_F(CanGroupTest, BusOffIsDetectedAndRecovered) {
   Make(3);
   for (int k = 0; k < 3; ++k) ASSERT_EQ(Step().status, CycleStatus::kOk);
@@ -565,6 +640,10 @@ TEST(CanGroupAllocationTest, CycleAllocatesNothing) {
     sim.can_bus().SetLoss(0, 5);
     sim.chain().module(2).Reboot(sim.chain().time_s());  // boot-up event and reboot detection
     cycles(10);
+    GainsRequest g;
+    g.position_kp_Nm_rad = 7.0f;
+    EXPECT_TRUE(group.SetGains(g));  // SDO writes from the cycle
+    cycles(10);
     group.Flush();
     group.Resume();
     cycles(5);
@@ -572,6 +651,7 @@ TEST(CanGroupAllocationTest, CycleAllocatesNothing) {
   }
   EXPECT_EQ(group.link_stats(2).reboots, 1u);
   EXPECT_EQ(group.stats().flushes, 1u);
+  EXPECT_EQ(group.GainsPending(), 0);
 }
 
 }  // namespace

@@ -34,6 +34,9 @@ struct CanModuleStats {
   uint64_t imu = 0;                      // TPDO2 received
   uint64_t power = 0;                    // TPDO3 received
   uint64_t spring = 0;                   // TPDO4 received
+  uint64_t gain_writes = 0;              // SDO downloads of a loop gain sent (retries included)
+  uint64_t gain_writes_refused = 0;      // answered with an SDO abort (the gain is given up)
+  uint64_t gain_writes_timed_out = 0;    // no answer in gain_write_timeout_s (sent again)
 };
 
 /// Whole-group counters.
@@ -62,6 +65,14 @@ class CanGroup final : public GroupIo {
     double poll_step_s = 20e-6;     // on buses that cannot wait (in-process), the step between polls
     size_t rx_batch = 128;          // frames per Poll()
     std::string name = "can";
+    /// Module gains (SetGains) go by expedited SDO download (0x2100:1 kp and :3 kd of the
+    /// position loop, 0x2101:1 kp of the velocity loop), one transfer per module at a time
+    /// (CiA 301) and at most this many started per cycle, in the bus time the cyclic PDOs
+    /// leave (utilisation_limit). A write not answered in gain_write_timeout_s is sent again,
+    /// at most gain_write_retries times; an SDO abort gives that gain up (counted).
+    int gain_writes_per_cycle = 2;
+    double gain_write_timeout_s = 0.05;
+    int gain_write_retries = 3;
   };
 
   /// Checks the options and the bus budget and allocates everything Cycle() needs.
@@ -93,6 +104,13 @@ class CanGroup final : public GroupIo {
   void Resume() override;
   const ModuleLinkStats& link_stats(int index) const override { return link_[static_cast<size_t>(index)]; }
   std::string name() const override { return options_.name; }
+  /// Module gains by SDO from the cycle (Options::gain_writes_per_cycle): merged into the set
+  /// the group keeps, and the gains this set gives are written to every module; a module whose
+  /// reboot is detected gets the whole kept set again. False for an invalid set (GainsRequest::valid); nothing changes then.
+  bool SupportsGains() const override { return true; }
+  bool SetGains(const GainsRequest& gains) override;
+  /// Modules with a gain write still to send or to be answered (given-up ones do not count).
+  int GainsPending() const override;
 
   const CanModuleStats& can_stats(int index) const { return can_[static_cast<size_t>(index)]; }
   const CanGroupStats& stats() const { return stats_; }
@@ -116,7 +134,17 @@ class CanGroup final : public GroupIo {
     int slow_phase = -1;         // SYNC index mod slow_divider at which TPDO3/4 come; -1 unknown
     uint32_t boot_ups = 0;       // the master's count when last looked at
     bool release_pending = false;
+    // The loop gains to write by SDO: position kp, position kd, velocity kp.
+    enum class Write : uint8_t { kNone, kDue, kSent };
+    std::array<Write, 3> gain_write{};
+    std::array<uint8_t, 3> gain_tries{};
+    int in_flight = -1;          // the gain whose SDO download awaits its answer
+    int64_t sent_ns = 0;
   };
+  void MarkGainsDue(ModuleState& m, const GainsRequest& which) noexcept;
+  void SendGainWrites(int64_t now_ns) noexcept;
+  /// True when `rx` answered this group's gain write (handled here, not by the master).
+  bool HandleGainAnswer(const CanRxFrame& rx) noexcept;
 
   void HandleRx(const CanRxFrame& rx, bool in_window, std::span<JointFeedback> feedback, CycleResult* result);
   void HandleMotion(int index, const CanRxFrame& rx, bool in_window, std::span<JointFeedback> feedback);
@@ -145,6 +173,8 @@ class CanGroup final : public GroupIo {
   bool started_ = false;
   bool flushed_ = false;
   CanGroupStats stats_;
+  GainsRequest gains_;       // the set the modules should hold (SetGains, merged)
+  size_t gain_cursor_ = 0;   // round-robin start of the next cycle's gain writes
 };
 
 /// "16 modules at 200 Hz need 136 % of 1 Mbit/s; the highest rate within 75 % is 110.2 Hz"
