@@ -1032,8 +1032,17 @@ ReloadPlan PlanReload(const DaemonConfig& running, const DaemonConfig& next) {
   for (auto& d : diffs) {
     const auto it = ReloadRules().find(d.anchor.rule_path);
     bool apply = false;
+    // The filter's divider defaults to control.rate_hz / 50: a file that changes the rate (a
+    // restart-only field) and leaves the divider out would change it too, which nobody asked
+    // for. Taken as following the rate when it is that default.
+    const bool divider_follows_rate =
+        d.anchor.rule_path == "estimator.rate_divider" && next.control().rate_hz() != running.control().rate_hz() &&
+        next.estimator().rate_divider() == std::clamp<uint32_t>((next.control().rate_hz() + 25) / 50, 1, 100);
     if (it == ReloadRules().end()) {
       d.change.reason = "needs a restart: no reload rule covers this field";
+    } else if (divider_follows_rate) {
+      d.change.reason = "needs a restart: it is the default for control.rate_hz " +
+                        std::to_string(next.control().rate_hz()) + ", which changes only at a restart";
     } else {
       switch (it->second.rule) {
         case Rule::kLive: apply = true; break;

@@ -142,8 +142,9 @@ uint64_t ControlCycle::RequestLiveSettings(const LiveSettings& settings) noexcep
 void ControlCycle::ApplyLiveSettings() noexcept {
   const uint64_t g = live_requested_.load(std::memory_order_acquire);
   if (g == live_seen_) return;
+  LiveSettings s;
+  if (!live_.TryRead(&s, 4)) return;  // a write under way: the next cycle takes it
   live_seen_ = g;
-  const LiveSettings s = live_.Read();
   const bool divider_ok = s.estimator_divider >= 1 && s.estimator_divider <= 100 && s.gait_max_joint_velocity_rad_s > 0;
   const bool thermal_ok = !thermal_ || (s.limits.warn_temperature_C >= 0 &&
                                         s.limits.warn_temperature_C < s.limits.max_temperature_C);
@@ -154,9 +155,12 @@ void ControlCycle::ApplyLiveSettings() noexcept {
   }
   if (thermal_) thermal_->SetLevels(s.limits.warn_temperature_C, s.limits.max_temperature_C);
   options_.estimator_divider = s.estimator_divider;
-  generator_.SetMaxJointVelocity(s.gait_max_joint_velocity_rad_s);
+  // The gaits keep inside the supervisor's range themselves (as configured at start), so the
+  // supervisor's clamp stays the second line after a reload too.
+  const gaits::JointLimits joint{s.limits.min_position_rad, s.limits.max_position_rad, s.gait_max_joint_velocity_rad_s};
+  generator_.SetJointLimits(joint);
   for (gaits::CompliantController* c : {helix_ctl_.get(), pipe_ctl_.get()}) {
-    if (c != nullptr) c->SetMaxJointVelocity(s.gait_max_joint_velocity_rad_s);
+    if (c != nullptr) c->SetJointLimits(joint);
   }
   live_applied_.store(g, std::memory_order_release);
 }

@@ -217,7 +217,8 @@ struct Daemon::Impl final : CliHandler {
     const auto account = [&](const drivers::CycleResult& r) {
       io_cycles.fetch_add(1, std::memory_order_relaxed);
       io_missing.fetch_add(static_cast<uint64_t>(r.missing), std::memory_order_relaxed);
-      last_io_failed = r.status == drivers::CycleStatus::kSendFailed;
+      // One chain's bus refusing every send is the bus state, whatever the others did.
+      last_io_failed = r.status == drivers::CycleStatus::kSendFailed || r.any_send_failed;
     };
     const uint64_t phase = index % static_cast<uint64_t>(divider);
     const int64_t window_ns = loop->period_ns() * 85 / 100;
@@ -305,14 +306,20 @@ struct Daemon::Impl final : CliHandler {
         std::snprintf(text, sizeof text, "module gains sent to %d modules: kp %s N*m/rad, kd %s N*m*s/rad",
                       group_io->size(), kp, kd);
       } else {
-        // A CAN chain (MissionHost refuses a mission's `gains` there, but the configured gains
-        // at start and a torque motion's reach here): the modules keep the gains they have.
-        std::snprintf(text, sizeof text, "module gains not sent (kp %s, kd %s): this chain's group I/O cannot send them",
-                      kp, kd);
+        // A group that cannot send gains (none of snaked's transports), or a set the control
+        // cycle passed that the group finds invalid: the modules keep the gains they have.
+        std::snprintf(text, sizeof text, "module gains not sent (kp %s, kd %s): the group I/O refused them", kp, kd);
       }
     } else if (gains_outstanding && group_io->GainsPending() == 0) {
       gains_outstanding = false;
-      std::snprintf(text, sizeof text, "module gains taken by all %d modules", group_io->size());
+      const int failed = group_io->GainsFailed();
+      if (failed == 0) {
+        std::snprintf(text, sizeof text, "module gains taken by all %d modules", group_io->size());
+      } else {
+        std::snprintf(text, sizeof text,
+                      "module gains taken by %d of %d modules; %d refused them or did not answer",
+                      group_io->size() - failed, group_io->size(), failed);
+      }
     } else {
       return;
     }
@@ -1141,14 +1148,18 @@ struct Daemon::Impl final : CliHandler {
         if (cycle->live_settings_applied() >= g) {
           log.Notice(why + ": in effect in the running loop: " + to_loop);
           LogEvent(EventKind::kStateChange, kNoModule, "reload: in effect in the running loop: " + to_loop);
-        } else {
-          // The running configuration keeps what the loop runs with.
+        } else if (cycle->live_settings_refused() != refused) {
+          // Refused as a whole (final: the loop has consumed the request). The running
+          // configuration keeps what the loop runs with.
           *result.mutable_safety() = o.config.safety();
           result.mutable_estimator()->set_rate_divider(o.config.estimator().rate_divider());
           result.mutable_gaits()->set_max_joint_velocity_rad_s(o.config.gaits().max_joint_velocity_rad_s());
-          log.Error(why + ": the control loop did not take " + to_loop + " (" +
-                    (cycle->live_settings_refused() != refused ? "out of range" : "no answer within 1 s") +
-                    "); they stay as they were");
+          log.Error(why + ": the control loop refused " + to_loop + " (out of range); they stay as they were");
+        } else {
+          // Still queued: the loop takes the request at its next cycle, so it is the running
+          // configuration; the watchdog covers a loop that has stopped.
+          log.Warning(why + ": the control loop has not confirmed " + to_loop +
+                      " within 1 s; it takes them at its next cycle");
         }
       }
       if (result.cli().mode() != o.config.cli().mode() || result.cli().group() != o.config.cli().group()) {

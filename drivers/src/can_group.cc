@@ -69,6 +69,15 @@ CanGroup::CanGroup(CanopenMaster& master, const Options& options)
   }
   if (!(options_.utilisation_limit > 0 && options_.utilisation_limit <= 1)) Bad("utilisation_limit", "must be in (0, 1]");
   if (!(options_.poll_step_s > 0)) Bad("poll_step_s", "must be positive");
+  if (options_.gain_writes_per_cycle < 1 || options_.gain_writes_per_cycle > 128) {
+    Bad("gain_writes_per_cycle", std::to_string(options_.gain_writes_per_cycle) + " is outside 1..128");
+  }
+  if (!(options_.gain_write_timeout_s > 0 && options_.gain_write_timeout_s <= 10)) {
+    Bad("gain_write_timeout_s", "must be in (0, 10] s");
+  }
+  if (options_.gain_write_retries < 0 || options_.gain_write_retries > 100) {
+    Bad("gain_write_retries", std::to_string(options_.gain_write_retries) + " is outside 0..100");
+  }
   if (options_.rx_batch == 0) Bad("rx_batch", "must be at least 1");
   pdo::BudgetOptions b;
   b.num_modules = static_cast<int>(ids.size());
@@ -386,6 +395,7 @@ CycleResult CanGroup::Begin(std::span<const JointCommand> commands, std::span<Jo
     }
     r.missing = static_cast<int>(n);
     r.status = CycleStatus::kSendFailed;
+    r.any_send_failed = true;
     r.finished_ns = time_.NowNs();
     return r;
   }
@@ -480,6 +490,7 @@ bool CanGroup::SetGains(const GainsRequest& gains) {
 }
 
 void CanGroup::MarkGainsDue(ModuleState& m, const GainsRequest& which) noexcept {
+  if (which.any()) m.gains_failed = false;  // a new set: judged afresh
   for (int k = 0; k < 3; ++k) {
     if (std::isnan(GainValue(which, k))) continue;
     // Due, also when a write of it is in flight: that answer leaves it due, and the new value
@@ -499,6 +510,12 @@ int CanGroup::GainsPending() const {
   return n;
 }
 
+int CanGroup::GainsFailed() const {
+  int n = 0;
+  for (const ModuleState& m : modules_) n += m.gains_failed;
+  return n;
+}
+
 void CanGroup::SendGainWrites(int64_t now_ns) noexcept {
   const auto timeout_ns = static_cast<int64_t>(options_.gain_write_timeout_s * 1e9);
   const size_t n = modules_.size();
@@ -511,11 +528,21 @@ void CanGroup::SendGainWrites(int64_t now_ns) noexcept {
       const auto k = static_cast<size_t>(m.in_flight);
       ++can_[i].gain_writes_timed_out;
       m.in_flight = -1;
+      // A quiet period of one more timeout before the module's next write: the download answer
+      // names only the object, so a late answer to this one must not be taken for the next.
+      m.quiet_until_ns = now_ns + timeout_ns;
       if (m.gain_write[k] == ModuleState::Write::kSent) {
-        m.gain_write[k] = m.gain_tries[k] <= options_.gain_write_retries ? ModuleState::Write::kDue
-                                                                          : ModuleState::Write::kNone;
+        if (m.gain_tries[k] <= options_.gain_write_retries) {
+          m.gain_write[k] = ModuleState::Write::kDue;
+        } else {
+          m.gain_write[k] = ModuleState::Write::kNone;
+          m.gains_failed = true;
+          ++can_[i].gain_writes_given_up;
+        }
       }
+      continue;
     }
+    if (now_ns < m.quiet_until_ns) continue;
     int k = -1;
     for (int c = 0; c < 3 && k < 0; ++c) {
       if (m.gain_write[static_cast<size_t>(c)] == ModuleState::Write::kDue) k = c;
@@ -551,7 +578,13 @@ bool CanGroup::HandleGainAnswer(const CanRxFrame& rx) noexcept {
   if (index < 0) return false;
   const auto i = static_cast<size_t>(index);
   ModuleState& m = modules_[i];
-  if (m.in_flight < 0) return false;
+  if (m.in_flight < 0) {
+    // In the quiet period after a timeout: a late answer to that write, dropped.
+    const bool late = time_.NowNs() < m.quiet_until_ns &&
+                      (msg.index == protocol::od::kPositionGains || msg.index == protocol::od::kVelocityGains);
+    if (late) ++can_[i].gain_answers_late;
+    return late;
+  }
   const auto k = static_cast<size_t>(m.in_flight);
   if (msg.index != kGainObjects[k].index || msg.subindex != kGainObjects[k].subindex) return false;
   if (msg.command == protocol::sdo::Command::kDownloadInitiate) {
@@ -559,7 +592,10 @@ bool CanGroup::HandleGainAnswer(const CanRxFrame& rx) noexcept {
     if (m.gain_write[k] == ModuleState::Write::kSent) m.gain_write[k] = ModuleState::Write::kNone;
   } else if (msg.command == protocol::sdo::Command::kAbort) {
     ++can_[i].gain_writes_refused;
-    if (m.gain_write[k] == ModuleState::Write::kSent) m.gain_write[k] = ModuleState::Write::kNone;
+    if (m.gain_write[k] == ModuleState::Write::kSent) {
+      m.gain_write[k] = ModuleState::Write::kNone;
+      m.gains_failed = true;
+    }
   } else {
     return false;
   }

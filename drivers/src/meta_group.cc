@@ -279,6 +279,7 @@ CycleResult MetaGroup::End(std::span<JointFeedback> feedback) {
   result.finished_ns = time_.NowNs();
   if (sent_ == 0) {
     result.status = CycleStatus::kSendFailed;
+    result.any_send_failed = true;
   } else if (result.missing == 0) {
     result.status = CycleStatus::kOk;
   } else {

@@ -65,7 +65,21 @@ CycleResult SegmentedGroup::Begin(std::span<const JointCommand> commands, std::s
     }
   }
   open_ = any_open;
-  if (!any_open) return first_failure;
+  if (!any_open) {
+    // No segment began: their failures together (a refused send counted its modules missed).
+    CycleResult all = first_failure;
+    all.fresh = all.missing = all.expired_commands = all.reboots_detected = 0;
+    for (const Segment& s : segments_) {
+      all.fresh += s.begun.fresh;
+      all.missing += s.begun.missing;
+      all.expired_commands += s.begun.expired_commands;
+      all.reboots_detected += s.begun.reboots_detected;
+      all.any_send_failed = all.any_send_failed || s.begun.status == CycleStatus::kSendFailed;
+      if (s.begun.status == CycleStatus::kSendFailed) all.status = CycleStatus::kSendFailed;
+      all.finished_ns = std::max(all.finished_ns, s.begun.finished_ns);
+    }
+    return all;
+  }
   CycleResult r;
   r.status = CycleStatus::kOk;
   r.started_ns = started_ns_;
@@ -117,6 +131,7 @@ CycleResult SegmentedGroup::End(std::span<JointFeedback> feedback) {
     r.expired_commands += e.expired_commands;  // End() reports what its Begin() counted too
     r.reboots_detected += e.reboots_detected;
     r.finished_ns = std::max(r.finished_ns, e.finished_ns);
+    r.any_send_failed = r.any_send_failed || e.status == CycleStatus::kSendFailed || e.any_send_failed;
     any_sent = any_sent || (e.status != CycleStatus::kSendFailed && e.status != CycleStatus::kNotConfigured);
   }
   if (!any_sent) {
@@ -141,6 +156,12 @@ bool SegmentedGroup::SetGains(const GainsRequest& gains) {
 int SegmentedGroup::GainsPending() const {
   int n = 0;
   for (const Segment& s : segments_) n += s.group->GainsPending();
+  return n;
+}
+
+int SegmentedGroup::GainsFailed() const {
+  int n = 0;
+  for (const Segment& s : segments_) n += s.group->GainsFailed();
   return n;
 }
 

@@ -105,9 +105,11 @@ std::string_view ToString(GaitStatus status) {
   return "unknown";
 }
 
-bool GaitGenerator::SetMaxJointVelocity(double max_joint_velocity_rad_s) noexcept {
-  if (!(max_joint_velocity_rad_s > 0)) return false;  // NaN too
-  options_.max_joint_velocity_rad_s = max_joint_velocity_rad_s;
+bool GaitGenerator::SetJointLimits(const JointLimits& l) noexcept {
+  if (!(l.min_joint_angle_rad < l.max_joint_angle_rad) || !(l.max_joint_velocity_rad_s > 0)) return false;  // NaN too
+  options_.min_joint_angle_rad = l.min_joint_angle_rad;
+  options_.max_joint_angle_rad = l.max_joint_angle_rad;
+  options_.max_joint_velocity_rad_s = l.max_joint_velocity_rad_s;
   return true;
 }
 

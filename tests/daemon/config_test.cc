@@ -579,6 +579,20 @@ TEST(ReloadTest, FieldsBuiltIntoTheRunningPartsNeedARestart) {
   EXPECT_TRUE(Equal(plan.result, running));
 }
 
+// A file that changes the control rate without a divider would change the estimator's default
+// divider with it; the rate needs a restart, so the divider waits for it too.
+TEST(ReloadTest, TheDefaultDividerFollowsARefusedRate) {
+  const DaemonConfig running = Parse("");  // 500 Hz, divider 10
+  ReloadPlan plan = PlanReload(running, Parse("control { rate_hz: 250 }"));
+  EXPECT_TRUE(plan.applied.empty()) << plan.Describe();
+  EXPECT_EQ(Fields(plan.refused), (std::vector<std::string>{"control.rate_hz", "estimator.rate_divider"}));
+  EXPECT_EQ(plan.refused[1].reason, "needs a restart: it is the default for control.rate_hz 250, which changes only at a restart");
+  EXPECT_EQ(plan.result.estimator().rate_divider(), 10u);
+  // Given explicitly (not the new rate's default), it applies.
+  plan = PlanReload(running, Parse("control { rate_hz: 250 } estimator { rate_divider: 2 }"));
+  EXPECT_EQ(Fields(plan.applied), (std::vector<std::string>{"estimator.rate_divider"}));
+}
+
 TEST(ReloadTest, RestartOnlyChangesAreRefusedWithReasons) {
   const DaemonConfig running = Parse(kHardware);
   DaemonConfig next = running;

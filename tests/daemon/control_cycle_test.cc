@@ -695,6 +695,50 @@ TEST(ControlCycleTest, LiveSettingsApplyAtTheNextStepOrNotAtAll) {
   EXPECT_DOUBLE_EQ(h.dut().thermal()->options().warn_C, 60);
 }
 
+// With a HOLD position strategy a tightened range must not trip the gait later: the gait
+// generator takes the new range too and keeps inside it, so the supervisor's limit stays the
+// second line after a reload as it is at start. Slithering at 0.2 rad is inside the new
+// +-0.25 rad when it comes; the amplitude then raised to 0.6 rad stays clamped at 0.25 by the
+// generator (without the reload reaching it, the commands would reach 0.6 and HOLD would trip).
+TEST(ControlCycleTest, ATightenedRangeReachesTheGaitSoAHoldStrategyDoesNotTrip) {
+  ControlCycleOptions o = Options(false);
+  o.safety.position_strategy = LimitStrategy::kHold;
+  Harness h(o);
+  h.Arm();
+  gaits::SlitheringParameters small;
+  small.amplitude_rad = 0.2;
+  ASSERT_TRUE(h.dut().Apply(Gait(small, 1)));
+  for (int k = 0; k < 1000; ++k) h.Step();
+  LiveSettings live;
+  live.limits = LimitsOf(h.dut().supervisor().options());
+  live.limits.min_position_rad = -0.25;
+  live.limits.max_position_rad = 0.25;
+  live.estimator_divider = h.dut().options().estimator_divider;
+  live.gait_max_joint_velocity_rad_s = 3;
+  h.dut().RequestLiveSettings(live);
+  h.Step();
+  ASSERT_EQ(h.dut().live_settings_applied(), 1u);
+  gaits::SlitheringParameters wide;
+  wide.amplitude_rad = 0.6;
+  ControlCommand set;
+  set.kind = ControlCommand::Kind::kSet;
+  set.gait = wide;
+  set.over_s = 0.5;
+  set.sequence = 2;
+  ASSERT_TRUE(h.dut().Apply(set));
+  double widest = 0;
+  ControlCycleStatus st;
+  for (int k = 0; k < 1500; ++k) {
+    st = h.Step();
+    for (const auto& c : h.cmd()) widest = std::max(widest, std::abs(static_cast<double>(c.position_rad)));
+  }
+  EXPECT_EQ(st.supervisor.held_mask, 0u) << "a module's HOLD tripped";
+  EXPECT_EQ(st.supervisor.latched_faults, 0);
+  EXPECT_EQ(h.dut().mode(), MotionMode::kGait);
+  EXPECT_LE(widest, 0.25 + 1e-6);
+  EXPECT_GT(widest, 0.24);  // the wider gait runs, clamped by the generator
+}
+
 // The closed loop: the cycle's commands drive vcan_sim's emulated SEA modules (two 1 ms
 // emulator ticks per 500 Hz cycle), the feedback comes back from their firmware.
 TEST(ControlCycleTest, TheEmulatedChainFollowsTheCommandedGait) {

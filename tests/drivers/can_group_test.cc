@@ -4,6 +4,7 @@
 #include "snake/drivers/can_group.h"
 
 #include <cmath>
+#include <functional>
 #include <thread>
 #include <vector>
 
@@ -97,6 +98,24 @@ TEST(CanGroupBudgetTest, AdmissionRefusesARateTheBusCannotCarry) {
   EXPECT_THROW(CanGroup(sim.master(), o), std::invalid_argument);
   o.utilisation_limit = 0.85;
   EXPECT_NO_THROW(CanGroup(sim.master(), o));
+}
+
+TEST(CanGroupBudgetTest, BadGainWriteOptionsAreRefused) {
+  CanSim sim(2);
+  const auto refuse = [&](const std::function<void(CanGroup::Options&)>& change, const std::string& field) {
+    CanGroup::Options o;
+    o.node_ids = Ids(2);
+    change(o);
+    try {
+      CanGroup g(sim.master(), o);
+      ADD_FAILURE() << "no error for " << field;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
+  refuse([](CanGroup::Options& o) { o.gain_writes_per_cycle = 0; }, "gain_writes_per_cycle");
+  refuse([](CanGroup::Options& o) { o.gain_write_timeout_s = -1; }, "gain_write_timeout_s");
+  refuse([](CanGroup::Options& o) { o.gain_write_retries = 300; }, "gain_write_retries");
 }
 
 TEST(CanGroupBudgetTest, BadOptionsAreRefusedWithTheirName) {
@@ -445,6 +464,41 @@ TEST_F(CanGroupTest, GainsGoBySdoToEveryModuleAndAgainAfterAReboot) {
   bad.velocity_kp_Nms_rad = -1.0f;
   EXPECT_FALSE(group_->SetGains(bad));
   EXPECT_FALSE(group_->SetGains(GainsRequest{}));
+}
+
+// Gain writes that go unanswered: sent again after the timeout and a quiet period, and given
+// up after the retries (1 + 3 sends, 100 ms apart: 350 ms), so GainsPending() cannot stay
+// above 0 for ever and GainsFailed() says who has not taken them. A later set is judged afresh.
+TEST_F(CanGroupTest, UnansweredGainWritesAreRetriedThenGivenUp) {
+  Make(4);
+  for (int k = 0; k < 3; ++k) ASSERT_EQ(Step().status, CycleStatus::kOk);
+  GainsRequest g;
+  g.position_kp_Nm_rad = 8.0f;
+  ASSERT_TRUE(group_->SetGains(g));
+  sim_->can_bus().SetLoss(1.0, 3);  // nothing arrives anywhere
+  for (int k = 0; k < 30; ++k) Step();
+  EXPECT_EQ(group_->GainsPending(), 4);  // at 300 ms: still retrying
+  for (int k = 0; k < 20; ++k) Step();
+  EXPECT_EQ(group_->GainsPending(), 0);
+  EXPECT_EQ(group_->GainsFailed(), 4);
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_EQ(group_->can_stats(i).gain_writes, 4u) << i;  // 1 + 3 retries
+    EXPECT_EQ(group_->can_stats(i).gain_writes_timed_out, 4u) << i;
+    EXPECT_EQ(group_->can_stats(i).gain_writes_given_up, 1u) << i;
+  }
+  // The bus back: a new set goes and is taken by all.
+  sim_->can_bus().SetLoss(0, 3);
+  for (int k = 0; k < 5; ++k) Step();
+  GainsRequest again;
+  again.position_kp_Nm_rad = 8.5f;
+  ASSERT_TRUE(group_->SetGains(again));
+  EXPECT_EQ(group_->GainsFailed(), 0);
+  for (int k = 0; k < 5; ++k) Step();
+  EXPECT_EQ(group_->GainsPending(), 0);
+  EXPECT_EQ(group_->GainsFailed(), 0);
+  double kp = 0;
+  sim_->chain().module(3).WithConfig([&](vcan_sim::FirmwareConfig* c) { kp = c->position.kp; });
+  EXPECT_NEAR(kp, 8.5, 1e-6);
 }
 
 TEST_F(CanGroupTest, BusOffIsDetectedAndRecovered) {

@@ -134,11 +134,6 @@ TEST(SegmentedGroupTest, TwoUdpChainsNumberAsSegmentsAndCycleAsOneSnake) {
     sim.emulator().chain().module(i).WithConfig([&](vcan_sim::FirmwareConfig* c) { kp = c->position.kp; });
     EXPECT_NEAR(kp, 6.5, 1e-6) << i;
   }
-  // A bad set is refused before any segment takes it.
-  GainsRequest bad;
-  bad.position_kd_Nms_rad = -1.0f;
-  EXPECT_FALSE(snake.SetGains(bad));
-  EXPECT_EQ(snake.GainsPending(), 0);
 
   // Flush stops both chains until Resume.
   snake.Flush();
@@ -218,6 +213,73 @@ class CycleOnly final : public GroupIo {
  private:
   ModuleLinkStats stats_;
 };
+
+// A split-phase group of two modules for the composition checks: no gains, and a Begin that
+// fails as a bus refusing every send would (its modules count as missed).
+class FakeSegment final : public GroupIo {
+ public:
+  int size() const override { return 2; }
+  CycleResult Cycle(std::span<const JointCommand>, int64_t, std::span<JointFeedback>) override { return {}; }
+  bool SupportsSplitPhase() const override { return true; }
+  CycleResult Begin(std::span<const JointCommand>, std::span<JointFeedback> feedback) override {
+    CycleResult r;
+    r.status = CycleStatus::kSendFailed;
+    r.missing = 2;
+    for (auto& f : feedback) {
+      f.fresh = false;
+      ++f.missed_cycles;
+    }
+    return r;
+  }
+  void Flush() override {}
+  void Resume() override {}
+  const ModuleLinkStats& link_stats(int) const override { return stats_; }
+  std::string name() const override { return "fake"; }
+
+ private:
+  ModuleLinkStats stats_;
+};
+
+// A segment whose bus refuses every send while the other answers: the cycle is partial, and
+// it says that a part of the transport failed (the daemon's bus state). A segment without
+// gains makes the whole group refuse them: none of the others takes a set alone.
+TEST(SegmentedGroupTest, ASegmentThatCannotSendIsReportedAndGainsGoToAllOrNone) {
+  const SimSlot slot{31};
+  RunningSim sim(SlotScenario(slot, 4));
+  UdpLink link(Loopback());
+  const Segment front = DiscoverSegment(link, slot, 10, 4, slot.module_port());
+  ASSERT_TRUE(front.order.complete());
+  MetaGroup a(&link, MetaGroup::MembersFrom(front.registry));
+  FakeSegment b;
+  SegmentedGroup snake({&a, &b}, SegmentedGroup::Options{});
+  std::vector<JointCommand> cmd(6);
+  std::vector<JointFeedback> fb(6);
+  for (auto& c : cmd) c.expires_ns = Now() + 100 * kMs;
+  CycleResult r;
+  for (int c = 0; c < 3; ++c) r = snake.Cycle(cmd, Now() + 5 * kMs, fb);
+  EXPECT_EQ(r.status, CycleStatus::kPartial);
+  EXPECT_TRUE(r.any_send_failed);
+  EXPECT_EQ(r.fresh, 4);
+  EXPECT_EQ(r.missing, 2);
+  EXPECT_EQ(fb[5].missed_cycles, 3u);
+  // Every segment failing: the failures together, not only the first one's.
+  FakeSegment c2;
+  SegmentedGroup dead({&b, &c2}, SegmentedGroup::Options{});
+  std::vector<JointCommand> cmd4(4);
+  std::vector<JointFeedback> fb4(4);
+  const CycleResult d = dead.Cycle(cmd4, Now() + 5 * kMs, fb4);
+  EXPECT_EQ(d.status, CycleStatus::kSendFailed);
+  EXPECT_EQ(d.missing, 4);
+  EXPECT_TRUE(d.any_send_failed);
+  // Gains: the fake cannot take them, so the group refuses and the UDP segment gets nothing.
+  EXPECT_FALSE(snake.SupportsGains());
+  GainsRequest g;
+  g.position_kp_Nm_rad = 6.0f;
+  EXPECT_FALSE(snake.SetGains(g));
+  EXPECT_EQ(a.GainsPending(), 0);
+  ASSERT_TRUE(a.SetGains(g));  // the segment alone would have taken it
+  EXPECT_EQ(a.GainsPending(), 4);
+}
 
 TEST(SegmentedGroupTest, BadConstructionIsNamed) {
   const auto message = [](std::vector<GroupIo*> g, SegmentedGroup::Options o = {}) {

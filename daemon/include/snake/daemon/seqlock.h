@@ -44,6 +44,23 @@ class SeqLock {
     return out;
   }
 
+  /// At most `attempts` tries, for a real-time reader whose writer may be preempted by it
+  /// mid-write (on the same CPU it would spin until the writer runs again): false, and `out`
+  /// untouched, when every try met a write under way.
+  bool TryRead(T* out, int attempts) const noexcept {
+    std::array<uint64_t, kWords> words{};
+    for (int a = 0; a < attempts; ++a) {
+      const uint64_t before = sequence_.load(std::memory_order_acquire);
+      if ((before & 1U) != 0U) continue;
+      for (std::size_t i = 0; i < kWords; ++i) words[i] = words_[i].load(std::memory_order_relaxed);
+      std::atomic_thread_fence(std::memory_order_acquire);
+      if (sequence_.load(std::memory_order_relaxed) != before) continue;
+      std::memcpy(static_cast<void*>(out), words.data(), sizeof(T));
+      return true;
+    }
+    return false;
+  }
+
  private:
   static constexpr std::size_t kWords = (sizeof(T) + sizeof(uint64_t) - 1) / sizeof(uint64_t);
   std::atomic<uint64_t> sequence_{0};

@@ -36,7 +36,9 @@ struct CanModuleStats {
   uint64_t spring = 0;                   // TPDO4 received
   uint64_t gain_writes = 0;              // SDO downloads of a loop gain sent (retries included)
   uint64_t gain_writes_refused = 0;      // answered with an SDO abort (the gain is given up)
-  uint64_t gain_writes_timed_out = 0;    // no answer in gain_write_timeout_s (sent again)
+  uint64_t gain_writes_timed_out = 0;    // no answer in gain_write_timeout_s
+  uint64_t gain_writes_given_up = 0;     // timed out after its retries too
+  uint64_t gain_answers_late = 0;        // an answer in the quiet period after a timeout (dropped)
 };
 
 /// Whole-group counters.
@@ -67,9 +69,11 @@ class CanGroup final : public GroupIo {
     std::string name = "can";
     /// Module gains (SetGains) go by expedited SDO download (0x2100:1 kp and :3 kd of the
     /// position loop, 0x2101:1 kp of the velocity loop), one transfer per module at a time
-    /// (CiA 301) and at most this many started per cycle, in the bus time the cyclic PDOs
-    /// leave (utilisation_limit). A write not answered in gain_write_timeout_s is sent again,
-    /// at most gain_write_retries times; an SDO abort gives that gain up (counted).
+    /// (CiA 301) and at most this many started per cycle (1..128), in the bus time the cyclic
+    /// PDOs leave (utilisation_limit). A write not answered in gain_write_timeout_s ((0, 10] s)
+    /// is sent again after a quiet period of the same length (a late answer then is dropped,
+    /// not taken for the next write), at most gain_write_retries (0..100) times, and then
+    /// given up; an SDO abort gives that gain up at once. Both count in GainsFailed().
     int gain_writes_per_cycle = 2;
     double gain_write_timeout_s = 0.05;
     int gain_write_retries = 3;
@@ -111,6 +115,8 @@ class CanGroup final : public GroupIo {
   bool SetGains(const GainsRequest& gains) override;
   /// Modules with a gain write still to send or to be answered (given-up ones do not count).
   int GainsPending() const override;
+  /// Modules that gave a gain of the last set up (an abort, or no answer after the retries).
+  int GainsFailed() const override;
 
   const CanModuleStats& can_stats(int index) const { return can_[static_cast<size_t>(index)]; }
   const CanGroupStats& stats() const { return stats_; }
@@ -140,6 +146,8 @@ class CanGroup final : public GroupIo {
     std::array<uint8_t, 3> gain_tries{};
     int in_flight = -1;          // the gain whose SDO download awaits its answer
     int64_t sent_ns = 0;
+    int64_t quiet_until_ns = 0;  // after a timeout: no new write before this
+    bool gains_failed = false;   // a gain of the last set was given up
   };
   void MarkGainsDue(ModuleState& m, const GainsRequest& which) noexcept;
   void SendGainWrites(int64_t now_ns) noexcept;

@@ -98,6 +98,9 @@ struct CycleResult {
   int missing = 0;                // modules without
   int expired_commands = 0;       // commands not sent because they had expired
   int reboots_detected = 0;       // modules whose reboot was detected this cycle
+  /// A part of the group's transport refused every send (status kSendFailed, or one segment's
+  /// of a SegmentedGroup whose others answered): the bus state for the supervisor.
+  bool any_send_failed = false;
   int64_t started_ns = 0;
   int64_t finished_ns = 0;        // when the last feedback arrived or the deadline passed
 };
@@ -140,6 +143,10 @@ class GroupIo {
   virtual bool SetGains(const GainsRequest& /*gains*/) { return false; }
   /// Modules that have not yet acknowledged the last SetGains.
   virtual int GainsPending() const { return 0; }
+  /// Modules that gave a gain of the last SetGains up (a group that cannot retry for ever: CAN's
+  /// SDO abort, or no answer after its retries); they are not pending. 0 for groups that keep
+  /// sending until the module takes them (MetaGroup).
+  virtual int GainsFailed() const { return 0; }
   /// Stop / e-stop: drop every queued command, in this process and where the transport allows
   /// in the kernel or bus queue, so nothing stale is sent later. The group refuses Cycle() with
   /// kNotConfigured until Resume().

@@ -46,6 +46,7 @@ class SegmentedGroup final : public GroupIo {
   bool SupportsGains() const override { return supports_gains_; }
   bool SetGains(const GainsRequest& gains) override;
   int GainsPending() const override;
+  int GainsFailed() const override;
   void Flush() override;
   void Resume() override;
   const ModuleLinkStats& link_stats(int index) const override;

@@ -114,11 +114,11 @@ class CompliantController {
   explicit CompliantController(const CompliantControllerOptions& options);
 
   const CompliantControllerOptions& options() const { return options_; }
-  /// A new joint speed limit (limits.max_joint_velocity_rad_s), from the next step. False, and
-  /// nothing changes, unless it is positive. No allocation.
-  bool SetMaxJointVelocity(double max_joint_velocity_rad_s) noexcept {
-    if (!(max_joint_velocity_rad_s > 0)) return false;
-    options_.limits.max_joint_velocity_rad_s = max_joint_velocity_rad_s;
+  /// New joint limits (a daemon's reload), from the next step. False, and nothing changes,
+  /// unless min < max and the speed is positive. No allocation.
+  bool SetJointLimits(const JointLimits& l) noexcept {
+    if (!(l.min_joint_angle_rad < l.max_joint_angle_rad) || !(l.max_joint_velocity_rad_s > 0)) return false;
+    options_.limits = l;
     return true;
   }
   const CompliantControllerState& state() const { return state_; }

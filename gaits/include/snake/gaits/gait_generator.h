@@ -113,9 +113,10 @@ class GaitGenerator {
 
   const GaitGeneratorOptions& options() const { return options_; }
   JointLimits limits() const { return LimitsOf(options_); }
-  /// A new joint speed limit (a daemon's reload), from the next Evaluate(). False, and nothing
-  /// changes, unless it is positive. No allocation.
-  bool SetMaxJointVelocity(double max_joint_velocity_rad_s) noexcept;
+  /// New joint limits (a daemon's reload: a tightened range or speed), from the next
+  /// Evaluate(). False, and nothing changes, unless min < max and the speed is positive.
+  /// No allocation.
+  bool SetJointLimits(const JointLimits& limits) noexcept;
   const GaitGeneratorState& state() const { return state_; }
   int joint_count() const { return options_.joint_count; }
   GaitKind kind() const { return KindOf(state_.target); }
