@@ -102,6 +102,11 @@ PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o) {
   o.quarantine.enabled = true;
   o.wrap_joint_angles = true;
   o.joint_limit_rad = 1.67;  // the SEA Snake's +-1.57 rad (shared notes) and 0.1 rad of margin
+  // Chosen on the accuracy benchmark (EST-5, module 7 removed; its joint's bias while
+  // sidewinding reached 8.0 deg against a 0.4 deg sigma): 1.5 / 2 / 2.5 / 3 deg put 89.9 /
+  // 95.3 / 97.1 / 98.6 % of its samples inside 3 sigma, at a Table 4.4 yaw of 13.3 / 15.8 /
+  // 20.9 / 25.5 deg (11.0 without). 2.5 keeps a margin on the 95 % band for less yaw than 3.
+  o.unmeasured_joint_sigma_floor_rad = 2.5 * std::numbers::pi / 180.0;
   return o;
 }
 
@@ -169,6 +174,10 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
                   qo.startup_max_angle_rad < std::numbers::pi,
               "PoseFilterOptions::quarantine.startup_max_angle_rad = " + std::to_string(qo.startup_max_angle_rad) +
                   " must be in [0, pi) rad (0: no start-up check)");
+  ThrowUnless(std::isfinite(o.unmeasured_joint_sigma_floor_rad) && o.unmeasured_joint_sigma_floor_rad >= 0 &&
+                  std::isfinite(o.unmeasured_joint_floor_after_s) && o.unmeasured_joint_floor_after_s >= 0,
+              "PoseFilterOptions::unmeasured_joint_sigma_floor_rad and unmeasured_joint_floor_after_s must be finite "
+              "and >= 0");
   ThrowUnless(std::isfinite(o.joint_limit_rad) && o.joint_limit_rad >= 0,
               "PoseFilterOptions::joint_limit_rad = " + std::to_string(o.joint_limit_rad) +
                   " must be finite and >= 0 rad (0: no limit)");
@@ -864,6 +873,8 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     // Quarantined sensors are missing (the bits are 0 unless options_.quarantine is enabled).
     const uint8_t missing = rd.missing | quarantine_bits_[static_cast<size_t>(i)];
     missing_[static_cast<size_t>(i)] = missing;
+    double& unmeasured = unmeasured_s_[static_cast<size_t>(i)];
+    unmeasured = (missing & kMissingEncoder) != 0 ? unmeasured + dt_s_ : 0.0;
     z_(EncoderRow(m, i)) = rd.joint_rad;
     if (options_.wrap_joint_angles) {
       // With wrapped joints the encoder's innovation is an angle difference: the reading is
@@ -1021,6 +1032,14 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
   have_sigma_ = false;
   last_active_ = na;
   ConditionPosterior();
+  if (options_.unmeasured_joint_sigma_floor_rad > 0) {
+    const double floor2 = options_.unmeasured_joint_sigma_floor_rad * options_.unmeasured_joint_sigma_floor_rad;
+    for (int j = 0; j < m; ++j) {
+      if (unmeasured_s_[static_cast<size_t>(j)] < options_.unmeasured_joint_floor_after_s) continue;
+      double& v = p_cov_(kJointState + j, kJointState + j);
+      v = std::max(v, floor2);  // a larger diagonal keeps P positive definite
+    }
+  }
   if (options_.wrap_joint_angles || options_.joint_limit_rad > 0) {
     // The wrap moves no prediction (h is 2 pi periodic in each joint); the limit projects the
     // mean onto the joints' mechanical range (P is kept). Neither is in the thesis.

@@ -347,6 +347,8 @@ TEST(PoseFilterTest, RefinedPoseFilterSetsItsFourOptions) {
   EXPECT_FALSE(o.wrap_joint_angles);
   EXPECT_EQ(r.joint_limit_rad, 1.67);
   EXPECT_EQ(o.joint_limit_rad, 0);
+  EXPECT_NEAR(r.unmeasured_joint_sigma_floor_rad, 2.5 * kPi / 180, 1e-12);
+  EXPECT_EQ(o.unmeasured_joint_sigma_floor_rad, 0);
   EXPECT_EQ(r.kind, PoseFilterKind::kEkf);
   EXPECT_EQ(r.model.kinematics.module_count, 12);
   EXPECT_EQ(r.model.command_blend, 0.3);
@@ -849,6 +851,41 @@ TEST(PoseFilterTest, JointLimitHoldsTheMeanInTheRangeAndIsInactiveInside) {
   }
 }
 
+// The floor on a joint without its encoder: only after the encoder has been missing for
+// unmeasured_joint_floor_after_s (20 Hz steps: the 20th step is 1 s), only on that joint, and
+// only upward (an encoder back resets the clock; a joint already less certain is left alone).
+TEST(PoseFilterTest, AJointWithoutItsEncoderKeepsTheSigmaFloor) {
+  const int m = 16, joint = 6;
+  PoseFilterOptions o = Options(PoseFilterKind::kSsukf, m);
+  o.unmeasured_joint_sigma_floor_rad = 0.05;
+  o.unmeasured_joint_floor_after_s = 1.0;
+  PoseFilterOptions plain = o;
+  plain.unmeasured_joint_sigma_floor_rad = 0;
+  Simulator sim(o, 41);
+  PoseFilter floored(o), base(plain);
+  ASSERT_EQ(floored.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
+  ASSERT_EQ(base.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
+  const auto sigma = [&](PoseFilter& f, int j) { return std::sqrt(f.covariance()(kJointState + j, kJointState + j)); };
+  for (int k = 0; k < 60; ++k) {
+    sim.Advance();
+    std::vector<ModuleReading> r = sim.readings();
+    if (k >= 20 && k < 50) r[joint].missing = kMissingAll;  // module 7 gone for 1.5 s
+    ASSERT_EQ(floored.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    ASSERT_EQ(base.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    const int missing_steps = k >= 20 && k < 50 ? k - 19 : 0;
+    if (missing_steps >= 20) {
+      EXPECT_GE(sigma(floored, joint), 0.05 - 1e-12) << k;  // 1 s without its encoder
+      EXPECT_LT(sigma(base, joint), 0.05) << k;              // the filter alone claims more
+    } else if (k < 20) {
+      EXPECT_EQ(floored.state(), base.state()) << k;  // no floor yet: the same filter
+    }
+    if (k >= 50) {
+      EXPECT_LT(sigma(floored, joint), 0.05) << k;  // the encoder back: its reading decides
+    }
+    EXPECT_LT(sigma(floored, 3), 0.05) << k;  // the other joints have encoders: no floor
+  }
+}
+
 // Missing data: removing the rows and the thesis's R = 1e6 with zero innovation are the same
 // update in the limit; and 25 % random dropout plus a module gone for 2.5 s keep the estimate.
 TEST(PoseFilterTest, MissingDataModesAgreeAndAMissingJointIsTracked) {
@@ -1272,6 +1309,12 @@ TEST(PoseFilterTest, RejectsBadOptions) {
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   o = Options(PoseFilterKind::kSsukf, 8);
   o.joint_limit_rad = -1;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.unmeasured_joint_sigma_floor_rad = -0.1;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.unmeasured_joint_floor_after_s = std::numeric_limits<double>::infinity();
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   // The quarantine's counts, each named in the message.
   auto quarantine_error = [](auto mutate) {

@@ -45,7 +45,8 @@ struct PoseFilterOptions;
 /// stay out, and the start-up check of the accelerometers' gravity directions quarantines them
 /// from the first update on; all of it only with outlier_detection on), and joint angles
 /// wrapped to (-pi, pi] and held within the SEA Snake's range (wrap_joint_angles,
-/// joint_limit_rad = 1.67 rad).
+/// joint_limit_rad = 1.67 rad), and a joint without its encoder for a second kept at 2.5 deg
+/// sigma or more (unmeasured_joint_sigma_floor_rad).
 /// Everything else is kept.
 PoseFilterOptions RefinedPoseFilter(PoseFilterOptions o);
 
@@ -226,6 +227,15 @@ struct PoseFilterOptions {
   /// the thesis): no limit. A joint that only one IMU sees (joint 14 without encoders, EST-9)
   /// otherwise wandered up to 157 deg off, beyond any angle the joint can reach.
   double joint_limit_rad = 0;
+  /// > 0: after every update, a joint whose encoder has been missing for at least
+  /// unmeasured_joint_floor_after_s keeps at least this sigma (its variance is raised to the
+  /// square; P stays positive definite). Neither the thesis nor the spec has it: without an
+  /// encoder a joint is inferred from its neighbours' IMUs through the kinematic and rate
+  /// models, and their systematic error (several degrees while sidewinding, EST-5) is not in Q
+  /// or R, so the filter's sigma (0.4 deg) claimed encoder precision. A short dropout is left
+  /// alone: the last reading and the command still hold the joint. 0 (default): no floor.
+  double unmeasured_joint_sigma_floor_rad = 0;
+  double unmeasured_joint_floor_after_s = 1.0;
   /// Default kGeodesic (the spec marks the additive handling as an interpretation; kAdditive
   /// keeps it). Measured on the model-data NEES test (12 runs x 40 steps, 60 dof): the UKF's
   /// world-yaw sigma, which no sensor observes, fell from 0.100 to 0.039 rad with kAdditive
@@ -417,6 +427,7 @@ class PoseFilter {
   std::array<uint8_t, kMaxSensors> sensor_group_{}, sensor_valid_{}, sensor_flag_{}, sensor_removed_{};
   std::array<uint8_t, kMaxModules> outlier_flags_{};
   std::array<uint8_t, kMaxModules> missing_{};
+  std::array<double, kMaxModules> unmeasured_s_{};  // how long each encoder has been missing
   // Quarantine state: per sensor (accelerometers 0..m-1, gyros m..2m-1) the flags of its last
   // tested updates (bit 0 the latest) and its consecutive consistent updates while quarantined.
   std::array<uint32_t, kMaxSensors> flag_history_{};
