@@ -31,6 +31,9 @@
 namespace snake::daemon {
 namespace {
 
+// estimator.rate_divider's default: the filter at about 50 Hz.
+uint32_t DefaultRateDivider(uint32_t rate_hz) { return std::clamp<uint32_t>((rate_hz + 25) / 50, 1, 100); }
+
 namespace pb = google::protobuf;
 using snaked::v1::CanTransport;
 using snaked::v1::Chain;
@@ -880,7 +883,7 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
   // 20 Hz; run every cycle at 500 Hz it costs a fifth of a core and squeezes the group I/O's
   // window for nothing the gaits use.
   SetIfAbsent(est->has_rate_divider(), [&] {
-    est->set_rate_divider(std::clamp<uint32_t>((control->rate_hz() + 25) / 50, 1, 100));
+    est->set_rate_divider(DefaultRateDivider(control->rate_hz()));
   });
 
   auto* g = c->mutable_gaits();
@@ -1037,7 +1040,7 @@ ReloadPlan PlanReload(const DaemonConfig& running, const DaemonConfig& next) {
     // for. Taken as following the rate when it is that default.
     const bool divider_follows_rate =
         d.anchor.rule_path == "estimator.rate_divider" && next.control().rate_hz() != running.control().rate_hz() &&
-        next.estimator().rate_divider() == std::clamp<uint32_t>((next.control().rate_hz() + 25) / 50, 1, 100);
+        next.estimator().rate_divider() == DefaultRateDivider(next.control().rate_hz());
     if (it == ReloadRules().end()) {
       d.change.reason = "needs a restart: no reload rule covers this field";
     } else if (divider_follows_rate) {

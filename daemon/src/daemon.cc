@@ -690,16 +690,14 @@ struct Daemon::Impl final : CliHandler {
     r.set_ok(true);
     auto* st = r.mutable_status();
     st->set_state(WireState(static_cast<LifecycleState>(s.lifecycle_state), s.gait_running || s.torque_motion[0] != '\0'));
-    int first = 0;
     for (const auto& ch : chains) {
       auto* c = st->add_chains();
       c->set_name(ch->name);
       c->set_transport(ch->transport);
       int present = 0;
-      for (int i = first; i < first + ch->expected_modules && i < s.module_count; ++i) {
+      for (int i = ch->first_module; i < ch->first_module + ch->expected_modules && i < s.module_count; ++i) {
         present += s.modules[static_cast<std::size_t>(i)].present;
       }
-      first += ch->expected_modules;
       c->set_modules(static_cast<uint32_t>(present));
       c->set_expected_modules(static_cast<uint32_t>(ch->expected_modules));
       // One snake: the gait runs on every chain of it.
@@ -742,30 +740,27 @@ struct Daemon::Impl final : CliHandler {
     const SupervisorStatus sup = cycle->supervisor().published_status();
     Reply r;
     r.set_ok(true);
-    int first = 0;
     for (const auto& chain : chains) {
-      const int offset = first;
-      first += chain->expected_modules;
       if (!which.empty() && which != chain->name) continue;
-    for (const drivers::ModuleRecord* m : chain->registry.Ordered()) {
-      const int index = offset + m->chain_index;  // on the snake
-      auto* x = r.mutable_modules()->add_modules();
-      x->set_chain(chain->name);
-      x->set_index(static_cast<uint32_t>(index));
-      x->set_chain_index(static_cast<uint32_t>(m->chain_index));
-      char serial[16];
-      std::snprintf(serial, sizeof serial, "%08x", m->identity.serial);
-      x->set_serial(serial);
-      x->set_type(m->identity.type == 1 ? "head" : m->identity.type == 3 ? "tail" : "body");
-      x->set_address(m->address_text);
-      const auto& t = s.modules[static_cast<std::size_t>(index)];
-      x->set_position_rad(t.position_rad);
-      x->set_velocity_rad_s(t.velocity_rad_s);
-      x->set_torque_nm(t.torque_Nm);
-      x->set_temperature_c(t.winding_temperature_degC);
-      if ((sup.lost_mask >> index) & 1U) x->add_faults("module_lost");
-      if (t.faulted) x->add_faults("fault");
-    }
+      for (const drivers::ModuleRecord* m : chain->registry.Ordered()) {
+        const int index = chain->first_module + m->chain_index;  // on the snake
+        auto* x = r.mutable_modules()->add_modules();
+        x->set_chain(chain->name);
+        x->set_index(static_cast<uint32_t>(index));
+        x->set_chain_index(static_cast<uint32_t>(m->chain_index));
+        char serial[16];
+        std::snprintf(serial, sizeof serial, "%08x", m->identity.serial);
+        x->set_serial(serial);
+        x->set_type(m->identity.type == 1 ? "head" : m->identity.type == 3 ? "tail" : "body");
+        x->set_address(m->address_text);
+        const auto& t = s.modules[static_cast<std::size_t>(index)];
+        x->set_position_rad(t.position_rad);
+        x->set_velocity_rad_s(t.velocity_rad_s);
+        x->set_torque_nm(t.torque_Nm);
+        x->set_temperature_c(t.winding_temperature_degC);
+        if ((sup.lost_mask >> index) & 1U) x->add_faults("module_lost");
+        if (t.faulted) x->add_faults("fault");
+      }
     }
     return r;
   }
@@ -815,14 +810,12 @@ struct Daemon::Impl final : CliHandler {
   // Every chain's manifest entries, numbered on the snake, the chain named with the address.
   std::vector<ManifestEntry> ManifestEntries() const {
     std::vector<ManifestEntry> out;
-    int offset = 0;
     for (const auto& chain : chains) {
       for (ManifestEntry e : chain->ManifestEntries()) {
-        e.module += offset;
+        e.module += chain->first_module;
         if (chains.size() > 1) e.address = chain->name + "/" + e.address;
         out.push_back(std::move(e));
       }
-      offset += chain->expected_modules;
     }
     return out;
   }
@@ -831,25 +824,23 @@ struct Daemon::Impl final : CliHandler {
     const TelemetrySnapshot s = telemetry.Read();
     Reply r;
     r.set_ok(true);
-    int first = 0;
     for (const auto& chain : chains) {
-    auto* c = r.mutable_chain()->add_chains();
-    c->set_name(chain->name);
-    c->set_transport(chain->transport);
-    c->set_first_module(static_cast<uint32_t>(first));
-    first += chain->expected_modules;
-    for (const ManifestEntry& e : chain->ManifestEntries()) c->add_serials(e.serial);
-    if (s.gait_running) {
-      const gaits::GaitKind kind = gaits::KindOf(s.gait);
-      c->set_gait(std::string(gaits::ToString(kind)));
-      for (const gaits::ParameterRange& p : gaits::Ranges(kind)) {
-        (*c->mutable_gait_parameters())[std::string(p.name)] = gaits::GetParameter(s.gait, p.name).value_or(0.0);
+      auto* c = r.mutable_chain()->add_chains();
+      c->set_name(chain->name);
+      c->set_transport(chain->transport);
+      c->set_first_module(static_cast<uint32_t>(chain->first_module));
+      for (const ManifestEntry& e : chain->ManifestEntries()) c->add_serials(e.serial);
+      if (s.gait_running) {
+        const gaits::GaitKind kind = gaits::KindOf(s.gait);
+        c->set_gait(std::string(gaits::ToString(kind)));
+        for (const gaits::ParameterRange& p : gaits::Ranges(kind)) {
+          (*c->mutable_gait_parameters())[std::string(p.name)] = gaits::GetParameter(s.gait, p.name).value_or(0.0);
+        }
       }
-    }
-    {
-      std::lock_guard<std::mutex> lock(manifest_mutex);
-      c->set_manifest_ok(chain->manifest.may_arm());
-    }
+      {
+        std::lock_guard<std::mutex> lock(manifest_mutex);
+        c->set_manifest_ok(chain->manifest.may_arm());
+      }
     }
     r.mutable_chain()->set_joins(joins);
     return r;
@@ -1221,6 +1212,7 @@ struct Daemon::Impl final : CliHandler {
                                    cfg.log().raw_can() ? tlog.get() : nullptr, can_bus_index));
         can_bus_index += OnCan(cfg.chains(k)) ? 1 : 0;
         ChainConnection& chain = *chains.back();
+        chain.first_module = module_total;  // the chains before it hold the snake's first modules
         if (cfg.log().raw_can() && !chain.can_bus) {
           log.Warning("log.raw_can: chain '" + chain.name + "' is not on CAN; its frames are not in the raw CAN log");
         }

@@ -706,16 +706,26 @@ void Supervisor::CheckLimits(int i, const drivers::JointFeedback& fb, drivers::J
   if (clamped != 0) m.flags |= kModuleClamped;
 }
 
+namespace {
+
+// The fields SupervisorLimits shares with SupervisorOptions, copied either way.
+template <class From, class To>
+void CopyLimits(const From& f, To* t) noexcept {
+  t->min_position_rad = f.min_position_rad;
+  t->max_position_rad = f.max_position_rad;
+  t->max_velocity_rad_s = f.max_velocity_rad_s;
+  t->max_torque_Nm = f.max_torque_Nm;
+  t->warn_temperature_C = f.warn_temperature_C;
+  t->max_temperature_C = f.max_temperature_C;
+  t->module_loss = f.module_loss;
+  t->module_loss_cycles = f.module_loss_cycles;
+}
+
+}  // namespace
+
 SupervisorLimits LimitsOf(const SupervisorOptions& o) {
   SupervisorLimits l;
-  l.min_position_rad = o.min_position_rad;
-  l.max_position_rad = o.max_position_rad;
-  l.max_velocity_rad_s = o.max_velocity_rad_s;
-  l.max_torque_Nm = o.max_torque_Nm;
-  l.warn_temperature_C = o.warn_temperature_C;
-  l.max_temperature_C = o.max_temperature_C;
-  l.module_loss = o.module_loss;
-  l.module_loss_cycles = o.module_loss_cycles;
+  CopyLimits(o, &l);
   return l;
 }
 
@@ -728,14 +738,7 @@ bool Supervisor::SetLimits(const SupervisorLimits& l) noexcept {
                   l.warn_temperature_C >= 0 && l.warn_temperature_C < l.max_temperature_C &&
                   l.module_loss_cycles >= 1 && l.module_loss_cycles <= 1000;
   if (!ok) return false;
-  options_.min_position_rad = l.min_position_rad;
-  options_.max_position_rad = l.max_position_rad;
-  options_.max_velocity_rad_s = l.max_velocity_rad_s;
-  options_.max_torque_Nm = l.max_torque_Nm;
-  options_.warn_temperature_C = l.warn_temperature_C;
-  options_.max_temperature_C = l.max_temperature_C;
-  options_.module_loss = l.module_loss;
-  options_.module_loss_cycles = l.module_loss_cycles;
+  CopyLimits(l, &options_);
   return true;
 }
 

@@ -91,16 +91,14 @@ ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_cou
       prev[to] = from;
     }
   }
-  // Missing neighbours: errors, except beyond a segment's ends in segment mode (decided below).
-  std::vector<Missing> beyond;
-  for (const Missing& x : missing) {
-    if (segment) {
-      beyond.push_back(x);
-      continue;
-    }
-    issue(IssueKind::kMissingModule, true,
-          "module " + Hex(x.serial) + " is reported as the " + (x.distal ? "distal" : "proximal") + " neighbour of " +
-              name(x.reporter) + " but did not answer discovery");
+  // Missing neighbours: errors, except beyond a segment's ends in segment mode (judged below,
+  // once the order is known).
+  const auto reported = [&](const Missing& x) {
+    return "module " + Hex(x.serial) + " is reported as the " + (x.distal ? "distal" : "proximal") + " neighbour of " +
+           name(x.reporter);
+  };
+  if (!segment) {
+    for (const Missing& x : missing) issue(IssueKind::kMissingModule, true, reported(x) + " but did not answer discovery");
   }
   // Segments: follow successors from every module without a predecessor.
   std::set<uint32_t> placed;
@@ -150,18 +148,19 @@ ChainOrder OrderChain(const std::vector<ModuleReport>& modules, int expected_cou
       }
     }
   }
-  for (const Missing& x : beyond) {
-    const std::vector<uint32_t>* seg = out.segments.size() == 1 ? &out.segments[0] : nullptr;
-    const bool at_head = seg != nullptr && !x.distal && x.reporter == seg->front();
-    const bool at_tail = seg != nullptr && x.distal && x.reporter == seg->back();
-    if (at_head) out.beyond_head = x.serial;
-    if (at_tail) out.beyond_tail = x.serial;
-    issue(IssueKind::kMissingModule, !(at_head || at_tail),
-          "module " + Hex(x.serial) + " is reported as the " + (x.distal ? "distal" : "proximal") + " neighbour of " +
-              name(x.reporter) +
-              (at_head   ? " and is beyond this chain's head end (the previous chain's)"
-               : at_tail ? " and is beyond this chain's tail end (the next chain's)"
-                         : " but did not answer discovery, and is not beyond this segment's ends"));
+  if (segment) {
+    for (const Missing& x : missing) {
+      const std::vector<uint32_t>* seg = out.segments.size() == 1 ? &out.segments[0] : nullptr;
+      const bool at_head = seg != nullptr && !x.distal && x.reporter == seg->front();
+      const bool at_tail = seg != nullptr && x.distal && x.reporter == seg->back();
+      if (at_head) out.beyond_head = x.serial;
+      if (at_tail) out.beyond_tail = x.serial;
+      issue(IssueKind::kMissingModule, !(at_head || at_tail),
+            reported(x) +
+                (at_head   ? " and is beyond this chain's head end (the previous chain's)"
+                 : at_tail ? " and is beyond this chain's tail end (the next chain's)"
+                           : " but did not answer discovery, and is not beyond this segment's ends"));
+    }
   }
   const bool errors = std::any_of(out.issues.begin(), out.issues.end(), [](const OrderIssue& i) { return i.error; });
   if (!errors && out.segments.size() == 1) out.order = out.segments[0];

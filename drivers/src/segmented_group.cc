@@ -5,6 +5,20 @@
 #include <stdexcept>
 
 namespace snake::drivers {
+namespace {
+
+// One segment's result into the group's: counts add up, a refused send is remembered, the
+// group's cycle ends with its last segment.
+void Accumulate(const CycleResult& e, CycleResult* r) {
+  r->fresh += e.fresh;
+  r->missing += e.missing;
+  r->expired_commands += e.expired_commands;
+  r->reboots_detected += e.reboots_detected;
+  r->finished_ns = std::max(r->finished_ns, e.finished_ns);
+  r->any_send_failed = r->any_send_failed || e.status == CycleStatus::kSendFailed || e.any_send_failed;
+}
+
+}  // namespace
 
 SegmentedGroup::SegmentedGroup(std::vector<GroupIo*> segments, const Options& options, TimeSource& time)
     : options_(options), time_(time) {
@@ -44,45 +58,30 @@ CycleResult SegmentedGroup::Cycle(std::span<const JointCommand> commands, int64_
 
 CycleResult SegmentedGroup::Begin(std::span<const JointCommand> commands, std::span<JointFeedback> feedback) {
   if (open_) End(feedback);
-  CycleResult first_failure;
-  first_failure.started_ns = time_.NowNs();
-  first_failure.finished_ns = first_failure.started_ns;
+  CycleResult r;
+  r.started_ns = time_.NowNs();
+  r.finished_ns = r.started_ns;
   if (commands.size() != static_cast<std::size_t>(size_) || feedback.size() != static_cast<std::size_t>(size_)) {
-    first_failure.status = CycleStatus::kNotConfigured;
-    return first_failure;
+    r.status = CycleStatus::kNotConfigured;
+    return r;
   }
-  started_ns_ = first_failure.started_ns;
+  started_ns_ = r.started_ns;
   bool any_open = false;
-  bool failed = false;
   for (Segment& s : segments_) {
     s.begun = s.group->Begin(Part(commands, s), Part(feedback, s));
     s.open = s.begun.status == CycleStatus::kOk;
     s.complete = false;
     any_open = any_open || s.open;
-    if (!s.open && !failed) {
-      first_failure = s.begun;
-      failed = true;
-    }
   }
   open_ = any_open;
   if (!any_open) {
-    // No segment began: their failures together (a refused send counted its modules missed).
-    CycleResult all = first_failure;
-    all.fresh = all.missing = all.expired_commands = all.reboots_detected = 0;
-    for (const Segment& s : segments_) {
-      all.fresh += s.begun.fresh;
-      all.missing += s.begun.missing;
-      all.expired_commands += s.begun.expired_commands;
-      all.reboots_detected += s.begun.reboots_detected;
-      all.any_send_failed = all.any_send_failed || s.begun.status == CycleStatus::kSendFailed;
-      if (s.begun.status == CycleStatus::kSendFailed) all.status = CycleStatus::kSendFailed;
-      all.finished_ns = std::max(all.finished_ns, s.begun.finished_ns);
-    }
-    return all;
+    // No segment began (each was flushed or refused its sends): their failures together (a
+    // refused send counted its modules missed).
+    for (const Segment& s : segments_) Accumulate(s.begun, &r);
+    r.status = r.any_send_failed ? CycleStatus::kSendFailed : CycleStatus::kNotConfigured;
+    return r;
   }
-  CycleResult r;
-  r.status = CycleStatus::kOk;
-  r.started_ns = started_ns_;
+  r.status = CycleStatus::kOk;  // End() gives the verdict
   r.finished_ns = time_.NowNs();
   return r;
 }
@@ -126,12 +125,7 @@ CycleResult SegmentedGroup::End(std::span<JointFeedback> feedback) {
     // missed; a flushed segment counted nothing and requested nothing).
     const CycleResult e = s.open ? s.group->End(Part(feedback, s)) : s.begun;
     s.open = false;
-    r.fresh += e.fresh;
-    r.missing += e.missing;
-    r.expired_commands += e.expired_commands;  // End() reports what its Begin() counted too
-    r.reboots_detected += e.reboots_detected;
-    r.finished_ns = std::max(r.finished_ns, e.finished_ns);
-    r.any_send_failed = r.any_send_failed || e.status == CycleStatus::kSendFailed || e.any_send_failed;
+    Accumulate(e, &r);  // End() reports what its Begin() counted too
     any_sent = any_sent || (e.status != CycleStatus::kSendFailed && e.status != CycleStatus::kNotConfigured);
   }
   if (!any_sent) {

@@ -57,6 +57,9 @@ struct ChainConnection {
   std::string name;
   std::string transport;  // "sim/udp", "sim/tcp", "sim/can", "udp", "tcp", "can", "can-hub", "serial"
   int expected_modules = 0;
+  /// On a snake of several chains: the snake index of this chain's module 0 (the modules of
+  /// the chains before it); 0 for a single chain.
+  int first_module = 0;
   drivers::Registry registry;
   drivers::ManifestCheck manifest;
   std::string manifest_path;
