@@ -12,6 +12,8 @@
 #include <gtest/gtest.h>
 
 #include "snake/testing/limit_malloc.h"
+#include "snake/estimators/kinematics.h"
+#include "snake/estimators/virtual_chassis.h"
 
 // The three pose filters on data generated from the models themselves (spec 4.1-4.10): the truth
 // runs f with process noise on the highest derivatives (the filters' own Q, adjustment off) and
@@ -333,6 +335,29 @@ TEST(PoseFilterTest, UkfConsistentWhenJointsDeviateFromCommands) {
   }
 }
 
+// The NEES test's consistent EKF and SSUKF (iterated; the SSUKF's simplex scaled) on the data
+// of the test above, the joints deviating from their commands and the filters modelling it.
+// Measured: iterated EKF mean 64.2, scaled iterated SSUKF 63.2, 36 of 40 steps inside [54.0, 66.4]
+// for both. With RefinedPoseFilter's model refinements as well (the central gyro difference and
+// the 10 ms shape step, the simulator measuring with them) they are not consistent: 90.9 (33 of
+// 40) and 195.5 (29 of 40). 9 of the 12 runs stay at 54-68; the other 3 jump (to 450-44 000 at
+// one step) where the true shape crosses A.4's class 1, S3/S2 = 0.89-0.96, and the SVD chassis
+// turns fast with the joints; the UKF's wider sigma points keep it (the test above, 62.9).
+TEST(PoseFilterTest, IteratedEkfAndScaledSsukfConsistentWhenJointsDeviateFromCommands) {
+  for (const FilterCase& c : {FilterCase{"ekf_iterated", PoseFilterKind::kEkf, 2, 1, 1},
+                              FilterCase{"ssukf_scaled_iterated", PoseFilterKind::kSsukf, 1, 2, 0.2}}) {
+    PoseFilterOptions o = Options(c.kind, 16);
+    o.noise.command_rate_sigma_rad_s = RefinedPoseFilter(o).noise.command_rate_sigma_rad_s;
+    o.ekf_iterations = c.ekf_iterations;
+    o.sigma_iterations = c.sigma_iterations;
+    o.ssukf_alpha = c.ssukf_alpha;
+    const NeesResult r = RunNees(o);
+    ExpectConsistent(r);
+    std::printf("%s, command deviation %.2f rad/s: %s\n", c.name, o.noise.command_rate_sigma_rad_s,
+                r.Summary().c_str());
+  }
+}
+
 // RefinedPoseFilter changes exactly its options and keeps the caller's others.
 TEST(PoseFilterTest, RefinedPoseFilterSetsItsFourOptions) {
   PoseFilterOptions o = Options(PoseFilterKind::kEkf, 12);
@@ -354,6 +379,60 @@ TEST(PoseFilterTest, RefinedPoseFilterSetsItsFourOptions) {
   EXPECT_EQ(r.model.command_blend, 0.3);
   EXPECT_EQ(r.noise.state_based_adjustment, o.noise.state_based_adjustment);
   EXPECT_NO_THROW(PoseFilter{r});
+}
+
+// Roll and pitch (ZYX) of the head's vehicle frame (x forward = -z of the module, z up = -x), as
+// the accuracy benchmark takes them (spec 5.1, A17).
+Eigen::Vector2d HeadRollPitchDeg(const Eigen::Matrix3d& head) {
+  Eigen::Matrix3d vehicle_in_module;
+  vehicle_in_module << 0, 0, -1, 0, -1, 0, -1, 0, 0;
+  const Eigen::Matrix3d v = head * vehicle_in_module;
+  return Eigen::Vector2d(std::atan2(v(2, 1), v(2, 2)), -std::asin(std::clamp(v(2, 0), -1.0, 1.0))) * 180 / kPi;
+}
+
+// EST-2 as spec 7.6 states it, on model data: the EKF's, UKF's and SSUKF's roll and pitch mean
+// absolute errors within 1 deg of each other (once converged, after 1 s), and at every step the
+// heads' tilts (their up directions) within 1 deg of each other. Yaw, which no sensor observes,
+// is the next test's (disabled) whole-attitude agreement. Measured: roll MAE 0.303 / 0.303 /
+// 0.298 deg and pitch 0.281 / 0.289 / 0.277 deg (EKF / UKF / SSUKF), the tilts within 0.35 deg.
+TEST(PoseFilterTest, ThreeFiltersAgreeInRollAndPitch) {
+  const int m = 16;
+  std::vector<PoseFilter> filters;
+  for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+    filters.emplace_back(Options(kind, m));
+  }
+  Simulator sim(Options(PoseFilterKind::kSsukf, m), 7);
+  std::mt19937 init_rng(8);
+  const Eigen::MatrixXd p0 = InitialP(filters[0].options(), m);
+  const Eigen::VectorXd x0 = Perturbed(sim.truth(), p0, &init_rng);
+  for (auto& f : filters) ASSERT_EQ(f.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+  Eigen::Matrix<double, 2, 3> mae = Eigen::Matrix<double, 2, 3>::Zero();
+  double worst_tilt_deg = 0;
+  int samples = 0;
+  for (int k = 0; k < 100; ++k) {
+    sim.Advance();
+    for (auto& f : filters) ASSERT_EQ(f.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+    if (k < 20) continue;
+    ++samples;
+    const Eigen::Vector2d truth = HeadRollPitchDeg(sim.TruthHead());
+    for (int i = 0; i < 3; ++i) {
+      const Eigen::Matrix3d head = filters[static_cast<size_t>(i)].HeadOrientation();
+      mae.col(i) += (HeadRollPitchDeg(head) - truth).cwiseAbs();
+      for (int j = 0; j < i; ++j) {
+        const Eigen::Vector3d up_i = head.transpose().col(2);
+        const Eigen::Vector3d up_j = filters[static_cast<size_t>(j)].HeadOrientation().transpose().col(2);
+        worst_tilt_deg = std::max(worst_tilt_deg, std::acos(std::clamp(up_i.dot(up_j), -1.0, 1.0)) * 180 / kPi);
+      }
+    }
+  }
+  mae /= samples;
+  for (int r = 0; r < 2; ++r) {
+    EXPECT_LT(mae.row(r).maxCoeff() - mae.row(r).minCoeff(), 1.0) << (r == 0 ? "roll" : "pitch") << " MAE " << mae.row(r);
+    EXPECT_LT(mae.row(r).maxCoeff(), 5.0) << "EST-1's band";
+  }
+  EXPECT_LT(worst_tilt_deg, 1.0);
+  std::printf("roll MAE %.3f / %.3f / %.3f, pitch MAE %.3f / %.3f / %.3f deg (EKF / UKF / SSUKF); tilts within %.3f deg\n",
+              mae(0, 0), mae(0, 1), mae(0, 2), mae(1, 0), mae(1, 1), mae(1, 2), worst_tilt_deg);
 }
 
 // EST-2 on model data: the three filters' head orientations within 1 deg of each other, joint
