@@ -25,6 +25,13 @@ find_package(Threads REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(Boost 1.74 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+# Eigen puts the blocking buffers of its matrix products and triangular solves on the heap above
+# EIGEN_STACK_ALLOCATION_LIMIT (128 KiB by default). The pose filter's products reach 1.5 MiB at
+# 64 modules (UKF: G = I + Y^T Y with 448 rows and 411 sigma points), so at the default its update
+# allocated from 24 modules on. 4 MiB keeps them on the stack of the thread that runs it (8 MiB by
+# default; the daemon's estimator thread asks for 16 MiB). On every target that uses Eigen, so all
+# translation units agree on Eigen's inline code.
+set_property(TARGET Eigen3::Eigen APPEND PROPERTY INTERFACE_COMPILE_DEFINITIONS EIGEN_STACK_ALLOCATION_LIMIT=4194304)
 
 if(SNAKE_BUILD_TESTS)
   enable_testing()

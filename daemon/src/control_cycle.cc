@@ -597,7 +597,7 @@ void ControlCycle::EstimatorLoop() {
 void ControlCycle::StartEstimatorThread() {
   if (!options_.estimator_thread || !pose_ || estimator_thread_.joinable()) return;
   estimator_stop_ = false;
-  estimator_thread_ = std::thread([this] { EstimatorLoop(); });
+  estimator_thread_ = StackThread(StackThread::kEstimatorStackBytes, [this] { EstimatorLoop(); });
 }
 
 void ControlCycle::StopEstimatorThread() {

@@ -116,7 +116,7 @@ RealtimeStatus ControlLoop::Start(Cycle cycle) {
   if (thread_.joinable()) throw std::logic_error("ControlLoop::Start: the loop is already running");
   stop_.store(false);
   std::atomic<bool> applied{false};
-  thread_ = std::thread([this, cycle = std::move(cycle), &applied] {
+  thread_ = StackThread(StackThread::kEstimatorStackBytes, [this, cycle = std::move(cycle), &applied] {
     realtime_ = ApplyRealtime();
     running_.store(true, std::memory_order_release);
     applied.store(true, std::memory_order_release);

@@ -131,6 +131,7 @@ std::string_view PoseFilterStatusName(PoseFilterStatus status) {
     case PoseFilterStatus::kResetNonFiniteState: return "reset: non-finite state";
     case PoseFilterStatus::kResetFactorisation: return "reset: factorisation failed";
     case PoseFilterStatus::kResetModelFailure: return "reset: measurement model failed";
+    case PoseFilterStatus::kResetInconsistent: return "reset: innovations inconsistent";
   }
   return "?";
 }
@@ -148,6 +149,10 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   ThrowUnless(std::isfinite(o.ekf_jacobian_step) && o.ekf_jacobian_step > 0,
               "PoseFilterOptions::ekf_jacobian_step must be > 0");
   ThrowUnless(o.ekf_iterations >= 1 && o.ekf_iterations <= 100, "PoseFilterOptions::ekf_iterations must be in 1..100");
+  ThrowUnless(std::isfinite(o.divergence_nis_per_row) && o.divergence_nis_per_row >= 0,
+              "PoseFilterOptions::divergence_nis_per_row must be finite and >= 0 (0: off)");
+  ThrowUnless(std::isfinite(o.divergence_after_s) && o.divergence_after_s >= 0,
+              "PoseFilterOptions::divergence_after_s must be finite and >= 0");
   ThrowUnless(o.sigma_iterations >= 1 && o.sigma_iterations <= 100,
               "PoseFilterOptions::sigma_iterations must be in 1..100");
   ThrowUnless(std::isfinite(o.iteration_tolerance) && o.iteration_tolerance >= 0,
@@ -310,7 +315,7 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
 PoseFilterStatus PoseFilter::Count(PoseFilterStatus s) {
   ++counts_[static_cast<size_t>(s)];
   if (s == PoseFilterStatus::kResetNonFiniteState || s == PoseFilterStatus::kResetFactorisation ||
-      s == PoseFilterStatus::kResetModelFailure) {
+      s == PoseFilterStatus::kResetModelFailure || s == PoseFilterStatus::kResetInconsistent) {
     last_reset_ = {time_s_, s, resets_};
     ++resets_;
     if (reset_sink_ != nullptr) reset_sink_(reset_context_, last_reset_);
@@ -459,6 +464,7 @@ PoseFilterStatus PoseFilter::Initialize(double time_s, const Eigen::Ref<const Ei
 PoseFilterStatus PoseFilter::Start(double time_s) {
   ClearQuarantine();  // a new start judges every sensor afresh (a divergence reset keeps it)
   ConditionPosterior();
+  inconsistent_since_s_ = -1;
   time_s_ = time_s;
   start_time_s_ = time_s;
   startup_pending_ = options_.quarantine.enabled && options_.outlier_detection &&
@@ -1059,8 +1065,40 @@ PoseFilterStatus PoseFilter::Update(std::span<const ModuleReading> readings) {
     reference_ = mean_shapes_.shape[0];
     have_reference_ = true;
   }
+  if (options_.divergence_nis_per_row > 0 && na > 0) {
+    if (!(last_nis_ > options_.divergence_nis_per_row * static_cast<double>(na))) {
+      inconsistent_since_s_ = -1;
+    } else if (inconsistent_since_s_ < 0) {
+      inconsistent_since_s_ = time_s_;
+    } else if (time_s_ - inconsistent_since_s_ >= options_.divergence_after_s) {
+      return RestartFromReadings(readings);  // last_good_x_ still the previous update's
+    }
+  }
   last_good_x_ = x_;
   return Count(PoseFilterStatus::kOk);
+}
+
+PoseFilterStatus PoseFilter::RestartFromReadings(std::span<const ModuleReading> readings) {
+  const double time_s = time_s_;
+  // The heading of the last update before this inconsistent one (this one's is not trusted).
+  const Eigen::Vector3d x_world = QuaternionToRotation(last_good_x_.segment<4>(kQuaternionState)).col(0);
+  if (Initialize(time_s, readings) != PoseFilterStatus::kOk) {
+    ResetToSafe();  // Update() checked the readings, so only a degenerate shape gets here
+  } else {
+    // Keep the heading: turn the restarted attitude about world z so its chassis x points where
+    // the old one did (on the horizontal plane).
+    const Eigen::Vector3d x_new = QuaternionToRotation(x_.segment<4>(kQuaternionState)).col(0);
+    if (std::hypot(x_world(0), x_world(1)) > 1e-6 && std::hypot(x_new(0), x_new(1)) > 1e-6) {
+      const double turn = std::atan2(x_world(1), x_world(0)) - std::atan2(x_new(1), x_new(0));
+      const Eigen::Vector4d& q = x_.segment<4>(kQuaternionState);
+      const Eigen::Quaterniond turned =
+          Eigen::Quaterniond(Eigen::AngleAxisd(turn, Eigen::Vector3d::UnitZ())) * Eigen::Quaterniond(q(0), q(1), q(2), q(3));
+      x_.segment<4>(kQuaternionState) << turned.w(), turned.x(), turned.y(), turned.z();
+      last_good_x_ = x_;
+    }
+  }
+  inconsistent_since_s_ = -1;
+  return Count(PoseFilterStatus::kResetInconsistent);
 }
 
 bool PoseFilter::IterateUpdate(int na, int iterations, double delta, const Eigen::Matrix3d* ref,

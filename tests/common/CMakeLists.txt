@@ -1,4 +1,4 @@
-foreach(unit hex bytes random)
+foreach(unit hex bytes random stack_thread)
   snake_add_test(NAME ${unit}_test SOURCES ${unit}_test.cc DEPS snake::common)
 endforeach()
 

@@ -1281,6 +1281,109 @@ TEST(PoseFilterTest, DivergenceResetsAndRepairsAreCounted) {
   }
 }
 
+// A filter confidently wrong by 180 deg of roll about the chassis x (initial attitude sigma
+// 0.005): its state stays finite, so none of the numerical checks fires, but its innovations are
+// far outside S (NIS 33-49 per row in the first second). With the statistical divergence check
+// (10 x the rows for 1 s) it restarts from the readings after 1 s, with one kResetInconsistent
+// event, keeps the heading of the update before, and its head's tilt is within 5 deg at 2 s;
+// without the check it is still 61-65 deg off then (it creeps back over several seconds).
+// Measured at 2 s: 0.5-0.7 deg with the check (SSUKF, EKF, UKF).
+double TiltErrorDeg(const Eigen::Matrix3d& head, const Eigen::Matrix3d& truth) {
+  const Eigen::Vector3d a = head.transpose().col(2), b = truth.transpose().col(2);
+  return std::acos(std::clamp(a.dot(b), -1.0, 1.0)) * 180 / kPi;
+}
+double HeadingRad(const Eigen::VectorXd& x) {
+  const Eigen::Vector3d cx = QuaternionToRotation(x.segment<4>(kQuaternionState)).col(0);
+  return std::atan2(cx(1), cx(0));
+}
+Eigen::VectorXd ConfidentlyWrong(const Eigen::VectorXd& truth, Eigen::MatrixXd* p) {
+  Eigen::VectorXd x = truth;
+  const Eigen::Vector4d q = truth.segment<4>(kQuaternionState);
+  const Eigen::Quaterniond wrong =
+      Eigen::Quaterniond(q(0), q(1), q(2), q(3)) * Eigen::Quaterniond(Eigen::AngleAxisd(kPi, Eigen::Vector3d::UnitX()));
+  x.segment<4>(kQuaternionState) << wrong.w(), wrong.x(), wrong.y(), wrong.z();
+  p->block<4, 4>(kQuaternionState, kQuaternionState) = 0.005 * 0.005 * Eigen::Matrix4d::Identity();
+  return x;
+}
+
+TEST(PoseFilterTest, StatisticalDivergenceRestartsFromTheReadings) {
+  const int m = 16;
+  for (PoseFilterKind kind : {PoseFilterKind::kSsukf, PoseFilterKind::kEkf, PoseFilterKind::kUkf}) {
+    double tilt_at_2s[2] = {0, 0};
+    for (int checked = 0; checked < 2; ++checked) {
+      PoseFilterOptions o = Options(kind, m);
+      o.divergence_nis_per_row = checked ? 10 : 0;
+      o.divergence_after_s = 1.0;
+      Simulator sim(o, 11);
+      PoseFilter dut(o);
+      std::vector<PoseFilterResetEvent> events;
+      events.reserve(4);
+      dut.set_reset_sink([](void* c, const PoseFilterResetEvent& e) {
+        static_cast<std::vector<PoseFilterResetEvent>*>(c)->push_back(e);
+      }, &events);
+      Eigen::MatrixXd p0 = InitialP(o, m);
+      const Eigen::VectorXd x0 = ConfidentlyWrong(sim.truth(), &p0);
+      ASSERT_EQ(dut.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+      for (int k = 0; k < 40; ++k) {
+        sim.Advance();
+        const Eigen::VectorXd before = dut.state();
+        const PoseFilterStatus s = dut.Step(sim.time_s(), sim.readings(), sim.commands());
+        ASSERT_TRUE(s == PoseFilterStatus::kOk || (checked && s == PoseFilterStatus::kResetInconsistent))
+            << PoseFilterStatusName(s) << " at step " << k;
+        ASSERT_TRUE(dut.state().allFinite());
+        if (s == PoseFilterStatus::kResetInconsistent) {
+          EXPECT_GE(sim.time_s(), 1.0) << "a run of high NIS shorter than divergence_after_s";
+          EXPECT_LE(sim.time_s(), 1.1);
+          EXPECT_NEAR(std::remainder(HeadingRad(dut.state()) - HeadingRad(before), 2 * kPi), 0, 1e-9);
+          EXPECT_NEAR(dut.state().segment<4>(kQuaternionState).norm(), 1, 1e-12);
+        }
+      }
+      tilt_at_2s[checked] = TiltErrorDeg(dut.HeadOrientation(), sim.TruthHead());
+      if (checked) {
+        ASSERT_EQ(events.size(), 1u);
+        EXPECT_EQ(events[0].reason, PoseFilterStatus::kResetInconsistent);
+        EXPECT_EQ(dut.count(PoseFilterStatus::kResetInconsistent), 1);
+        EXPECT_EQ(dut.resets(), 1);
+        EXPECT_LT(tilt_at_2s[1], 5.0);
+      } else {
+        EXPECT_TRUE(events.empty());
+        EXPECT_GT(tilt_at_2s[0], 30.0) << "the data must be a divergence the filter does not leave within 2 s";
+      }
+    }
+    std::printf("%s: tilt error at 2 s %.2f deg with the check, %.1f deg without\n",
+                std::string(PoseFilterKindName(kind)).c_str(), tilt_at_2s[1], tilt_at_2s[0]);
+  }
+}
+
+// The check stays quiet on consistent data: the NEES test's 12 runs, 5 s each, every filter
+// with its defaults (the thesis's EKF and SSUKF included), no restart. Measured: the largest
+// NIS per row after the first second is 1.57-1.58 against the check's 10.
+TEST(PoseFilterTest, StatisticalDivergenceCheckIsQuietOnConsistentData) {
+  const int m = 16;
+  for (PoseFilterKind kind : {PoseFilterKind::kSsukf, PoseFilterKind::kEkf, PoseFilterKind::kUkf}) {
+    PoseFilterOptions o = Options(kind, m);
+    o.divergence_nis_per_row = 10;
+    o.divergence_after_s = 1.0;
+    std::mt19937 init_rng(42);
+    double worst_nis_per_row = 0;
+    for (int run = 0; run < 12; ++run) {
+      Simulator sim(o, 1000 + static_cast<uint32_t>(run));
+      PoseFilter dut(o);
+      const Eigen::MatrixXd p0 = InitialP(o, m);
+      ASSERT_EQ(dut.Initialize(0, Perturbed(sim.truth(), p0, &init_rng), p0), PoseFilterStatus::kOk);
+      for (int k = 0; k < 100; ++k) {
+        sim.Advance();
+        ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk)
+            << PoseFilterKindName(kind) << " run " << run << " step " << k;
+        if (k >= 20) worst_nis_per_row = std::max(worst_nis_per_row, dut.last_nis() / dut.last_measurement_dimension());
+      }
+      EXPECT_EQ(dut.resets(), 0);
+    }
+    std::printf("%s: largest NIS per row after 1 s %.2f\n", std::string(PoseFilterKindName(kind)).c_str(),
+                worst_nis_per_row);
+  }
+}
+
 TEST(PoseFilterTest, CovarianceStaysSymmetricAndQuaternionUnit) {
   const int m = 16;
   for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
@@ -1361,6 +1464,72 @@ TEST(PoseFilterTest, StepDoesNotAllocate) {
   }
 }
 
+// The cycle allocates nothing at any chain size up to kMaxModules, for every filter: Eigen puts
+// its matrix products' blocking buffers on the heap above EIGEN_STACK_ALLOCATION_LIMIT, and the
+// buffers of G = I + Y^T Y grow with 7m rows and the sigma points.
+TEST(PoseFilterTest, StepDoesNotAllocateAtEveryChainSize) {
+  for (int m : {3, 8, 24, 32, 48, 64}) {
+    for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+      PoseFilterOptions o = Options(kind, m);
+      o.noise.state_based_adjustment = true;
+      Simulator sim(o, 17);
+      PoseFilter dut(o);
+      ASSERT_EQ(dut.Initialize(0, sim.readings()), PoseFilterStatus::kOk);
+      sim.Advance();
+      ASSERT_EQ(dut.Step(sim.time_s(), sim.readings(), sim.commands()), PoseFilterStatus::kOk);
+      sim.Advance();
+      const std::vector<ModuleReading> readings = sim.readings();
+      const std::vector<double> cmd = sim.commands();
+      snake::testing::LimitMalloc guard;
+      const PoseFilterStatus s = dut.Step(sim.time_s(), readings, cmd);
+      (void)dut.covariance();
+      const long allocations = guard.allocations();
+      EXPECT_EQ(s, PoseFilterStatus::kOk) << PoseFilterStatusName(s);
+      EXPECT_EQ(allocations, 0) << PoseFilterKindName(kind) << ", m = " << m;
+    }
+  }
+}
+
+// Both kinds of reset allocate nothing: the numerical one (a state that overflows) and the
+// statistical restart from the readings.
+TEST(PoseFilterTest, ResetsDoNotAllocate) {
+  const int m = 16;
+  for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+    PoseFilterOptions o = Options(kind, m);
+    o.divergence_nis_per_row = 10;
+    o.divergence_after_s = 0.2;
+    o.quarantine.enabled = true;  // the restart's start-up check runs too
+    Simulator sim(o, 11);
+    PoseFilter dut(o);
+    Eigen::MatrixXd p0 = InitialP(o, m);
+    ASSERT_EQ(dut.Initialize(0, ConfidentlyWrong(sim.truth(), &p0), p0), PoseFilterStatus::kOk);
+    std::vector<std::vector<ModuleReading>> inputs;
+    std::vector<double> times;
+    for (int k = 0; k < 8; ++k) {
+      sim.Advance();
+      inputs.push_back(sim.readings());
+      times.push_back(sim.time_s());
+    }
+    const std::vector<double> cmd = sim.commands();
+    Eigen::VectorXd overflow = sim.truth();
+    overflow.segment(JointRateState(m), m).setConstant(1.79e308);
+    overflow.segment(JointAccelState(m), m).setConstant(1.79e308);
+    const Eigen::MatrixXd p_overflow = InitialP(o, m);
+    sim.Advance();
+    const double overflow_time_s = sim.time_s();
+    PoseFilter numerical(o);
+    ASSERT_EQ(numerical.Initialize(times.back(), overflow, p_overflow), PoseFilterStatus::kOk);
+    snake::testing::LimitMalloc guard;
+    for (size_t k = 0; k < inputs.size(); ++k) (void)dut.Step(times[k], inputs[k], cmd);
+    const PoseFilterStatus s = numerical.Predict(overflow_time_s, cmd);
+    const long allocations = guard.allocations();
+    EXPECT_EQ(dut.count(PoseFilterStatus::kResetInconsistent), 1) << PoseFilterKindName(kind);
+    EXPECT_TRUE(s == PoseFilterStatus::kResetNonFiniteState || s == PoseFilterStatus::kResetFactorisation)
+        << PoseFilterStatusName(s);
+    EXPECT_EQ(allocations, 0) << PoseFilterKindName(kind);
+  }
+}
+
 TEST(PoseFilterTest, RejectsBadOptions) {
   PoseFilterOptions o = Options(PoseFilterKind::kUkf, 8);
   o.ukf_alpha = 0.1;  // W0c = 1 - 1/alpha^2 ... large negative
@@ -1394,6 +1563,12 @@ TEST(PoseFilterTest, RejectsBadOptions) {
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   o = Options(PoseFilterKind::kSsukf, 8);
   o.unmeasured_joint_floor_after_s = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.divergence_nis_per_row = -1;
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.divergence_after_s = std::numeric_limits<double>::quiet_NaN();
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   // The quarantine's counts, each named in the message.
   auto quarantine_error = [](auto mutate) {

@@ -10,6 +10,7 @@
 #include <thread>
 #include <vector>
 
+#include "snake/common/stack_thread.h"
 #include "snake/daemon/mission_host.h"
 #include "snake/daemon/supervisor.h"
 #include "snake/drivers/group_io.h"
@@ -243,7 +244,7 @@ class ControlCycle {
   SeqLock<EstimateView> estimate_;
   EstimateView view_;  // the filter's side
   EstimateView cycle_view_;  // the cycle's copy, read once per cycle in RunEstimator
-  std::thread estimator_thread_;
+  StackThread estimator_thread_;  // the pose filter's Eigen buffers live on its stack
   std::atomic<bool> estimator_stop_{false};
   std::atomic<uint64_t> inputs_dropped_{0};  // the cycle counts, the filter thread reports
   double filter_last_s_ = 0;

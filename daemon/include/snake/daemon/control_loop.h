@@ -6,6 +6,7 @@
 #include <string>
 #include <thread>
 
+#include "snake/common/stack_thread.h"
 #include "snake/daemon/seqlock.h"
 #include "snake/drivers/latency_histogram.h"
 #include "snake/drivers/time_source.h"
@@ -91,7 +92,7 @@ class ControlLoop {
   ControlLoopOptions options_;
   drivers::TimeSource& time_;
   int64_t period_ns_;
-  std::thread thread_;
+  StackThread thread_;  // the cycle may run the pose filter inline (its Eigen buffers on this stack)
   std::atomic<bool> stop_{false};
   std::atomic<bool> running_{false};
   RealtimeStatus realtime_;

@@ -236,6 +236,17 @@ struct PoseFilterOptions {
   /// alone: the last reading and the command still hold the joint. 0 (default): no floor.
   double unmeasured_joint_sigma_floor_rad = 0;
   double unmeasured_joint_floor_after_s = 1.0;
+  /// > 0: statistical divergence (not in the thesis). Its numerical checks (a non-finite or
+  /// unbounded state, a failed factorisation) miss a filter that has lost the attitude with a
+  /// finite state: the OD-3 run without detection was 115 deg off at an NIS of 14 000 over 91
+  /// rows. When the NIS of every update has been above divergence_nis_per_row times its rows
+  /// for divergence_after_s, the filter restarts from that update's readings (Initialize(): the
+  /// encoders, the accelerometers' gravity, the start-up check), keeps the heading (yaw, which
+  /// nothing observes) of the update before, and returns and counts kResetInconsistent, with a
+  /// reset event. A
+  /// consistent update has NIS / rows ~ 1 +- sqrt(2 / rows). 0 (default, the thesis): off.
+  double divergence_nis_per_row = 0;
+  double divergence_after_s = 1.0;
   /// Default kGeodesic (the spec marks the additive handling as an interpretation; kAdditive
   /// keeps it). Measured on the model-data NEES test (12 runs x 40 steps, 60 dof): the UKF's
   /// world-yaw sigma, which no sensor observes, fell from 0.100 to 0.039 rad with kAdditive
@@ -266,8 +277,9 @@ enum class PoseFilterStatus : uint8_t {
   kResetNonFiniteState,          // divergence: state or covariance non-finite (or beyond 1e100); reset
   kResetFactorisation,           // divergence: P + Q could not be factorised even with jitter; reset
   kResetModelFailure,            // h failed (degenerate shape) on every try; reset
+  kResetInconsistent,            // divergence: NIS high for divergence_after_s; restarted from the readings
 };
-inline constexpr int kPoseFilterStatusCount = 10;
+inline constexpr int kPoseFilterStatusCount = 11;
 std::string_view PoseFilterStatusName(PoseFilterStatus status);
 
 /// A divergence reset (issue: "on divergence, reset and emit an event"): the filter's time when
@@ -368,6 +380,7 @@ class PoseFilter {
  private:
   PoseFilterStatus Count(PoseFilterStatus s);
   void ResetToSafe();
+  PoseFilterStatus RestartFromReadings(std::span<const ModuleReading> readings);
   void InitialCovariance();
   PoseFilterStatus Start(double time_s);
   bool FactorisePrior(bool add_q);
@@ -442,6 +455,7 @@ class PoseFilter {
   long releases_total_ = 0;
   int last_outliers_ = 0;
   double last_nis_ = 0;
+  double inconsistent_since_s_ = -1;  // time of the first of the current run of high-NIS updates; -1: none
   std::array<long, kPoseFilterStatusCount> counts_{};
   long repairs_ = 0;
   long outliers_total_ = 0;
