@@ -9,6 +9,7 @@
 #include <cctype>
 #include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -337,7 +338,11 @@ void PrintReply(const Reply& reply, std::ostream& out, std::ostream& err) {
       }
       if (s.has_estimator()) {
         out << "estimator: " << (s.estimator().healthy() ? "healthy" : "NOT healthy") << " (" << s.estimator().filter()
-            << ")" << (s.estimator().detail().empty() ? "" : ": " + s.estimator().detail()) << "\n";
+            << ")" << (s.estimator().detail().empty() ? "" : ": " + s.estimator().detail());
+        char nis[32];
+        std::snprintf(nis, sizeof nis, "%.2f", s.estimator().nis_per_row());
+        out << "; NIS per row " << nis << ", " << s.estimator().resets() << " resets"
+            << (s.estimator().last_reset().empty() ? "" : " (last: " + s.estimator().last_reset() + ")") << "\n";
       }
       if (s.has_mission()) {
         const auto& m = s.mission();

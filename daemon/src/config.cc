@@ -489,6 +489,8 @@ void Validate(const DaemonConfig& c, const pb::TextFormat::ParseInfoTree* tree, 
   const auto& est = c.estimator();
   if (est.filter() == Estimator::FILTER_DEFAULT) p.Add(we.Field("filter"), "unset (ApplyDefaults sets SSUKF)");
   p.Positive(we.Field("outlier_threshold"), est.outlier_threshold(), 1000);
+  p.Range(we.Field("divergence_nis_per_row"), est.divergence_nis_per_row(), 0, 1000);
+  p.Range(we.Field("divergence_after_s"), est.divergence_after_s(), 0.1, 60);
   if (p.Range(we.Field("rate_divider"), est.rate_divider(), 1, 100) && rate_ok &&
       static_cast<double>(control.rate_hz()) / est.rate_divider() < 10) {
     p.Add(we.Field("rate_divider"), std::to_string(est.rate_divider()) + " runs the filter at " +
@@ -628,6 +630,8 @@ const std::map<std::string, ReloadRule, std::less<>>& ReloadRules() {
       {"estimator.outlier_threshold", {Rule::kRestart, "the pose filter is configured at start, on its own thread"}},
       {"estimator.rate_divider", {Rule::kLive, ""}},
       {"estimator.thermal_model", {Rule::kRestart, "the thermal model is set up at start"}},
+      {"estimator.divergence_nis_per_row", {Rule::kRestart, "the pose filter is configured at start, on its own thread"}},
+      {"estimator.divergence_after_s", {Rule::kRestart, "the pose filter is configured at start, on its own thread"}},
       {"gaits.default_gait", {Rule::kRestart, "it is the gait the chain starts in"}},
       {"gaits.max_joint_velocity_rad_s", {Rule::kLiveIfLower, ""}},
       {"gaits.blend_time_s", {Rule::kRestart, "the gait generator is built with it at start"}},
@@ -879,6 +883,8 @@ void ApplyDefaults(DaemonConfig* c, const ConfigEnvironment& env) {
   SetIfAbsent(est->has_outlier_detection(), [&] { est->set_outlier_detection(true); });
   SetIfAbsent(est->has_outlier_threshold(), [&] { est->set_outlier_threshold(50); });
   SetIfAbsent(est->has_thermal_model(), [&] { est->set_thermal_model(true); });
+  SetIfAbsent(est->has_divergence_nis_per_row(), [&] { est->set_divergence_nis_per_row(10); });
+  SetIfAbsent(est->has_divergence_after_s(), [&] { est->set_divergence_after_s(1); });
   // The filter at about 50 Hz: its noise model is per second and was tuned at the thesis's
   // 20 Hz; run every cycle at 500 Hz it costs a fifth of a core and squeezes the group I/O's
   // window for nothing the gaits use.

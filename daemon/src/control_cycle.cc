@@ -116,6 +116,8 @@ ControlCycleOptions ControlCycleOptionsFromConfig(const snaked::v1::DaemonConfig
   }
   o.pose.outlier_detection = config.estimator().outlier_detection();
   o.pose.outlier.threshold = config.estimator().outlier_threshold();
+  o.pose.divergence_nis_per_row = config.estimator().divergence_nis_per_row();
+  o.pose.divergence_after_s = config.estimator().divergence_after_s();
   o.estimator_divider = static_cast<int>(config.estimator().rate_divider());
   // The pose filter needs at least 3 modules (the virtual chassis's SVD).
   o.estimator_enabled = o.module_count >= 3;
@@ -571,9 +573,12 @@ estimators::PoseFilterStatus ControlCycle::StepFilter(const EstimatorInput& in) 
     const Eigen::Quaterniond q(r);
     v.quaternion_wxyz = {q.w(), q.x(), q.y(), q.z()};
     v.outliers = pose_->last_outlier_count();
+    const int rows = pose_->last_measurement_dimension();
+    v.nis_per_row = rows > 0 ? pose_->last_nis() / rows : 0.0;
   }
   v.outliers_total = pose_->outliers_flagged();
   v.resets = pose_->resets();
+  if (const estimators::PoseFilterResetEvent* r = pose_->last_reset()) v.last_reset = r->reason;
   ++v.steps;
   v.inputs_dropped = inputs_dropped_.load(std::memory_order_relaxed);
   estimate_.Write(v);

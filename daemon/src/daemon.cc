@@ -122,6 +122,9 @@ struct Daemon::Impl final : CliHandler {
   bool was_estopped = false;
   bool pending_estop_event = false;
   RtEvent estop_event;
+  bool pending_reset_event = false;
+  RtEvent reset_event;
+  long resets_logged = 0;
   // Module gains from a mission: sent, then acknowledged by every module (control thread).
   bool pending_gains_event = false;
   RtEvent gains_event;
@@ -274,6 +277,7 @@ struct Daemon::Impl final : CliHandler {
       pending_estop_event = true;
     }
     was_estopped = st.supervisor.estopped;
+    EstimatorResetStep(t);
     PushTelemetry(t, index);
     health.RtBeat(control_beat, deadline_ns, stats.overruns == last_overruns || index < 2);
     last_overruns = stats.overruns;
@@ -284,6 +288,20 @@ struct Daemon::Impl final : CliHandler {
   uint64_t last_overruns = 0;
   double next_log_s = 0;
   uint64_t last_estimate_step = 0;
+
+  // A pose filter reset (numerical, or the statistical divergence check's restart) is a fault
+  // event: the estimate is unhealthy for control.estimator_stale_s and arming is refused.
+  void EstimatorResetStep(double t) noexcept {
+    const EstimateView& e = cycle->cycle_estimate();
+    if (e.resets == resets_logged || pending_reset_event) return;
+    const std::string_view why = estimators::PoseFilterStatusName(e.last_reset);
+    char text[kRtEventTextSize];
+    std::snprintf(text, sizeof text, "pose filter reset (%ld in all): %.*s", e.resets, static_cast<int>(why.size()),
+                  why.data());
+    reset_event = MakeRtEvent(t, EventKind::kFault, kNoModule, text);
+    pending_reset_event = true;
+    resets_logged = e.resets;
+  }
 
   // Hands a mission's module gains to the group I/O, which sends them with the next cycles
   // until every module has taken them; both steps are events in the log.
@@ -333,6 +351,7 @@ struct Daemon::Impl final : CliHandler {
     if (pending_rt_event && tlog->RtPushEvent(rt_event)) pending_rt_event = false;
     if (pending_gains_event && tlog->RtPushEvent(gains_event)) pending_gains_event = false;
     if (pending_estop_event && tlog->RtPushEvent(estop_event)) pending_estop_event = false;
+    if (pending_reset_event && tlog->RtPushEvent(reset_event)) pending_reset_event = false;
     // Feedback and commands at 100 Hz of the loop's time (not every N-th cycle: after an
     // overrun the loop skips deadlines, and the log's rate stays what it says).
     if (t >= next_log_s) {
@@ -716,6 +735,12 @@ struct Daemon::Impl final : CliHandler {
     e->set_healthy(s.estimator_healthy);
     e->set_filter(std::string(estimators::PoseFilterKindName(cycle->options().pose.kind)));
     e->set_detail(std::string(cycle->estimator_reason()));
+    {
+      const EstimateView v = cycle->estimate();
+      e->set_resets(v.resets);
+      if (v.resets > 0) e->set_last_reset(std::string(estimators::PoseFilterStatusName(v.last_reset)));
+      e->set_nis_per_row(v.nis_per_row);
+    }
     {
       std::lock_guard<std::mutex> lock(mission_mutex);
       auto* m = st->mutable_mission();

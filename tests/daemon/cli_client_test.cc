@@ -159,6 +159,38 @@ TEST(CliClientTest, PrintsStatusAndErrors) {
   EXPECT_EQ(err2.str(), "snakectl: <prompt>: 1 error\n<prompt>:1:6: error: x\n  wait 5\n       ^\n");
 }
 
+// The estimator's line: health, filter, why not healthy, the consistency of its last update and
+// its resets with the last one's reason.
+TEST(CliClientTest, PrintsTheEstimatorsConsistencyAndResets) {
+  Reply r;
+  r.set_ok(true);
+  auto* s = r.mutable_status();
+  s->set_state(snaked::v1::STATE_IDLE);
+  auto* e = s->mutable_estimator();
+  e->set_healthy(false);
+  e->set_filter("ssukf");
+  e->set_detail("the pose filter diverged and was reset");
+  e->set_resets(2);
+  e->set_last_reset("reset: innovations inconsistent");
+  e->set_nis_per_row(112.456);
+  std::ostringstream out, err;
+  PrintReply(r, out, err);
+  EXPECT_EQ(out.str(),
+            "state: idle\n"
+            "estimator: NOT healthy (ssukf): the pose filter diverged and was reset; NIS per row 112.46, 2 resets "
+            "(last: reset: innovations inconsistent)\n"
+            "command lease: free\n");
+  e->set_healthy(true);
+  e->clear_detail();
+  e->set_resets(0);
+  e->clear_last_reset();
+  e->set_nis_per_row(0.93);
+  std::ostringstream out2;
+  PrintReply(r, out2, err);
+  EXPECT_EQ(out2.str(), "state: idle\nestimator: healthy (ssukf); NIS per row 0.93, 0 resets\ncommand lease: free\n");
+  EXPECT_EQ(err.str(), "");
+}
+
 TEST(CliClientTest, DefaultSocketPathFollowsTheConfigRule) {
   ConfigEnvironment env;
   EXPECT_EQ(DefaultSocketPath(env), "snaked-run/snaked.sock");

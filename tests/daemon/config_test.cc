@@ -19,6 +19,7 @@
 #include <google/protobuf/util/message_differencer.h>
 
 #include "snake/common/random.h"
+#include "snake/daemon/control_cycle.h"
 
 namespace snake::daemon {
 namespace {
@@ -355,6 +356,36 @@ TEST(ConfigTest, EstimatorRateDivider) {
             "snaked.conf:1:27: control.cpu_affinity[1]: CPU 1 is listed twice");
 }
 
+// The estimator section reaches the pose filter the control cycle builds: the kind, the outlier
+// threshold and the divergence check (on by default in snaked, off in the library).
+TEST(ConfigTest, EstimatorSettingsReachThePoseFilter) {
+  const ControlCycleOptions defaults = ControlCycleOptionsFromConfig(ParseConfig("", "snaked.conf", kEnv));
+  EXPECT_EQ(defaults.pose.kind, estimators::PoseFilterKind::kSsukf);
+  EXPECT_EQ(defaults.pose.divergence_nis_per_row, 10);
+  EXPECT_EQ(defaults.pose.divergence_after_s, 1);
+  EXPECT_EQ(estimators::PoseFilterOptions{}.divergence_nis_per_row, 0);
+  const ControlCycleOptions o = ControlCycleOptionsFromConfig(ParseConfig(
+      "estimator { filter: UKF outlier_threshold: 30 divergence_nis_per_row: 25 divergence_after_s: 2 }", "snaked.conf",
+      kEnv));
+  EXPECT_EQ(o.pose.kind, estimators::PoseFilterKind::kUkf);
+  EXPECT_EQ(o.pose.outlier.threshold, 30);
+  EXPECT_EQ(o.pose.divergence_nis_per_row, 25);
+  EXPECT_EQ(o.pose.divergence_after_s, 2);
+  EXPECT_NO_THROW(estimators::PoseFilter{o.pose});
+}
+
+// The pose filter's statistical divergence check: 0 turns it off; a negative bound, or a time
+// too short to be a sustained run of updates, is refused with the field and the range.
+TEST(ConfigTest, EstimatorDivergenceCheck) {
+  EXPECT_EQ(ErrorOf("estimator { divergence_nis_per_row: 0 }"), "");
+  EXPECT_EQ(ErrorOf("estimator { divergence_nis_per_row: -1 }"),
+            "snaked.conf:1:13: estimator.divergence_nis_per_row = -1 is outside [0, 1000]");
+  EXPECT_EQ(ErrorOf("estimator { divergence_after_s: 0.05 }"),
+            "snaked.conf:1:13: estimator.divergence_after_s = 0.05 is outside [0.1, 60]");
+  EXPECT_EQ(ErrorOf("estimator { divergence_after_s: nan }"),
+            "snaked.conf:1:13: estimator.divergence_after_s = nan is outside [0.1, 60]");
+}
+
 TEST(ConfigTest, CliSocketChecks) {
   EXPECT_EQ(ErrorOf("cli { mode: \"0666\" }"),
             "snaked.conf:1:7: cli.mode: '0666' lets every local user connect and command the robot; use group access "
@@ -390,6 +421,8 @@ TEST(ConfigTest, DefaultsAreFilledIn) {
   EXPECT_EQ(c.estimator().filter(), snaked::v1::Estimator::SSUKF);
   EXPECT_TRUE(c.estimator().outlier_detection());
   EXPECT_DOUBLE_EQ(c.estimator().outlier_threshold(), 50);
+  EXPECT_DOUBLE_EQ(c.estimator().divergence_nis_per_row(), 10);
+  EXPECT_DOUBLE_EQ(c.estimator().divergence_after_s(), 1);
   EXPECT_EQ(c.estimator().rate_divider(), 10u);  // 50 Hz at the default 500 Hz
   EXPECT_EQ(c.gaits().default_gait(), "serpenoid");
   EXPECT_NEAR(c.gaits().max_joint_velocity_rad_s(), 3.456, 1e-3);

@@ -9,9 +9,12 @@
 
 #include <chrono>
 #include <cmath>
+#include <numbers>
+#include <string>
 #include <thread>
 #include <vector>
 
+#include "snake/estimators/kinematics.h"
 #include "snake/testing/limit_malloc.h"
 #include "snake/vcan_sim/chain.h"
 
@@ -529,6 +532,75 @@ TEST(ControlCycleTest, TheEstimatorStartsFromTheImusAndIsHealthy) {
   // Flat and still: roll and pitch near 0.
   EXPECT_NEAR(s.roll_rad, 0.0, 0.05);
   EXPECT_NEAR(s.pitch_rad, 0.0, 0.05);
+}
+
+constexpr double kPi = std::numbers::pi;
+
+// Still, bent, and each module's accelerometer reading gravity as a chain in the world
+// orientation `world_from_base` would (the head's input face; estimators::ChainKinematics).
+void StillChainUnderGravity(const Eigen::Matrix3d& world_from_base, std::vector<drivers::JointFeedback>* fb,
+                            double accel_scale = 1) {
+  estimators::KinematicsOptions ko;
+  ko.module_count = kModules;
+  const estimators::ChainKinematics kin(ko);
+  std::vector<double> joints(kModules);
+  for (int j = 0; j < kModules; ++j) joints[static_cast<std::size_t>(j)] = 0.4 * std::sin(0.9 * j);
+  std::vector<Eigen::Isometry3d> poses(kModules);
+  ASSERT_EQ(kin.ForwardKinematics(joints, poses), estimators::ChainStatus::kOk);
+  for (std::size_t i = 0; i < fb->size(); ++i) {
+    auto& f = (*fb)[i];
+    f.position_rad = static_cast<float>(joints[i]);
+    const Eigen::Vector3d a =
+        accel_scale * (world_from_base * poses[i].linear()).transpose() * Eigen::Vector3d(0, 0, 9.81);
+    f.accel_m_s2 = {static_cast<float>(a(0)), static_cast<float>(a(1)), static_cast<float>(a(2))};
+    f.gyro_rad_s = {0.0f, 0.0f, 0.0f};
+  }
+}
+
+// The accelerometers of modules 3, 6, 7 and 12 turn upside down (OD-3's fault) with outlier
+// detection off: no state explains them, the innovations stay far outside S (NIS per row
+// 110-175), the statistical divergence check restarts the filter from the readings, and the
+// estimate says why it is unhealthy, with the reset's reason for the log's fault event.
+// Measured: the first restart 1.00 s after the fault; without the check none in 3 s. (Faults
+// the model can explain do not count: a chain turned over in an instant, or every accelerometer
+// reading three times gravity, which the 500 Hz filter puts into its world acceleration, give
+// NIS per row 186 on the first update and 0.6 from then on.)
+TEST(ControlCycleTest, AnInconsistentEstimatorIsRestartedAndReportedUnhealthy) {
+  for (const bool checked : {true, false}) {
+    ControlCycleOptions o = Options(true);
+    o.pose.divergence_nis_per_row = checked ? 10 : 0;
+    o.pose.divergence_after_s = 1;
+    o.pose.outlier_detection = false;
+    Harness h(o);
+    // Level (the SEA Snake's up, -x of the head, along world z), for 1 s.
+    const Eigen::Matrix3d level = Eigen::AngleAxisd(kPi / 2, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    StillChainUnderGravity(level, &h.fb());
+    for (int k = 0; k < 500; ++k) h.Step();
+    ASSERT_TRUE(h.dut().estimator_healthy()) << h.dut().estimator_reason();
+    ASSERT_EQ(h.dut().estimate().resets, 0);
+    StillChainUnderGravity(level, &h.fb());
+    for (int i : {3, 6, 7, 12}) {
+      auto& a = h.fb()[static_cast<std::size_t>(i)].accel_m_s2;
+      for (auto& c : a) c = -c;
+    }
+    double restart_after_s = -1;
+    for (int k = 0; k < 1500 && restart_after_s < 0; ++k) {
+      h.Step();
+      if (h.dut().estimate().resets > 0) restart_after_s = (k + 1) / static_cast<double>(kRate);
+    }
+    if (!checked) {
+      EXPECT_LT(restart_after_s, 0) << "a restart without the check";
+      continue;
+    }
+    ASSERT_GT(restart_after_s, 0) << "no restart within 3 s of the fault";
+    EXPECT_GE(restart_after_s, 1.0);
+    EXPECT_LE(restart_after_s, 1.3);
+    const EstimateView v = h.dut().estimate();
+    EXPECT_EQ(v.last_reset, estimators::PoseFilterStatus::kResetInconsistent);
+    EXPECT_FALSE(h.dut().estimator_healthy());
+    EXPECT_EQ(std::string(h.dut().estimator_reason()), "the pose filter diverged and was reset");
+    std::printf("restarted %.2f s after the fault\n", restart_after_s);
+  }
 }
 
 TEST(ControlCycleTest, TheEstimatorThreadFeedsTheCycleWithoutAllocatingOnIt) {

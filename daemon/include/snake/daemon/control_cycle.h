@@ -70,8 +70,10 @@ struct EstimateView {
   double roll_rad = 0, pitch_rad = 0, yaw_rad = 0;
   std::array<double, 4> quaternion_wxyz{1, 0, 0, 0};  // the head in the world
   int outliers = 0;        // of the last update
+  double nis_per_row = 0;  // the last update's NIS over its measurement rows (~1 when consistent)
   long outliers_total = 0;
   long resets = 0;
+  estimators::PoseFilterStatus last_reset = estimators::PoseFilterStatus::kOk;  // the reason of the last one
   uint64_t steps = 0;
   uint64_t inputs_dropped = 0;  // threaded: readings the estimator thread had no room for
 };
