@@ -22,6 +22,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -41,9 +42,14 @@ constexpr const char* kUsage =
     "usage: snake-estimate LOG [--out FILE] [--filter ssukf|ukf|ekf|hierarchical] [--modules N]\n"
     "                      [--outliers on|off] [--noise-adjustment on|off] [--missing remove|inflate]\n"
     "                      [--body-frame virtual_chassis|shape_matching|head_fixed|head_orientation_com]\n"
-    "                      [--profile thesis|refined] [--lenient]\n"
+    "                      [--profile thesis|refined] [--ekf-iterations N] [--sigma-iterations N]\n"
+    "                      [--ssukf-alpha A] [--outlier-threshold XI] [--outlier-passes N]\n"
+    "                      [--quarantine on|off] [--divergence-nis-per-row X] [--divergence-after-s S]\n"
+    "                      [--lenient]\n"
     "  LOG: the CSV sensor log ('-' for standard input) or snaked's telemetry log (sqlite);\n"
     "       estimates go to --out (default stdout)\n";
+
+std::string FormatBound(double x);
 
 struct Options {
   std::string log, out;
@@ -56,7 +62,35 @@ struct Options {
   BodyFrameKind body_frame = BodyFrameKind::kVirtualChassis;
   bool refined = false;  // --profile refined: RefinedPoseFilter (pose filters only)
   bool lenient = false;
+  // Unset: the profile's. Applied on top of it, so any PoseFilterOptions the flags name can be
+  // replayed (the NEES tests' consistent configurations among them).
+  std::optional<int> ekf_iterations, sigma_iterations, outlier_passes;
+  std::optional<double> ssukf_alpha, outlier_threshold, divergence_nis_per_row, divergence_after_s;
+  std::optional<bool> quarantine;
 };
+
+// A whole-string number within [lo, hi] (lo_open: (lo, hi]), or an error naming the flag.
+double Number(const std::string& flag, const std::string& v, double lo, double hi, bool lo_open = false) {
+  char* end = nullptr;
+  const double x = std::strtod(v.c_str(), &end);
+  const bool in = std::isfinite(x) && (lo_open ? x > lo : x >= lo) && x <= hi;
+  if (v.empty() || *end != '\0' || !in) {
+    throw std::invalid_argument(flag + ": '" + v + "' is not a number in " + (lo_open ? "(" : "[") +
+                                FormatBound(lo) + ", " + FormatBound(hi) + "]");
+  }
+  return x;
+}
+int Count(const std::string& flag, const std::string& v, int lo, int hi) {
+  const double x = Number(flag, v, lo, hi);
+  if (x != std::floor(x)) throw std::invalid_argument(flag + ": '" + v + "' is not a whole number");
+  return static_cast<int>(x);
+}
+
+std::string FormatBound(double x) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g", x);
+  return b;
+}
 
 bool OnOff(const std::string& flag, const std::string& v) {
   if (v == "on") return true;
@@ -117,11 +151,32 @@ Options Parse(int argc, char** argv) {
     } else if (a == "--profile") {
       if (v != "thesis" && v != "refined") throw std::invalid_argument("--profile: '" + v + "' is not thesis or refined");
       o.refined = v == "refined";
+    } else if (a == "--ekf-iterations") {
+      o.ekf_iterations = Count(a, v, 1, 100);
+    } else if (a == "--sigma-iterations") {
+      o.sigma_iterations = Count(a, v, 1, 100);
+    } else if (a == "--outlier-passes") {
+      o.outlier_passes = Count(a, v, 1, 2 * kMaxModules);
+    } else if (a == "--ssukf-alpha") {
+      o.ssukf_alpha = Number(a, v, 0, 1, true);
+    } else if (a == "--outlier-threshold") {
+      o.outlier_threshold = Number(a, v, 0, 1000, true);
+    } else if (a == "--divergence-nis-per-row") {
+      o.divergence_nis_per_row = Number(a, v, 0, 1000);
+    } else if (a == "--divergence-after-s") {
+      o.divergence_after_s = Number(a, v, 0, 3600);
+    } else if (a == "--quarantine") {
+      o.quarantine = OnOff(a, v);
     } else {
       throw std::invalid_argument("unknown option " + a);
     }
   }
   if (o.log.empty()) throw std::invalid_argument("no sensor log given");
+  if (o.hierarchical && (o.ekf_iterations || o.sigma_iterations || o.outlier_passes || o.ssukf_alpha ||
+                         o.outlier_threshold || o.divergence_nis_per_row || o.divergence_after_s || o.quarantine)) {
+    throw std::invalid_argument("the pose filter's options (iterations, alpha, outliers, quarantine, divergence) do "
+                                "not apply to --filter hierarchical");
+  }
   if (o.refined && o.hierarchical) {
     throw std::invalid_argument("--profile refined: the profile is the pose filters'; --filter hierarchical has none");
   }
@@ -178,6 +233,14 @@ int Run(const Options& o) {
   fo.noise.state_based_adjustment = o.noise_adjustment;
   fo.missing_data = o.missing;
   fo.model.body_frame = o.body_frame;
+  if (o.ekf_iterations) fo.ekf_iterations = *o.ekf_iterations;
+  if (o.sigma_iterations) fo.sigma_iterations = *o.sigma_iterations;
+  if (o.outlier_passes) fo.outlier_passes = *o.outlier_passes;
+  if (o.ssukf_alpha) fo.ssukf_alpha = *o.ssukf_alpha;
+  if (o.outlier_threshold) fo.outlier.threshold = *o.outlier_threshold;
+  if (o.divergence_nis_per_row) fo.divergence_nis_per_row = *o.divergence_nis_per_row;
+  if (o.divergence_after_s) fo.divergence_after_s = *o.divergence_after_s;
+  if (o.quarantine) fo.quarantine.enabled = *o.quarantine;
   PoseFilter filter(fo);
   HierarchicalAttitudeOptions ho;
   ho.kinematics.module_count = m;

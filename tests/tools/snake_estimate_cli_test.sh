@@ -45,6 +45,10 @@ for filter in ssukf ukf ekf hierarchical; do run_and_check "$filter" "$filter"; 
 for frame in shape_matching head_fixed head_orientation_com; do run_and_check "ssukf-$frame" ssukf --body-frame "$frame"; done
 # snaked's refinements (RefinedPoseFilter).
 run_and_check "ekf-refined" ekf --profile refined
+# The NEES tests' consistent configurations, and the rest of the pose filter's options.
+run_and_check "ssukf-scaled-iterated" ssukf --ssukf-alpha 0.2 --sigma-iterations 2
+run_and_check "ekf-iterated" ekf --ekf-iterations 2 --outlier-threshold 30 --outlier-passes 2
+run_and_check "ukf-checked" ukf --quarantine on --divergence-nis-per-row 10 --divergence-after-s 1
 
 # A bad line stops it, naming the place; --lenient skips it and says so.
 { head -n 20 "$work/log.csv"; echo "0.5,0,zz,0,0,0,0,0,0,0"; } > "$work/bad.csv"
@@ -56,6 +60,19 @@ grep -q "bad.csv:21:7: joint_rad: 'zz' is not a finite number or NA" "$work/bad.
 grep -q "1 bad log lines skipped" "$work/bad.txt" || fail "--lenient summary: $(cat "$work/bad.txt")"
 err=$("$build/estimators/snake-estimate" "$work/log.csv" --filter pf 2>&1); rc=$?
 [ "$rc" = 2 ] && grep -q "\-\-filter: 'pf' is not one of ssukf, ukf, ekf, hierarchical" <<<"$err" || fail "bad --filter: exit $rc: $err"
+for bad in "--ssukf-alpha 0|--ssukf-alpha: '0' is not a number in (0, 1]" \
+           "--ekf-iterations 1.5|--ekf-iterations: '1.5' is not a whole number" \
+           "--sigma-iterations 0|--sigma-iterations: '0' is not a number in \[1, 100\]" \
+           "--outlier-threshold nan|--outlier-threshold: 'nan' is not a number in (0, 1000]" \
+           "--divergence-nis-per-row -1|--divergence-nis-per-row: '-1' is not a number in \[0, 1000\]" \
+           "--quarantine maybe|--quarantine: 'maybe' is not on or off"; do
+  args=${bad%%|*}; want=${bad#*|}
+  # shellcheck disable=SC2086
+  err=$("$build/estimators/snake-estimate" "$work/log.csv" $args 2>&1); rc=$?
+  [ "$rc" = 2 ] && grep -q -- "$want" <<<"$err" || fail "bad $args: exit $rc: $err"
+done
+err=$("$build/estimators/snake-estimate" "$work/log.csv" --filter hierarchical --ssukf-alpha 0.5 2>&1); rc=$?
+[ "$rc" = 2 ] && grep -q "do not apply to --filter hierarchical" <<<"$err" || fail "hierarchical with a pose option: exit $rc: $err"
 err=$("$build/estimators/snake-estimate" "$work/log.csv" --body-frame tail 2>&1); rc=$?
 [ "$rc" = 2 ] && grep -q "\-\-body-frame: 'tail' is not one of virtual_chassis" <<<"$err" || fail "bad --body-frame: exit $rc: $err"
 err=$("$build/estimators/snake-estimate" "$work/log.csv" --profile best 2>&1); rc=$?
