@@ -125,7 +125,7 @@ std::string_view PoseFilterStatusName(PoseFilterStatus status) {
     case PoseFilterStatus::kPredictOnly: return "predict only (all modules missing)";
     case PoseFilterStatus::kNotInitialized: return "not initialized";
     case PoseFilterStatus::kRejectedNonFinite: return "rejected: non-finite input";
-    case PoseFilterStatus::kRejectedDt: return "rejected: dt < 0 or > max_dt_s";
+    case PoseFilterStatus::kRejectedDt: return "rejected: dt < 0, < min_dt_s or > max_dt_s";
     case PoseFilterStatus::kRejectedDuplicateTimestamp: return "rejected: duplicated timestamp";
     case PoseFilterStatus::kRejectedSize: return "rejected: wrong size";
     case PoseFilterStatus::kResetNonFiniteState: return "reset: non-finite state";
@@ -144,6 +144,14 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
       n_(model_.state_size()),
       nz_(model_.measurement_size()) {
   const auto& o = options;
+  ThrowUnless(PoseFilterKindName(o.kind) != "?", "PoseFilterOptions::kind is not a PoseFilterKind");
+  ThrowUnless(o.missing_data == MissingDataMode::kRemove || o.missing_data == MissingDataMode::kInflateZeroInnovation,
+              "PoseFilterOptions::missing_data is not a MissingDataMode");
+  ThrowUnless(o.quaternion_chart == QuaternionChart::kGeodesic || o.quaternion_chart == QuaternionChart::kAdditive,
+              "PoseFilterOptions::quaternion_chart is not a QuaternionChart");
+  // NaN would pass the weight checks below (max(NaN, 0) is 0 or NaN) and reset every step.
+  ThrowUnless(std::isfinite(o.ukf_beta) && std::isfinite(o.ukf_kappa) && std::isfinite(o.ssukf_beta),
+              "PoseFilterOptions: ukf_beta, ukf_kappa and ssukf_beta must be finite");
   ThrowUnless(std::isfinite(o.inflated_variance) && o.inflated_variance > 0,
               "PoseFilterOptions::inflated_variance must be > 0");
   ThrowUnless(std::isfinite(o.ekf_jacobian_step) && o.ekf_jacobian_step > 0,
@@ -160,6 +168,8 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
   ThrowUnless(std::isfinite(o.quaternion_radial_variance) && o.quaternion_radial_variance > 0,
               "PoseFilterOptions::quaternion_radial_variance must be > 0");
   ThrowUnless(std::isfinite(o.max_dt_s) && o.max_dt_s > 0, "PoseFilterOptions::max_dt_s must be > 0");
+  ThrowUnless(std::isfinite(o.min_dt_s) && o.min_dt_s >= 0 && o.min_dt_s < o.max_dt_s,
+              "PoseFilterOptions::min_dt_s must be in [0, max_dt_s)");
   ThrowUnless(o.outlier_passes >= 1 && o.outlier_passes <= 2 * kMaxModules,
               "PoseFilterOptions::outlier_passes must be in 1.." + std::to_string(2 * kMaxModules));
   const auto& qo = o.quarantine;
@@ -675,7 +685,7 @@ PoseFilterStatus PoseFilter::Predict(double time_s, std::span<const double> cmd)
   }
   const double dt = time_s - time_s_;
   if (dt == 0) return Count(PoseFilterStatus::kRejectedDuplicateTimestamp);
-  if (dt < 0 || dt > options_.max_dt_s) return Count(PoseFilterStatus::kRejectedDt);
+  if (dt < options_.min_dt_s || dt > options_.max_dt_s) return Count(PoseFilterStatus::kRejectedDt);
   MaterialiseCovariance();  // two predictions in a row
   ProcessNoise(x_, dt, !cmd.empty());
   // Q is added before the propagation (spec 4.1): P- = F (P + Q) F^T, sigma points of P + Q.

@@ -1100,6 +1100,7 @@ TEST(PoseFilterTest, SigmaPointsHaveUnitMoments) {
     o.model.accel_damping_per_s = 0;
     o.quaternion_chart = c.chart;
     o.ssukf_alpha = c.ssukf_alpha;
+    o.min_dt_s = 0;  // the 1 ns prediction below is this test's point
     PoseFilter dut(o);
     const int n = PoseStateSize(m);
     Eigen::VectorXd x = Eigen::VectorXd::Zero(n);
@@ -1207,12 +1208,13 @@ TEST(PoseFilterTest, BadInputIsRejectedAndCounted) {
   EXPECT_EQ(dut.Step(sim.time_s(), sim.readings()), PoseFilterStatus::kRejectedDuplicateTimestamp);
   EXPECT_EQ(dut.Predict(sim.time_s() - 0.01), PoseFilterStatus::kRejectedDt);
   EXPECT_EQ(dut.Predict(sim.time_s() + 5), PoseFilterStatus::kRejectedDt);
+  EXPECT_EQ(dut.Predict(sim.time_s() + 1e-6), PoseFilterStatus::kRejectedDt);  // below min_dt_s
   EXPECT_EQ(dut.Update(std::span<const ModuleReading>(r.data(), 3)), PoseFilterStatus::kRejectedSize);
   EXPECT_EQ(dut.Predict(sim.time_s() + 0.05, std::vector<double>(3, 0.0)), PoseFilterStatus::kRejectedSize);
   EXPECT_EQ(dut.state(), after_update);  // rejections change nothing
   EXPECT_EQ(dut.count(PoseFilterStatus::kRejectedNonFinite), 3);
   EXPECT_EQ(dut.count(PoseFilterStatus::kRejectedDuplicateTimestamp), 2);
-  EXPECT_EQ(dut.count(PoseFilterStatus::kRejectedDt), 2);
+  EXPECT_EQ(dut.count(PoseFilterStatus::kRejectedDt), 3);
   EXPECT_EQ(dut.count(PoseFilterStatus::kRejectedSize), 2);
   EXPECT_EQ(dut.count(PoseFilterStatus::kNotInitialized), 2);
   (void)before;
@@ -1563,6 +1565,24 @@ TEST(PoseFilterTest, RejectsBadOptions) {
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   o = Options(PoseFilterKind::kSsukf, 8);
   o.unmeasured_joint_floor_after_s = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.ssukf_beta = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kUkf, 8);
+  o.ukf_beta = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kUkf, 8);
+  o.kind = static_cast<PoseFilterKind>(7);
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kUkf, 8);
+  o.missing_data = static_cast<MissingDataMode>(9);
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kUkf, 8);
+  o.quaternion_chart = static_cast<QuaternionChart>(9);
+  EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
+  o = Options(PoseFilterKind::kSsukf, 8);
+  o.min_dt_s = o.max_dt_s;
   EXPECT_THROW(PoseFilter{o}, std::invalid_argument);
   o = Options(PoseFilterKind::kSsukf, 8);
   o.divergence_nis_per_row = -1;

@@ -263,6 +263,10 @@ struct PoseFilterOptions {
   /// A step longer than this is rejected (kRejectedDt): the models are meaningless over it; call
   /// Initialize() again.
   double max_dt_s = 1.0;
+  /// A step shorter than this is rejected too (kRejectedDt): h's nearby shapes are dt apart
+  /// (A5) and its accelerometer term divides by dt^2, so a near-duplicate timestamp (1 us)
+  /// turns rounding into garbage predictions. 0 allows any dt > 0.
+  double min_dt_s = 1e-4;
 };
 
 /// Result of one Predict()/Update() (the cycle never throws).
@@ -271,7 +275,7 @@ enum class PoseFilterStatus : uint8_t {
   kPredictOnly,                  // Update with every module missing: prediction kept
   kNotInitialized,               // Predict/Update before Initialize
   kRejectedNonFinite,            // NaN or infinite input (time, readings, commands)
-  kRejectedDt,                   // dt < 0 or dt > max_dt_s
+  kRejectedDt,                   // dt < 0, 0 < dt < min_dt_s or dt > max_dt_s
   kRejectedDuplicateTimestamp,   // dt == 0
   kRejectedSize,                 // a span of the wrong size
   kResetNonFiniteState,          // divergence: state or covariance non-finite (or beyond 1e100); reset
