@@ -145,7 +145,8 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options)
       nz_(model_.measurement_size()) {
   const auto& o = options;
   ThrowUnless(PoseFilterKindName(o.kind) != "?", "PoseFilterOptions::kind is not a PoseFilterKind");
-  ThrowUnless(o.missing_data == MissingDataMode::kRemove || o.missing_data == MissingDataMode::kInflateZeroInnovation,
+  ThrowUnless(o.missing_data == MissingDataMode::kRemove || o.missing_data == MissingDataMode::kInflateZeroInnovation ||
+                  o.missing_data == MissingDataMode::kInflateZeroValue,
               "PoseFilterOptions::missing_data is not a MissingDataMode");
   ThrowUnless(o.quaternion_chart == QuaternionChart::kGeodesic || o.quaternion_chart == QuaternionChart::kAdditive,
               "PoseFilterOptions::quaternion_chart is not a QuaternionChart");
