@@ -381,6 +381,20 @@ TEST(PoseFilterTest, RefinedPoseFilterSetsItsFourOptions) {
   EXPECT_NO_THROW(PoseFilter{r});
 }
 
+// EKF, UKF and SSUKF (in that order) started from one perturbed prior of sim's truth, for the
+// agreement tests (EST-2).
+std::vector<PoseFilter> ThreeFiltersFromOnePrior(int m, const Simulator& sim) {
+  std::vector<PoseFilter> filters;
+  for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
+    filters.emplace_back(Options(kind, m));
+  }
+  std::mt19937 init_rng(8);
+  const Eigen::MatrixXd p0 = InitialP(filters[0].options(), m);
+  const Eigen::VectorXd x0 = Perturbed(sim.truth(), p0, &init_rng);
+  for (auto& f : filters) EXPECT_EQ(f.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+  return filters;
+}
+
 // Roll and pitch (ZYX) of the head's vehicle frame (x forward = -z of the module, z up = -x), as
 // the accuracy benchmark takes them (spec 5.1, A17).
 Eigen::Vector2d HeadRollPitchDeg(const Eigen::Matrix3d& head) {
@@ -397,15 +411,8 @@ Eigen::Vector2d HeadRollPitchDeg(const Eigen::Matrix3d& head) {
 // 0.298 deg and pitch 0.281 / 0.289 / 0.277 deg (EKF / UKF / SSUKF), the tilts within 0.35 deg.
 TEST(PoseFilterTest, ThreeFiltersAgreeInRollAndPitch) {
   const int m = 16;
-  std::vector<PoseFilter> filters;
-  for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
-    filters.emplace_back(Options(kind, m));
-  }
   Simulator sim(Options(PoseFilterKind::kSsukf, m), 7);
-  std::mt19937 init_rng(8);
-  const Eigen::MatrixXd p0 = InitialP(filters[0].options(), m);
-  const Eigen::VectorXd x0 = Perturbed(sim.truth(), p0, &init_rng);
-  for (auto& f : filters) ASSERT_EQ(f.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+  std::vector<PoseFilter> filters = ThreeFiltersFromOnePrior(m, sim);
   Eigen::Matrix<double, 2, 3> mae = Eigen::Matrix<double, 2, 3>::Zero();
   double worst_tilt_deg = 0;
   int samples = 0;
@@ -449,15 +456,8 @@ TEST(PoseFilterTest, ThreeFiltersAgreeInRollAndPitch) {
 // head within 5.22 deg (the EKF's 4.72, against 7.74 uniterated).
 TEST(PoseFilterTest, DISABLED_ThreeFiltersAgree) {
   const int m = 16;
-  std::vector<PoseFilter> filters;
-  for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
-    filters.emplace_back(Options(kind, m));
-  }
   Simulator sim(Options(PoseFilterKind::kSsukf, m), 7);
-  std::mt19937 init_rng(8);
-  const Eigen::MatrixXd p0 = InitialP(filters[0].options(), m);
-  const Eigen::VectorXd x0 = Perturbed(sim.truth(), p0, &init_rng);
-  for (auto& f : filters) ASSERT_EQ(f.Initialize(0, x0, p0), PoseFilterStatus::kOk);
+  std::vector<PoseFilter> filters = ThreeFiltersFromOnePrior(m, sim);
   double worst_deg = 0, worst_joint = 0, worst_truth_deg = 0;
   for (int k = 0; k < 100; ++k) {
     sim.Advance();
