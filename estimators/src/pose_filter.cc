@@ -359,15 +359,18 @@ PoseFilterStatus PoseFilter::Initialize(double time_s, std::span<const ModuleRea
       return Count(PoseFilterStatus::kRejectedNonFinite);
     }
   }
-  x_.setZero();
+  // The new state is built in x_tmp_ and taken only once its shape is known: a rejection
+  // leaves the filter as it was.
+  x_tmp_.setZero();
   for (int i = 0; i < m_; ++i) {
     const auto& r = readings[static_cast<size_t>(i)];
-    x_(kJointState + i) = (r.missing & kMissingEncoder) == 0 ? r.joint_rad : 0.0;
+    x_tmp_(kJointState + i) = (r.missing & kMissingEncoder) == 0 ? r.joint_rad : 0.0;
   }
-  x_(kQuaternionState) = 1;
-  if (model_.ComputeShapes(x_, nullptr, 0.05, kShapeCentre, &mean_shapes_) != ChainStatus::kOk) {
+  x_tmp_(kQuaternionState) = 1;
+  if (model_.ComputeShapes(x_tmp_, nullptr, 0.05, kShapeCentre, &mean_shapes_) != ChainStatus::kOk) {
     return Count(PoseFilterStatus::kRejectedNonFinite);
   }
+  x_ = x_tmp_;
   // Start-up check (quarantine.startup_max_angle_rad): the IMUs it finds are quarantined after
   // Start() cleared the quarantine, and left out of the initial attitude.
   ClearQuarantine();  // judged afresh, as Start() does
@@ -476,6 +479,7 @@ PoseFilterStatus PoseFilter::Start(double time_s) {
   ClearQuarantine();  // a new start judges every sensor afresh (a divergence reset keeps it)
   ConditionPosterior();
   inconsistent_since_s_ = -1;
+  unmeasured_s_.fill(0);  // a joint's encoder counts as missing from this start on
   time_s_ = time_s;
   start_time_s_ = time_s;
   startup_pending_ = options_.quarantine.enabled && options_.outlier_detection &&

@@ -963,6 +963,23 @@ TEST(PoseFilterTest, AJointWithoutItsEncoderKeepsTheSigmaFloor) {
     }
     EXPECT_LT(sigma(floored, 3), 0.05) << k;  // the other joints have encoders: no floor
   }
+  // A new start forgets how long an encoder was missing: the module gone for 1.25 s, then a new
+  // start with it still gone, and the joint gets no floor until 1 s after the start.
+  for (int k = 0; k < 50; ++k) {
+    sim.Advance();
+    std::vector<ModuleReading> r = sim.readings();
+    r[joint].missing = kMissingAll;
+    if (k == 25) {
+      ASSERT_GE(sigma(floored, joint), 0.05 - 1e-12);  // floored before the new start
+      ASSERT_EQ(floored.Initialize(sim.time_s(), r), PoseFilterStatus::kOk);
+      continue;
+    }
+    ASSERT_EQ(floored.Step(sim.time_s(), r, sim.commands()), PoseFilterStatus::kOk);
+    if (k > 25 && k < 44) {
+      EXPECT_LT(sigma(floored, joint), 0.05) << "after the new start, step " << k;
+    }
+  }
+  EXPECT_GE(sigma(floored, joint), 0.05 - 1e-12);
 }
 
 // Missing data: removing the rows and the thesis's R = 1e6 with zero innovation are the same
