@@ -1248,6 +1248,15 @@ TEST(PoseFilterTest, BadInputIsRejectedAndCounted) {
   EXPECT_EQ(dut.Step(sim.time_s(), sim.readings()), PoseFilterStatus::kOk);
 }
 
+// Appends every reset event of `filter` to `events` (room for a few reserved, so the sink does
+// not allocate in the tests' first resets).
+void CollectResets(PoseFilter* filter, std::vector<PoseFilterResetEvent>* events) {
+  events->reserve(4);
+  filter->set_reset_sink([](void* c, const PoseFilterResetEvent& e) {
+    static_cast<std::vector<PoseFilterResetEvent>*>(c)->push_back(e);
+  }, events);
+}
+
 TEST(PoseFilterTest, DivergenceResetsAndRepairsAreCounted) {
   const int m = 8;
   for (PoseFilterKind kind : {PoseFilterKind::kEkf, PoseFilterKind::kUkf, PoseFilterKind::kSsukf}) {
@@ -1255,10 +1264,7 @@ TEST(PoseFilterTest, DivergenceResetsAndRepairsAreCounted) {
     Simulator sim(o, 6);
     PoseFilter dut(o);
     std::vector<PoseFilterResetEvent> events;
-    events.reserve(4);
-    dut.set_reset_sink([](void* c, const PoseFilterResetEvent& e) {
-      static_cast<std::vector<PoseFilterResetEvent>*>(c)->push_back(e);
-    }, &events);
+    CollectResets(&dut, &events);
     EXPECT_EQ(dut.last_reset(), nullptr);
     const int n = PoseStateSize(m);
     // A covariance with a negative direction: repaired with jitter, counted, no reset.
@@ -1336,10 +1342,7 @@ TEST(PoseFilterTest, StatisticalDivergenceRestartsFromTheReadings) {
       Simulator sim(o, 11);
       PoseFilter dut(o);
       std::vector<PoseFilterResetEvent> events;
-      events.reserve(4);
-      dut.set_reset_sink([](void* c, const PoseFilterResetEvent& e) {
-        static_cast<std::vector<PoseFilterResetEvent>*>(c)->push_back(e);
-      }, &events);
+      CollectResets(&dut, &events);
       Eigen::MatrixXd p0 = InitialP(o, m);
       const Eigen::VectorXd x0 = ConfidentlyWrong(sim.truth(), &p0);
       ASSERT_EQ(dut.Initialize(0, x0, p0), PoseFilterStatus::kOk);

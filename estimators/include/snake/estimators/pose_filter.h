@@ -243,8 +243,8 @@ struct PoseFilterOptions {
   /// for divergence_after_s, the filter restarts from that update's readings (Initialize(): the
   /// encoders, the accelerometers' gravity, the start-up check), keeps the heading (yaw, which
   /// nothing observes) of the update before, and returns and counts kResetInconsistent, with a
-  /// reset event. A
-  /// consistent update has NIS / rows ~ 1 +- sqrt(2 / rows). 0 (default, the thesis): off.
+  /// reset event. A consistent update has NIS / rows ~ 1 +- sqrt(2 / rows). 0 (default, the
+  /// thesis): off.
   double divergence_nis_per_row = 0;
   double divergence_after_s = 1.0;
   /// Default kGeodesic (the spec marks the additive handling as an interpretation; kAdditive
