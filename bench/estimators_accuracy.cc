@@ -52,7 +52,7 @@
 //     leave a yaw offset that nothing observes afterwards; it is not drift.
 //   * Every table also shows that re-aligned yaw error ("aligned at 2 s") beside the spec's
 //     (aligned at t = 0), to tell the start-up transient from dead reckoning.
-//   * The baseline is the SSUKF with the filter's defaults: state-based noise adjustment and
+//   * The baseline is the SSUKF (or --baseline's filter) with the filter's defaults: noise adjustment and
 //     outlier detection on, SVD virtual chassis. Every row uses it unless stated.
 // Each band's concrete check is coded beside its table in RunBenchmark() and printed in the
 // report's "Acceptance bands" table.
@@ -60,6 +60,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -69,6 +70,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <numbers>
 #include <memory>
 #include <optional>
 #include <span>
@@ -111,6 +113,18 @@ constexpr int kImuObservedJoints = kModules - 1;
 // ------------------------------------------------------------------------------------------
 // Options and command line.
 
+// PoseFilterOptions set on top of the profile in every configuration (the trade-offs of
+// estimators/README.md, "Known weaknesses", are rows of these).
+struct FilterOverrides {
+  std::optional<double> ssukf_alpha, shape_step_s, joint_sigma_floor_deg;
+  std::optional<int> ekf_iterations, sigma_iterations;
+  std::optional<bool> rigid_rotation_terms;
+  bool Any() const {
+    return ssukf_alpha || shape_step_s || joint_sigma_floor_deg || ekf_iterations || sigma_iterations ||
+           rigid_rotation_terms;
+  }
+};
+
 struct BenchOptions {
   std::filesystem::path out_dir = "accuracy";
   int seeds = 3;
@@ -118,6 +132,9 @@ struct BenchOptions {
   double rate_Hz = 20;
   bool quick = false;
   bool refined = false;  // --profile refined: est::RefinedPoseFilter on every configuration
+  // --baseline: the filter of every row but Tables 4.1 and 4.2 (the spec's baseline is the SSUKF).
+  est::PoseFilterKind baseline = est::PoseFilterKind::kSsukf;
+  FilterOverrides overrides;
   std::vector<std::string> only;  // --only: these configurations, no tables or bands
 };
 
@@ -136,7 +153,8 @@ class UsageError : public std::runtime_error {
 
 constexpr std::string_view kUsage =
     "usage: snake-estimators-accuracy [--out DIR] [--seeds N] [--duration S] [--rate HZ] [--profile P] [--quick]\n"
-    "       [--only ID[,ID...]]\n"
+    "       [--baseline KIND] [--ssukf-alpha A] [--ekf-iterations N] [--sigma-iterations N]\n"
+    "       [--shape-step S] [--joint-sigma-floor DEG] [--rigid-rotation-terms] [--only ID[,ID...]]\n"
     "  Reproduces thesis Tables 4.1-4.6 and Fig. 4.9 with the pose filters on vcan_sim and\n"
     "  judges them against the acceptance bands EST-1..EST-10 (thesis_estimation.md 7.6).\n"
     "  --out DIR      output directory (default ./accuracy): accuracy_tables.md, accuracy.csv,\n"
@@ -148,6 +166,12 @@ constexpr std::string_view kUsage =
     "                 snaked's refinements (RefinedPoseFilter: command sigma, central gyro\n"
     "                 difference, 10 ms shape step, sensor quarantine with its start-up check,\n"
     "                 joint angles wrapped and limited) on every configuration\n"
+    "  --baseline K   ssukf (default, the spec's baseline), ukf or ekf: the filter of every row\n"
+    "                 except Tables 4.1 and 4.2, which compare the three\n"
+    "  --ssukf-alpha A, --ekf-iterations N, --sigma-iterations N, --shape-step S (0 = the\n"
+    "                 filter's dt), --joint-sigma-floor DEG, --rigid-rotation-terms (A6's terms in\n"
+    "                 the accelerometer model): PoseFilterOptions set on top of the\n"
+    "                 profile in every configuration (the report names them)\n"
     "  --quick        smoke-test size: 1 seed, 10 s (explicit --seeds/--duration still apply)\n"
     "  --only IDS     run only these configurations (comma-separated ids, e.g. ssukf,flipped_od_on)\n"
     "                 and print their mean errors; no tables, bands or files (for development)\n";
@@ -212,6 +236,35 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
       const std::string p = value();
       if (p != "thesis" && p != "refined") throw UsageError("--profile: '" + p + "' is not thesis or refined");
       o.refined = p == "refined";
+    } else if (a == "--baseline") {
+      const std::string k = value();
+      if (k == "ssukf") {
+        o.baseline = est::PoseFilterKind::kSsukf;
+      } else if (k == "ukf") {
+        o.baseline = est::PoseFilterKind::kUkf;
+      } else if (k == "ekf") {
+        o.baseline = est::PoseFilterKind::kEkf;
+      } else {
+        throw UsageError("--baseline: '" + k + "' is not ssukf, ukf or ekf");
+      }
+    } else if (a == "--ssukf-alpha") {
+      const char* text = value();
+      o.overrides.ssukf_alpha = ParseDouble(a, text);
+      if (!(*o.overrides.ssukf_alpha > 0 && *o.overrides.ssukf_alpha <= 1)) throw UsageError("--ssukf-alpha: " + std::string(text) + " is outside (0, 1]");
+    } else if (a == "--ekf-iterations") {
+      o.overrides.ekf_iterations = ParseInt(a, value(), 1, 10);
+    } else if (a == "--sigma-iterations") {
+      o.overrides.sigma_iterations = ParseInt(a, value(), 1, 10);
+    } else if (a == "--shape-step") {
+      const char* text = value();
+      o.overrides.shape_step_s = ParseDouble(a, text);
+      if (!(*o.overrides.shape_step_s >= 0 && *o.overrides.shape_step_s <= 1)) throw UsageError("--shape-step: " + std::string(text) + " s is outside 0..1 s");
+    } else if (a == "--rigid-rotation-terms") {
+      o.overrides.rigid_rotation_terms = true;
+    } else if (a == "--joint-sigma-floor") {
+      const char* text = value();
+      o.overrides.joint_sigma_floor_deg = ParseDouble(a, text);
+      if (!(*o.overrides.joint_sigma_floor_deg >= 0 && *o.overrides.joint_sigma_floor_deg <= 90)) throw UsageError("--joint-sigma-floor: " + std::string(text) + " deg is outside 0..90 deg");
     } else if (a == "--quick") {
       o.quick = true;
     } else if (a == "--only") {
@@ -498,6 +551,7 @@ struct Variant {
   std::optional<double> command_rate_sigma;  // rad/s; unset: the profile's
   bool refined = false;                       // the profile: est::RefinedPoseFilter first
   bool track_joint_sigma = false;     // read P every step (Table 4.4's 3 sigma)
+  FilterOverrides overrides;          // last, on every configuration
 };
 
 est::PoseFilterOptions FilterOptions(const Variant& v) {
@@ -510,6 +564,13 @@ est::PoseFilterOptions FilterOptions(const Variant& v) {
   if (v.body_frame) o.model.body_frame = *v.body_frame;
   if (v.command_blend) o.model.command_blend = *v.command_blend;
   if (v.command_rate_sigma) o.noise.command_rate_sigma_rad_s = *v.command_rate_sigma;
+  const FilterOverrides& x = v.overrides;
+  if (x.ssukf_alpha) o.ssukf_alpha = *x.ssukf_alpha;
+  if (x.ekf_iterations) o.ekf_iterations = *x.ekf_iterations;
+  if (x.sigma_iterations) o.sigma_iterations = *x.sigma_iterations;
+  if (x.shape_step_s) o.model.shape_step_s = *x.shape_step_s;
+  if (x.rigid_rotation_terms) o.model.rigid_rotation_terms = *x.rigid_rotation_terms;
+  if (x.joint_sigma_floor_deg) o.unmeasured_joint_sigma_floor_rad = *x.joint_sigma_floor_deg * std::numbers::pi / 180;
   return o;
 }
 
@@ -990,7 +1051,7 @@ std::vector<double> CommandSigmaRows(bool refined) {
   return rows;
 }
 
-std::vector<Variant> Variants(bool refined) {
+std::vector<Variant> Variants(bool refined, est::PoseFilterKind baseline, const FilterOverrides& overrides) {
   std::vector<Variant> v;
   const std::array<std::pair<const char*, est::PoseFilterKind>, 3> kinds{
       {{"ekf", est::PoseFilterKind::kEkf}, {"ukf", est::PoseFilterKind::kUkf}, {"ssukf", est::PoseFilterKind::kSsukf}}};
@@ -1004,6 +1065,7 @@ std::vector<Variant> Variants(bool refined) {
     b.noise_adjustment = false;
     v.push_back(b);
   }
+  const size_t comparison_rows = v.size();  // Tables 4.1 and 4.2 keep their own filters
   for (int pct : {25, 50, 75}) {
     Variant a;
     a.id = "missing_" + std::to_string(pct);
@@ -1051,7 +1113,11 @@ std::vector<Variant> Variants(bool refined) {
   blind.id = "no_encoders";
   blind.no_encoders = true;
   v.push_back(blind);
-  for (Variant& a : v) a.refined = refined;  // last: every configuration
+  for (size_t i = comparison_rows; i < v.size(); ++i) v[i].kind = baseline;
+  for (Variant& a : v) {  // last: every configuration
+    a.refined = refined;
+    a.overrides = overrides;
+  }
   return v;
 }
 
@@ -1072,7 +1138,10 @@ std::string Join(const std::vector<std::string>& parts, const std::string& sep) 
 
 int RunBenchmark(const BenchOptions& o) {
   const auto start = std::chrono::steady_clock::now();
-  std::vector<Variant> variants = Variants(o.refined);
+  std::vector<Variant> variants = Variants(o.refined, o.baseline, o.overrides);
+  const std::string base_id(est::PoseFilterKindName(o.baseline));
+  std::string base_name = base_id;
+  std::transform(base_name.begin(), base_name.end(), base_name.begin(), [](unsigned char c) { return std::toupper(c); });
   if (!o.only.empty()) {
     std::vector<Variant> chosen;
     for (const std::string& id : o.only) {
@@ -1101,7 +1170,7 @@ int RunBenchmark(const BenchOptions& o) {
                  100 * trial.dropout_fraction);
     for (const Variant& v : variants) {
       const auto t0 = std::chrono::steady_clock::now();
-      res.by_id[v.id].runs.push_back(RunFilter(trial, v, seed == 1 && v.id == "ssukf"));
+      res.by_id[v.id].runs.push_back(RunFilter(trial, v, seed == 1 && v.id == base_id));
       const RunResult& r = res.by_id[v.id].runs.back();
       std::fprintf(stderr, "  %-24s roll %6.2f pitch %6.2f yaw %7.2f deg  (%.1f s)\n", v.id.c_str(), r.mae_deg[0],
                    r.mae_deg[1], r.mae_deg[2],
@@ -1120,7 +1189,7 @@ int RunBenchmark(const BenchOptions& o) {
     }
     return 0;
   }
-  res.by_id["imus_16"] = res["ssukf"];  // identical configuration and data
+  res.by_id["imus_16"] = res[base_id];  // identical configuration and data
   // Trials free their samples here; only the aggregates are needed from now on.
   size_t sample_count = trials.front().samples.size();
   double dropout = 0, rate_dev = 0, rate_cmd = 0;
@@ -1135,7 +1204,7 @@ int RunBenchmark(const BenchOptions& o) {
   std::string md;
   Csv csv;
   std::vector<Band> bands;
-  const Aggregate& base = res["ssukf"];
+  const Aggregate& base = res[base_id];
 
   md += std::string("# Pose filter accuracy in emulation (thesis Tables 4.1-4.6, Fig. 4.9)") +
         (o.refined ? ", refined profile" : "") + "\n\n";
@@ -1158,17 +1227,31 @@ int RunBenchmark(const BenchOptions& o) {
                      "+-1.67 rad; beyond the spec's readings. The bands are the same.\n\n"
                    : "Profile: **thesis** (the default): the spec's readings of the thesis's filter. "
                      "`--profile refined` runs snaked's refinements.\n\n");
+  if (o.overrides.Any()) {
+    const FilterOverrides& x = o.overrides;
+    std::vector<std::string> set;
+    if (x.ssukf_alpha) set.push_back("ssukf_alpha = " + G(*x.ssukf_alpha));
+    if (x.ekf_iterations) set.push_back("ekf_iterations = " + std::to_string(*x.ekf_iterations));
+    if (x.sigma_iterations) set.push_back("sigma_iterations = " + std::to_string(*x.sigma_iterations));
+    if (x.shape_step_s) set.push_back("shape_step_s = " + G(*x.shape_step_s) + (*x.shape_step_s > 0 ? " s" : " (the filter's dt)"));
+    if (x.rigid_rotation_terms) set.push_back(std::string("rigid_rotation_terms = ") + (*x.rigid_rotation_terms ? "true" : "false"));
+    if (x.joint_sigma_floor_deg) set.push_back("unmeasured_joint_sigma_floor = " + G(*x.joint_sigma_floor_deg) + " deg");
+    md += "**Overrides** on top of the profile, in every configuration: " + Join(set, ", ") + ".\n\n";
+  }
   md += "Metric: the mean absolute error of the head module's ZYX roll, pitch and yaw in degrees (spec 5.1, A17), " +
         std::string("errors wrapped to (-180, 180], yaw aligned to the truth at t = 0, the first ") +
         F(kConvergence_s, 0) + " s left out as convergence, averaged over the trials. The Euler angles are those " +
-        "of the head's vehicle frame (x forward, z up for a level chain). The baseline is the SSUKF with " +
-        "state-based noise adjustment and outlier detection on. Bands: thesis_estimation.md 7.6.\n\n";
+        "of the head's vehicle frame (x forward, z up for a level chain). The baseline is the " + base_name + " with " +
+        "state-based noise adjustment and outlier detection on" +
+        (o.baseline == est::PoseFilterKind::kSsukf ? std::string(" (the spec's)")
+                                                   : std::string(" (`--baseline`; the spec's is the SSUKF)")) +
+        ". Bands: thesis_estimation.md 7.6.\n\n";
 
   // ---- Table 4.1 and EST-1, EST-2.
   {
     const std::array<std::pair<const char*, const char*>, 3> rows{{{"EKF", "ekf"}, {"UKF", "ukf"}, {"SSUKF", "ssukf"}}};
     const std::array<Thesis3, 3> thesis{{{3.3, 3.9, 13.4}, {3.2, 3.8, 11.3}, {3.2, 3.8, 10.9}}};
-    Band b1{"EST-1", "SSUKF baseline roll and pitch MAE <= 5 deg, no divergence (no reset, |q| = 1, finite)"};
+    Band b1{"EST-1", base_name + " baseline roll and pitch MAE <= 5 deg, no divergence (no reset, |q| = 1, finite)"};
     const long resets = base.Resets();
     long rejected = 0;
     for (const RunResult& r : base.runs) rejected += r.rejected;
@@ -1192,7 +1275,7 @@ int RunBenchmark(const BenchOptions& o) {
     for (size_t i = 0; i < rows.size(); ++i) {
       const Aggregate& a = res[rows[i].second];
       std::string band = "EST-2 " + b2.Verdict();
-      if (i == 2) band = "EST-1 " + b1.Verdict() + "; " + band;
+      if (rows[i].second == base_id) band = "EST-1 " + b1.Verdict() + "; " + band;
       table.push_back(MaeRow(rows[i].first, a, thesis[i], band));
       csv.AddMae("4.1", rows[i].first, a, thesis[i]);
     }
@@ -1254,7 +1337,7 @@ int RunBenchmark(const BenchOptions& o) {
       csv.AddMae("4.3", "missing_" + std::to_string(pct), a, thesis);
     }
     b4.reason = Join(reasons, "; ");
-    md += "## Table 4.3: SSUKF, randomly missing data (extra, on top of the baseline 5 %)\n\n" +
+    md += "## Table 4.3: " + base_name + ", randomly missing data (extra, on top of the baseline 5 %)\n\n" +
           MarkdownTable(kMaeHeader, table) + "\n";
     bands.push_back(b4);
   }
@@ -1292,7 +1375,7 @@ int RunBenchmark(const BenchOptions& o) {
     csv.Add("4.4", "missing_4_modules", "module7_joint_mae", joint_mae, "deg", 3.0);
     csv.Add("4.4", "missing_4_modules", "module7_joint_inside_3sigma", inside_fraction, "fraction");
     csv.Add("4.4", "missing_4_modules", "module7_joint_max_error", joint_max, "deg", 10.0);
-    md += "## Table 4.4: SSUKF, modules 3, 6, 7 and 12 removed for the whole trial\n\n" +
+    md += "## Table 4.4: " + base_name + ", modules 3, 6, 7 and 12 removed for the whole trial\n\n" +
           MarkdownTable(kMaeHeader, table) + "\n";
     md += MarkdownTable(
               {"Module 7 joint (Fig. 4.7/4.8)", "Measured", "Thesis", "Band"},
@@ -1335,7 +1418,7 @@ int RunBenchmark(const BenchOptions& o) {
     csv.AddMae("4.5", "clean", base, Thesis3{3.2, 3.8, 10.9});
     csv.Add("4.5", "od_on", "outliers_per_step", on.Mean([](const RunResult& r) { return r.outliers_per_step; }),
             "sensors");
-    md += "## Table 4.5: SSUKF, accelerometer and gyro of modules 3, 6, 7, 12 sign-flipped\n\n" +
+    md += "## Table 4.5: " + base_name + ", accelerometer and gyro of modules 3, 6, 7, 12 sign-flipped\n\n" +
           MarkdownTable(kMaeHeader, table) + "\n";
     bands.push_back(b6);
   }
@@ -1376,7 +1459,7 @@ int RunBenchmark(const BenchOptions& o) {
       }
       b7.reason = Join(reasons, "; ");
     }
-    md += "## Table 4.6: SSUKF, body frames\n\n" + MarkdownTable(kMaeHeader, table) + "\n";
+    md += "## Table 4.6: " + base_name + ", body frames\n\n" + MarkdownTable(kMaeHeader, table) + "\n";
     bands.push_back(b7);
   }
 
@@ -1422,7 +1505,7 @@ int RunBenchmark(const BenchOptions& o) {
                 F(slope_lo) + ", n=8..16 " + F(slope_hi) + (positive ? "" : "; a drift rate is not positive");
     csv.Add("4.9", "all", "yaw_drift_loglog_slope_1_8", slope_lo, "1");
     csv.Add("4.9", "all", "yaw_drift_loglog_slope_8_16", slope_hi, "1");
-    md += "## Fig. 4.9: SSUKF, number of IMUs used (modules 1..n from the head; all encoders kept)\n\n" +
+    md += "## Fig. 4.9: " + base_name + ", number of IMUs used (modules 1..n from the head; all encoders kept)\n\n" +
           MarkdownTable({"IMUs n", "Roll", "Pitch", "Yaw", "Yaw drift (deg/s)", "drift / drift(1)", "1/sqrt(n)",
                          "Thesis roll / pitch / yaw"},
                         table) +
@@ -1498,7 +1581,7 @@ int RunBenchmark(const BenchOptions& o) {
                              a, std::nullopt, "-"));
       csv.AddMae("blend", "command_sigma_" + G(sigma), a, std::nullopt);
     }
-    md += "## Beyond the thesis: the command blend lambda of (4.12) and its command sigma, SSUKF\n\n" +
+    md += "## Beyond the thesis: the command blend lambda of (4.12) and its command sigma, " + base_name + "\n\n" +
           MarkdownTable(kMaeHeader, table) +
           "\nNot a thesis table and not a band: the same trials with a weaker or no blend of the joint rates towards "
           "their commands, and with other values of the joints' deviation from their commands that the blend "
@@ -1558,7 +1641,7 @@ int RunBenchmark(const BenchOptions& o) {
                        {&s.error_deg[1], "#2ca02c", "", "pitch"},
                        {&s.error_deg[2], "#9467bd", "", "yaw"}}});
     WriteFile(o.out_dir / "fig_4_5_4_6.svg",
-              Svg(s.t_s, panels, "Head module attitude, SSUKF baseline, seed 1 (cf. thesis Fig. 4.5 and 4.6)"));
+              Svg(s.t_s, panels, "Head module attitude, " + base_name + " baseline, seed 1 (cf. thesis Fig. 4.5 and 4.6)"));
   }
 
   const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

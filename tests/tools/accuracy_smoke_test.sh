@@ -62,6 +62,17 @@ grep -q "^Profile: \*\*thesis\*\*" "$md" || fail "the default run does not say i
 grep -q "^Profile: \*\*refined\*\*" "$work/refined/accuracy_tables.md" || fail "the refined run does not say so"
 grep -q "^## Acceptance bands" "$work/refined/accuracy_tables.md" || fail "the refined run has no band summary"
 
+# Another baseline filter and overrides on top of the profile: the report names both.
+"$prog" --quick --duration 5 --profile refined --baseline ukf --ssukf-alpha 0.3 --sigma-iterations 2 \
+  --shape-step 0 --out "$work/ukf" >/dev/null 2>"$work/stderr_ukf.txt" \
+  || fail "--baseline ukf: exit $?: $(tail -n 20 "$work/stderr_ukf.txt")"
+umd="$work/ukf/accuracy_tables.md"
+grep -q "^## Table 4.3: UKF," "$umd" || fail "--baseline ukf: Table 4.3 is not the UKF's"
+grep -q "^| EST-1 *| UKF baseline" "$umd" || fail "--baseline ukf: EST-1 is not judged on the UKF"
+grep -q "^| UKF .*EST-1 " "$umd" || fail "--baseline ukf: Table 4.1's EST-1 verdict is not on the UKF row"
+grep -q "^\*\*Overrides\*\* .*ssukf_alpha = 0.3, sigma_iterations = 2, shape_step_s = 0 (the filter's dt)" "$umd" \
+  || fail "--baseline ukf: the overrides are not named: $(grep -i override "$umd")"
+
 # Bad options: non-zero exit and a message that names the option.
 check_bad() {
   local name="$1"; shift
@@ -77,6 +88,12 @@ check_bad "--duration" --duration -3 --out "$work/bad"
 check_bad "--bogus" --bogus --out "$work/bad"
 check_bad "--profile" --profile fast --out "$work/bad"
 check_bad "--out" --quick --out
+check_bad "--baseline" --baseline kalman --out "$work/bad"
+check_bad "--ssukf-alpha" --ssukf-alpha 0 --out "$work/bad"
+check_bad "--ekf-iterations" --ekf-iterations 0 --out "$work/bad"
+check_bad "--sigma-iterations" --sigma-iterations 11 --out "$work/bad"
+check_bad "--shape-step" --shape-step -0.01 --out "$work/bad"
+check_bad "--joint-sigma-floor" --joint-sigma-floor 91 --out "$work/bad"
 [ ! -e "$work/bad" ] || fail "a rejected command line still wrote $work/bad"
 
 echo "snake-estimators-accuracy smoke: OK ($(grep -c . "$csv") CSV lines)"
