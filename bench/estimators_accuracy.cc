@@ -116,11 +116,11 @@ constexpr int kImuObservedJoints = kModules - 1;
 // PoseFilterOptions set on top of the profile in every configuration (the trade-offs of
 // estimators/README.md, "Known weaknesses", are rows of these).
 struct FilterOverrides {
-  std::optional<double> ssukf_alpha, shape_step_s, joint_sigma_floor_deg;
+  std::optional<double> ssukf_alpha, ukf_alpha, ukf_beta, shape_step_s, joint_sigma_floor_deg;
   std::optional<int> ekf_iterations, sigma_iterations;
   std::optional<bool> rigid_rotation_terms;
   bool Any() const {
-    return ssukf_alpha || shape_step_s || joint_sigma_floor_deg || ekf_iterations || sigma_iterations ||
+    return ssukf_alpha || ukf_alpha || ukf_beta || shape_step_s || joint_sigma_floor_deg || ekf_iterations || sigma_iterations ||
            rigid_rotation_terms;
   }
 };
@@ -153,7 +153,8 @@ class UsageError : public std::runtime_error {
 
 constexpr std::string_view kUsage =
     "usage: snake-estimators-accuracy [--out DIR] [--seeds N] [--duration S] [--rate HZ] [--profile P] [--quick]\n"
-    "       [--baseline KIND] [--ssukf-alpha A] [--ekf-iterations N] [--sigma-iterations N]\n"
+    "       [--baseline KIND] [--ssukf-alpha A] [--ukf-alpha A] [--ukf-beta B]\n"
+    "       [--ekf-iterations N] [--sigma-iterations N]\n"
     "       [--shape-step S] [--joint-sigma-floor DEG] [--rigid-rotation-terms] [--only ID[,ID...]]\n"
     "  Reproduces thesis Tables 4.1-4.6 and Fig. 4.9 with the pose filters on vcan_sim and\n"
     "  judges them against the acceptance bands EST-1..EST-10 (thesis_estimation.md 7.6).\n"
@@ -168,7 +169,7 @@ constexpr std::string_view kUsage =
     "                 joint angles wrapped and limited) on every configuration\n"
     "  --baseline K   ssukf (default, the spec's baseline), ukf or ekf: the filter of every row\n"
     "                 except Tables 4.1 and 4.2, which compare the three\n"
-    "  --ssukf-alpha A, --ekf-iterations N, --sigma-iterations N, --shape-step S (0 = the\n"
+    "  --ssukf-alpha A, --ukf-alpha A, --ukf-beta B, --ekf-iterations N, --sigma-iterations N, --shape-step S (0 = the\n"
     "                 filter's dt), --joint-sigma-floor DEG, --rigid-rotation-terms (A6's terms in\n"
     "                 the accelerometer model): PoseFilterOptions set on top of the\n"
     "                 profile in every configuration (the report names them)\n"
@@ -251,6 +252,14 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
       const char* text = value();
       o.overrides.ssukf_alpha = ParseDouble(a, text);
       if (!(*o.overrides.ssukf_alpha > 0 && *o.overrides.ssukf_alpha <= 1)) throw UsageError("--ssukf-alpha: " + std::string(text) + " is outside (0, 1]");
+    } else if (a == "--ukf-alpha") {
+      const char* text = value();
+      o.overrides.ukf_alpha = ParseDouble(a, text);
+      if (!(*o.overrides.ukf_alpha > 0 && *o.overrides.ukf_alpha <= 1)) throw UsageError("--ukf-alpha: " + std::string(text) + " is outside (0, 1]");
+    } else if (a == "--ukf-beta") {
+      const char* text = value();
+      o.overrides.ukf_beta = ParseDouble(a, text);
+      if (!(*o.overrides.ukf_beta >= 0 && *o.overrides.ukf_beta <= 10)) throw UsageError("--ukf-beta: " + std::string(text) + " is outside 0..10");
     } else if (a == "--ekf-iterations") {
       o.overrides.ekf_iterations = ParseInt(a, value(), 1, 10);
     } else if (a == "--sigma-iterations") {
@@ -566,6 +575,8 @@ est::PoseFilterOptions FilterOptions(const Variant& v) {
   if (v.command_rate_sigma) o.noise.command_rate_sigma_rad_s = *v.command_rate_sigma;
   const FilterOverrides& x = v.overrides;
   if (x.ssukf_alpha) o.ssukf_alpha = *x.ssukf_alpha;
+  if (x.ukf_alpha) o.ukf_alpha = *x.ukf_alpha;
+  if (x.ukf_beta) o.ukf_beta = *x.ukf_beta;
   if (x.ekf_iterations) o.ekf_iterations = *x.ekf_iterations;
   if (x.sigma_iterations) o.sigma_iterations = *x.sigma_iterations;
   if (x.shape_step_s) o.model.shape_step_s = *x.shape_step_s;
@@ -1178,14 +1189,15 @@ int RunBenchmark(const BenchOptions& o) {
     }
   }
   if (!o.only.empty()) {
-    std::printf("%-24s %8s %8s %8s %10s %9s %10s  (mean over %d seed(s); deg, outliers per step)\n",
-                "configuration", "roll", "pitch", "yaw", "yaw@2s", "outliers", "joints", o.seeds);
+    std::printf("%-24s %8s %8s %8s %10s %9s %10s %10s  (mean over %d seed(s); deg, outliers per step, deg/s)\n",
+                "configuration", "roll", "pitch", "yaw", "yaw@2s", "outliers", "joints", "yaw drift", o.seeds);
     for (const Variant& v : variants) {
       const Aggregate& a = res[v.id];
-      std::printf("%-24s %8.2f %8.2f %8.2f %10.2f %9.2f %10.2f\n", v.id.c_str(), a.Mae(0), a.Mae(1), a.Mae(2),
+      std::printf("%-24s %8.2f %8.2f %8.2f %10.2f %9.2f %10.2f %10.3f\n", v.id.c_str(), a.Mae(0), a.Mae(1), a.Mae(2),
                   a.Mean([](const RunResult& r) { return r.yaw_mae_late_aligned_deg; }),
                   a.Mean([](const RunResult& r) { return r.outliers_per_step; }),
-                  a.Mean([](const RunResult& r) { return r.joints_mae_wrapped_deg; }));
+                  a.Mean([](const RunResult& r) { return r.joints_mae_wrapped_deg; }),
+                  a.Mean([](const RunResult& r) { return r.yaw_drift_deg_s; }));
     }
     return 0;
   }
@@ -1231,6 +1243,8 @@ int RunBenchmark(const BenchOptions& o) {
     const FilterOverrides& x = o.overrides;
     std::vector<std::string> set;
     if (x.ssukf_alpha) set.push_back("ssukf_alpha = " + G(*x.ssukf_alpha));
+    if (x.ukf_alpha) set.push_back("ukf_alpha = " + G(*x.ukf_alpha));
+    if (x.ukf_beta) set.push_back("ukf_beta = " + G(*x.ukf_beta));
     if (x.ekf_iterations) set.push_back("ekf_iterations = " + std::to_string(*x.ekf_iterations));
     if (x.sigma_iterations) set.push_back("sigma_iterations = " + std::to_string(*x.sigma_iterations));
     if (x.shape_step_s) set.push_back("shape_step_s = " + G(*x.shape_step_s) + (*x.shape_step_s > 0 ? " s" : " (the filter's dt)"));

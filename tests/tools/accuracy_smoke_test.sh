@@ -90,6 +90,8 @@ check_bad "--profile" --profile fast --out "$work/bad"
 check_bad "--out" --quick --out
 check_bad "--baseline" --baseline kalman --out "$work/bad"
 check_bad "--ssukf-alpha" --ssukf-alpha 0 --out "$work/bad"
+check_bad "--ukf-alpha" --ukf-alpha 1.5 --out "$work/bad"
+check_bad "--ukf-beta" --ukf-beta -1 --out "$work/bad"
 check_bad "--ekf-iterations" --ekf-iterations 0 --out "$work/bad"
 check_bad "--sigma-iterations" --sigma-iterations 11 --out "$work/bad"
 check_bad "--shape-step" --shape-step -0.01 --out "$work/bad"
