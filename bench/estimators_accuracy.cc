@@ -290,6 +290,15 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
       throw UsageError("unknown option '" + a + "' (--help lists the options)");
     }
   }
+  {
+    // The UKF's centre covariance weight with kappa = 0 (no profile sets it): 2 - 1/a^2 - a^2 + b,
+    // which the filter refuses when negative; refused here so no trial runs first.
+    const double a = o.overrides.ukf_alpha.value_or(1), b = o.overrides.ukf_beta.value_or(0);
+    if (2 - 1 / (a * a) - a * a + b < 0) {
+      throw UsageError("--ukf-alpha " + G(a) + " needs --ukf-beta >= " + G((1 / a - a) * (1 / a - a)) +
+                       " (the UKF's centre covariance weight 2 - 1/alpha^2 - alpha^2 + beta is negative)");
+    }
+  }
   if (o.quick) {
     if (!seeds_given) o.seeds = 1;
     if (!duration_given) o.duration_s = 10;
@@ -1183,7 +1192,8 @@ int RunBenchmark(const BenchOptions& o) {
       const auto t0 = std::chrono::steady_clock::now();
       res.by_id[v.id].runs.push_back(RunFilter(trial, v, seed == 1 && v.id == base_id));
       const RunResult& r = res.by_id[v.id].runs.back();
-      std::fprintf(stderr, "  %-24s roll %6.2f pitch %6.2f yaw %7.2f deg  (%.1f s)\n", v.id.c_str(), r.mae_deg[0],
+      std::fprintf(stderr, "  %-24s %-5s roll %6.2f pitch %6.2f yaw %7.2f deg  (%.1f s)\n", v.id.c_str(),
+                   std::string(est::PoseFilterKindName(v.kind)).c_str(), r.mae_deg[0],
                    r.mae_deg[1], r.mae_deg[2],
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     }
@@ -1217,6 +1227,13 @@ int RunBenchmark(const BenchOptions& o) {
   Csv csv;
   std::vector<Band> bands;
   const Aggregate& base = res[base_id];
+  // The thesis's Table 4.1 row of the baseline's filter (its other tables are the SSUKF's).
+  const Thesis3 base_thesis = o.baseline == est::PoseFilterKind::kEkf   ? Thesis3{3.3, 3.9, 13.4}
+                              : o.baseline == est::PoseFilterKind::kUkf ? Thesis3{3.2, 3.8, 11.3}
+                                                                        : Thesis3{3.2, 3.8, 10.9};
+  const std::string base_thesis_text = F(base_thesis[0], 1) + " / " + F(base_thesis[1], 1) + " / " +
+                                       F(base_thesis[2], 1) + " (the baseline" +
+                                       (o.baseline == est::PoseFilterKind::kSsukf ? ")" : "'s Table 4.1 row)");
 
   md += std::string("# Pose filter accuracy in emulation (thesis Tables 4.1-4.6, Fig. 4.9)") +
         (o.refined ? ", refined profile" : "") + "\n\n";
@@ -1250,7 +1267,8 @@ int RunBenchmark(const BenchOptions& o) {
     if (x.shape_step_s) set.push_back("shape_step_s = " + G(*x.shape_step_s) + (*x.shape_step_s > 0 ? " s" : " (the filter's dt)"));
     if (x.rigid_rotation_terms) set.push_back(std::string("rigid_rotation_terms = ") + (*x.rigid_rotation_terms ? "true" : "false"));
     if (x.joint_sigma_floor_deg) set.push_back("unmeasured_joint_sigma_floor = " + G(*x.joint_sigma_floor_deg) + " deg");
-    md += "**Overrides** on top of the profile, in every configuration: " + Join(set, ", ") + ".\n\n";
+    md += "**Overrides** on top of the profile, in every configuration (they replace what the profile "
+          "text above says of the same options): " + Join(set, ", ") + ".\n\n";
   }
   md += "Metric: the mean absolute error of the head module's ZYX roll, pitch and yaw in degrees (spec 5.1, A17), " +
         std::string("errors wrapped to (-180, 180], yaw aligned to the truth at t = 0, the first ") +
@@ -1329,8 +1347,8 @@ int RunBenchmark(const BenchOptions& o) {
   {
     Band b4{"EST-4", "25 %: roll/pitch <= baseline + 1 deg; 50 %: <= 2x baseline; 75 %: <= 4x baseline, no divergence"};
     b4.met = true;
-    std::vector<Row> table{MaeRow("Baseline", base, Thesis3{3.2, 3.8, 10.9}, "reference")};
-    csv.AddMae("4.3", "baseline", base, Thesis3{3.2, 3.8, 10.9});
+    std::vector<Row> table{MaeRow("Baseline", base, base_thesis, "reference")};
+    csv.AddMae("4.3", "baseline", base, base_thesis);
     const std::array<std::tuple<int, Thesis3>, 3> rows{
         {{25, {3.6, 3.9, 9.4}}, {50, {5.6, 5.8, 26.5}}, {75, {9.0, 11.1, 57.5}}}};
     std::vector<std::string> reasons;
@@ -1381,10 +1399,10 @@ int RunBenchmark(const BenchOptions& o) {
                                   " % inside 3 sigma, max " + F(joint_max) + " deg";
     b5.reason = att_why + "; " + joint_why;
     std::vector<Row> table{
-        MaeRow("Baseline", base, Thesis3{3.2, 3.8, 10.9}, "reference"),
+        MaeRow("Baseline", base, base_thesis, "reference"),
         MaeRow("Missing 4 modules", a, Thesis3{4.0, 4.3, 59.1},
                std::string("EST-5 (attitude) ") + (att_ok ? "MET" : "NOT MET") + " (" + att_why + ")")};
-    csv.AddMae("4.4", "baseline", base, Thesis3{3.2, 3.8, 10.9});
+    csv.AddMae("4.4", "baseline", base, base_thesis);
     csv.AddMae("4.4", "missing_4_modules", a, Thesis3{4.0, 4.3, 59.1});
     csv.Add("4.4", "missing_4_modules", "module7_joint_mae", joint_mae, "deg", 3.0);
     csv.Add("4.4", "missing_4_modules", "module7_joint_inside_3sigma", inside_fraction, "fraction");
@@ -1426,10 +1444,10 @@ int RunBenchmark(const BenchOptions& o) {
                                   std::string("EST-6 (off) ") + (off_ok ? "MET" : "NOT MET") + " (" + off_why + ")"),
                            MaeRow("Outlier detection ON", on, Thesis3{3.3, 3.8, 12.4},
                                   std::string("EST-6 (on) ") + (on_ok ? "MET" : "NOT MET") + " (" + on_why + ")"),
-                           MaeRow("Baseline (clean data)", base, Thesis3{3.2, 3.8, 10.9}, "reference")};
+                           MaeRow("Baseline (clean data)", base, base_thesis, "reference")};
     csv.AddMae("4.5", "od_off", off, Thesis3{6.7, 4.7, 30.7});
     csv.AddMae("4.5", "od_on", on, Thesis3{3.3, 3.8, 12.4});
-    csv.AddMae("4.5", "clean", base, Thesis3{3.2, 3.8, 10.9});
+    csv.AddMae("4.5", "clean", base, base_thesis);
     csv.Add("4.5", "od_on", "outliers_per_step", on.Mean([](const RunResult& r) { return r.outliers_per_step; }),
             "sensors");
     md += "## Table 4.5: " + base_name + ", accelerometer and gyro of modules 3, 6, 7, 12 sign-flipped\n\n" +
@@ -1501,9 +1519,9 @@ int RunBenchmark(const BenchOptions& o) {
         log_drift_hi.push_back(std::log(std::max(drift, 1e-12)));
       }
       table.push_back({std::to_string(n), F(a.Mae(0)), F(a.Mae(1)), F(a.Mae(2)), F(drift, 3), F(drift / drift1),
-                       F(1 / std::sqrt(n)), n == kModules ? "3.2 / 3.8 / 10.9 (the baseline)" : "-"});
+                       F(1 / std::sqrt(n)), n == kModules ? base_thesis_text : "-"});
       const std::string cond = "imus_" + std::to_string(n);
-      csv.AddMae("4.9", cond, a, n == kModules ? std::optional<Thesis3>(Thesis3{3.2, 3.8, 10.9}) : std::nullopt);
+      csv.AddMae("4.9", cond, a, n == kModules ? std::optional<Thesis3>(base_thesis) : std::nullopt);
       csv.Add("4.9", cond, "yaw_drift", drift, "deg/s");
     }
     const double slope_lo = Slope(log_n, log_drift), slope_hi = Slope(log_n_hi, log_drift_hi);

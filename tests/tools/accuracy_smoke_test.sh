@@ -67,7 +67,15 @@ grep -q "^## Acceptance bands" "$work/refined/accuracy_tables.md" || fail "the r
   --shape-step 0 --out "$work/ukf" >/dev/null 2>"$work/stderr_ukf.txt" \
   || fail "--baseline ukf: exit $?: $(tail -n 20 "$work/stderr_ukf.txt")"
 umd="$work/ukf/accuracy_tables.md"
-grep -q "^## Table 4.3: UKF," "$umd" || fail "--baseline ukf: Table 4.3 is not the UKF's"
+grep -q "^## Table 4.3: UKF," "$umd" || fail "--baseline ukf: Table 4.3's heading does not name the UKF"
+# The filter each configuration ran (the progress lines): the baseline's rows run the UKF, and
+# Tables 4.1-4.2 keep their own filters.
+for id in missing_25 modules_removed flipped_od_on frame_head_fixed imus_8 no_encoders; do
+  grep -Eq "^  $id +ukf " "$work/stderr_ukf.txt" || fail "--baseline ukf: $id did not run the UKF: $(grep " $id " "$work/stderr_ukf.txt")"
+done
+grep -Eq "^  ssukf_no_adjustment +ssukf " "$work/stderr_ukf.txt" || fail "--baseline ukf: Table 4.2's SSUKF row did not run the SSUKF"
+grep -Eq "^  ekf +ekf " "$work/stderr_ukf.txt" || fail "--baseline ukf: Table 4.1's EKF row did not run the EKF"
+grep -q "^| Baseline .*| 3.2 / 3.8 / 11.3 " "$umd" || fail "--baseline ukf: the baseline rows do not show the thesis's UKF numbers"
 grep -q "^| EST-1 *| UKF baseline" "$umd" || fail "--baseline ukf: EST-1 is not judged on the UKF"
 grep -q "^| UKF .*EST-1 " "$umd" || fail "--baseline ukf: Table 4.1's EST-1 verdict is not on the UKF row"
 grep -q "^\*\*Overrides\*\* .*ssukf_alpha = 0.3, sigma_iterations = 2, shape_step_s = 0 (the filter's dt)" "$umd" \
@@ -92,6 +100,7 @@ check_bad "--baseline" --baseline kalman --out "$work/bad"
 check_bad "--ssukf-alpha" --ssukf-alpha 0 --out "$work/bad"
 check_bad "--ukf-alpha" --ukf-alpha 1.5 --out "$work/bad"
 check_bad "--ukf-beta" --ukf-beta -1 --out "$work/bad"
+check_bad "--ukf-alpha" --ukf-alpha 0.5 --out "$work/bad"
 check_bad "--ekf-iterations" --ekf-iterations 0 --out "$work/bad"
 check_bad "--sigma-iterations" --sigma-iterations 11 --out "$work/bad"
 check_bad "--shape-step" --shape-step -0.01 --out "$work/bad"
