@@ -60,7 +60,6 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
-#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -70,8 +69,8 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <numbers>
 #include <memory>
+#include <numbers>
 #include <optional>
 #include <span>
 #include <stdexcept>
@@ -113,6 +112,26 @@ constexpr int kImuObservedJoints = kModules - 1;
 // ------------------------------------------------------------------------------------------
 // Options and command line.
 
+using Thesis3 = std::array<double, 3>;
+
+// The three filters of Table 4.1: the report's label, the kind (its configuration id is
+// PoseFilterKindName) and the thesis's roll / pitch / yaw MAE.
+struct FilterRow {
+  const char* label;
+  est::PoseFilterKind kind;
+  Thesis3 thesis;
+};
+constexpr std::array<FilterRow, 3> kFilters{{{"EKF", est::PoseFilterKind::kEkf, {3.3, 3.9, 13.4}},
+                                             {"UKF", est::PoseFilterKind::kUkf, {3.2, 3.8, 11.3}},
+                                             {"SSUKF", est::PoseFilterKind::kSsukf, {3.2, 3.8, 10.9}}}};
+
+const FilterRow& FilterRowOf(est::PoseFilterKind kind) {
+  for (const FilterRow& f : kFilters) {
+    if (f.kind == kind) return f;
+  }
+  throw std::logic_error("no Table 4.1 row for this filter kind");
+}
+
 // PoseFilterOptions set on top of the profile in every configuration (the trade-offs of
 // estimators/README.md, "Known weaknesses", are rows of these).
 struct FilterOverrides {
@@ -144,6 +163,20 @@ std::string G(double v) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.6g", v);
   return buf;
+}
+
+// "name = value" of each override that is set, as the report and the errors name them.
+std::vector<std::string> OverrideSettings(const FilterOverrides& x) {
+  std::vector<std::string> set;
+  if (x.ssukf_alpha) set.push_back("ssukf_alpha = " + G(*x.ssukf_alpha));
+  if (x.ukf_alpha) set.push_back("ukf_alpha = " + G(*x.ukf_alpha));
+  if (x.ukf_beta) set.push_back("ukf_beta = " + G(*x.ukf_beta));
+  if (x.ekf_iterations) set.push_back("ekf_iterations = " + std::to_string(*x.ekf_iterations));
+  if (x.sigma_iterations) set.push_back("sigma_iterations = " + std::to_string(*x.sigma_iterations));
+  if (x.shape_step_s) set.push_back("shape_step_s = " + G(*x.shape_step_s) + (*x.shape_step_s > 0 ? " s" : " (the filter's dt)"));
+  if (x.rigid_rotation_terms) set.push_back(std::string("rigid_rotation_terms = ") + (*x.rigid_rotation_terms ? "true" : "false"));
+  if (x.joint_sigma_floor_deg) set.push_back("unmeasured_joint_sigma_floor = " + G(*x.joint_sigma_floor_deg) + " deg");
+  return set;
 }
 
 class UsageError : public std::runtime_error {
@@ -183,6 +216,18 @@ double ParseDouble(std::string_view option, const char* text) {
   const double v = std::strtod(text, &end);
   if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v)) {
     throw UsageError(std::string(option) + ": '" + text + "' is not a finite number");
+  }
+  return v;
+}
+
+// A finite number in [lo, hi], or (lo, hi] with lo_open; the message names the option, the
+// value and the range, with unit (e.g. " s") after both numbers.
+double ParseDoubleIn(std::string_view option, const char* text, double lo, double hi, bool lo_open = false,
+                     const std::string& unit = "") {
+  const double v = ParseDouble(option, text);
+  if (!((lo_open ? v > lo : v >= lo) && v <= hi)) {
+    throw UsageError(std::string(option) + ": " + text + unit + " is outside " +
+                     (lo_open ? "(" + G(lo) + ", " + G(hi) + "]" : G(lo) + ".." + G(hi)) + unit);
   }
   return v;
 }
@@ -239,41 +284,26 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
       o.refined = p == "refined";
     } else if (a == "--baseline") {
       const std::string k = value();
-      if (k == "ssukf") {
-        o.baseline = est::PoseFilterKind::kSsukf;
-      } else if (k == "ukf") {
-        o.baseline = est::PoseFilterKind::kUkf;
-      } else if (k == "ekf") {
-        o.baseline = est::PoseFilterKind::kEkf;
-      } else {
-        throw UsageError("--baseline: '" + k + "' is not ssukf, ukf or ekf");
-      }
+      const auto it = std::find_if(kFilters.begin(), kFilters.end(),
+                                   [&](const FilterRow& f) { return est::PoseFilterKindName(f.kind) == k; });
+      if (it == kFilters.end()) throw UsageError("--baseline: '" + k + "' is not ssukf, ukf or ekf");
+      o.baseline = it->kind;
     } else if (a == "--ssukf-alpha") {
-      const char* text = value();
-      o.overrides.ssukf_alpha = ParseDouble(a, text);
-      if (!(*o.overrides.ssukf_alpha > 0 && *o.overrides.ssukf_alpha <= 1)) throw UsageError("--ssukf-alpha: " + std::string(text) + " is outside (0, 1]");
+      o.overrides.ssukf_alpha = ParseDoubleIn(a, value(), 0, 1, true);
     } else if (a == "--ukf-alpha") {
-      const char* text = value();
-      o.overrides.ukf_alpha = ParseDouble(a, text);
-      if (!(*o.overrides.ukf_alpha > 0 && *o.overrides.ukf_alpha <= 1)) throw UsageError("--ukf-alpha: " + std::string(text) + " is outside (0, 1]");
+      o.overrides.ukf_alpha = ParseDoubleIn(a, value(), 0, 1, true);
     } else if (a == "--ukf-beta") {
-      const char* text = value();
-      o.overrides.ukf_beta = ParseDouble(a, text);
-      if (!(*o.overrides.ukf_beta >= 0 && *o.overrides.ukf_beta <= 10)) throw UsageError("--ukf-beta: " + std::string(text) + " is outside 0..10");
+      o.overrides.ukf_beta = ParseDoubleIn(a, value(), 0, 10);
     } else if (a == "--ekf-iterations") {
       o.overrides.ekf_iterations = ParseInt(a, value(), 1, 10);
     } else if (a == "--sigma-iterations") {
       o.overrides.sigma_iterations = ParseInt(a, value(), 1, 10);
     } else if (a == "--shape-step") {
-      const char* text = value();
-      o.overrides.shape_step_s = ParseDouble(a, text);
-      if (!(*o.overrides.shape_step_s >= 0 && *o.overrides.shape_step_s <= 1)) throw UsageError("--shape-step: " + std::string(text) + " s is outside 0..1 s");
+      o.overrides.shape_step_s = ParseDoubleIn(a, value(), 0, 1, false, " s");
     } else if (a == "--rigid-rotation-terms") {
       o.overrides.rigid_rotation_terms = true;
     } else if (a == "--joint-sigma-floor") {
-      const char* text = value();
-      o.overrides.joint_sigma_floor_deg = ParseDouble(a, text);
-      if (!(*o.overrides.joint_sigma_floor_deg >= 0 && *o.overrides.joint_sigma_floor_deg <= 90)) throw UsageError("--joint-sigma-floor: " + std::string(text) + " deg is outside 0..90 deg");
+      o.overrides.joint_sigma_floor_deg = ParseDoubleIn(a, value(), 0, 90, false, " deg");
     } else if (a == "--quick") {
       o.quick = true;
     } else if (a == "--only") {
@@ -288,15 +318,6 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
       }
     } else {
       throw UsageError("unknown option '" + a + "' (--help lists the options)");
-    }
-  }
-  {
-    // The UKF's centre covariance weight with kappa = 0 (no profile sets it): 2 - 1/a^2 - a^2 + b,
-    // which the filter refuses when negative; refused here so no trial runs first.
-    const double a = o.overrides.ukf_alpha.value_or(1), b = o.overrides.ukf_beta.value_or(0);
-    if (2 - 1 / (a * a) - a * a + b < 0) {
-      throw UsageError("--ukf-alpha " + G(a) + " needs --ukf-beta >= " + G((1 / a - a) * (1 / a - a)) +
-                       " (the UKF's centre covariance weight 2 - 1/alpha^2 - alpha^2 + beta is negative)");
     }
   }
   if (o.quick) {
@@ -928,8 +949,6 @@ class Csv {
   std::string text_;
 };
 
-using Thesis3 = std::array<double, 3>;
-
 std::string ThesisCell(const std::optional<Thesis3>& t) {
   if (!t) return "-";
   return F((*t)[0], 1) + " / " + F((*t)[1], 1) + " / " + F((*t)[2], 1);
@@ -1073,15 +1092,13 @@ std::vector<double> CommandSigmaRows(bool refined) {
 
 std::vector<Variant> Variants(bool refined, est::PoseFilterKind baseline, const FilterOverrides& overrides) {
   std::vector<Variant> v;
-  const std::array<std::pair<const char*, est::PoseFilterKind>, 3> kinds{
-      {{"ekf", est::PoseFilterKind::kEkf}, {"ukf", est::PoseFilterKind::kUkf}, {"ssukf", est::PoseFilterKind::kSsukf}}};
-  for (const auto& [name, kind] : kinds) {
+  for (const FilterRow& f : kFilters) {
     Variant a;
-    a.id = name;
-    a.kind = kind;
+    a.id = est::PoseFilterKindName(f.kind);
+    a.kind = f.kind;
     v.push_back(a);
     Variant b = a;
-    b.id = std::string(name) + "_no_adjustment";
+    b.id = a.id + "_no_adjustment";
     b.noise_adjustment = false;
     v.push_back(b);
   }
@@ -1160,8 +1177,17 @@ int RunBenchmark(const BenchOptions& o) {
   const auto start = std::chrono::steady_clock::now();
   std::vector<Variant> variants = Variants(o.refined, o.baseline, o.overrides);
   const std::string base_id(est::PoseFilterKindName(o.baseline));
-  std::string base_name = base_id;
-  std::transform(base_name.begin(), base_name.end(), base_name.begin(), [](unsigned char c) { return std::toupper(c); });
+  const std::string base_name = FilterRowOf(o.baseline).label;
+  // Every configuration's filter is built once here, so options the filter refuses (e.g. a
+  // --ukf-alpha whose centre weight is negative) stop the run before any trial or output.
+  for (const Variant& v : variants) {
+    try {
+      const est::PoseFilter check(FilterOptions(v));
+    } catch (const std::invalid_argument& e) {
+      throw UsageError("configuration '" + v.id + "': " + e.what() + " (overrides: " +
+                       Join(OverrideSettings(o.overrides), ", ") + ")");
+    }
+  }
   if (!o.only.empty()) {
     std::vector<Variant> chosen;
     for (const std::string& id : o.only) {
@@ -1228,11 +1254,8 @@ int RunBenchmark(const BenchOptions& o) {
   std::vector<Band> bands;
   const Aggregate& base = res[base_id];
   // The thesis's Table 4.1 row of the baseline's filter (its other tables are the SSUKF's).
-  const Thesis3 base_thesis = o.baseline == est::PoseFilterKind::kEkf   ? Thesis3{3.3, 3.9, 13.4}
-                              : o.baseline == est::PoseFilterKind::kUkf ? Thesis3{3.2, 3.8, 11.3}
-                                                                        : Thesis3{3.2, 3.8, 10.9};
-  const std::string base_thesis_text = F(base_thesis[0], 1) + " / " + F(base_thesis[1], 1) + " / " +
-                                       F(base_thesis[2], 1) + " (the baseline" +
+  const Thesis3 base_thesis = FilterRowOf(o.baseline).thesis;
+  const std::string base_thesis_text = ThesisCell(base_thesis) + " (the baseline" +
                                        (o.baseline == est::PoseFilterKind::kSsukf ? ")" : "'s Table 4.1 row)");
 
   md += std::string("# Pose filter accuracy in emulation (thesis Tables 4.1-4.6, Fig. 4.9)") +
@@ -1257,18 +1280,8 @@ int RunBenchmark(const BenchOptions& o) {
                    : "Profile: **thesis** (the default): the spec's readings of the thesis's filter. "
                      "`--profile refined` runs snaked's refinements.\n\n");
   if (o.overrides.Any()) {
-    const FilterOverrides& x = o.overrides;
-    std::vector<std::string> set;
-    if (x.ssukf_alpha) set.push_back("ssukf_alpha = " + G(*x.ssukf_alpha));
-    if (x.ukf_alpha) set.push_back("ukf_alpha = " + G(*x.ukf_alpha));
-    if (x.ukf_beta) set.push_back("ukf_beta = " + G(*x.ukf_beta));
-    if (x.ekf_iterations) set.push_back("ekf_iterations = " + std::to_string(*x.ekf_iterations));
-    if (x.sigma_iterations) set.push_back("sigma_iterations = " + std::to_string(*x.sigma_iterations));
-    if (x.shape_step_s) set.push_back("shape_step_s = " + G(*x.shape_step_s) + (*x.shape_step_s > 0 ? " s" : " (the filter's dt)"));
-    if (x.rigid_rotation_terms) set.push_back(std::string("rigid_rotation_terms = ") + (*x.rigid_rotation_terms ? "true" : "false"));
-    if (x.joint_sigma_floor_deg) set.push_back("unmeasured_joint_sigma_floor = " + G(*x.joint_sigma_floor_deg) + " deg");
     md += "**Overrides** on top of the profile, in every configuration (they replace what the profile "
-          "text above says of the same options): " + Join(set, ", ") + ".\n\n";
+          "text above says of the same options): " + Join(OverrideSettings(o.overrides), ", ") + ".\n\n";
   }
   md += "Metric: the mean absolute error of the head module's ZYX roll, pitch and yaw in degrees (spec 5.1, A17), " +
         std::string("errors wrapped to (-180, 180], yaw aligned to the truth at t = 0, the first ") +
@@ -1281,8 +1294,6 @@ int RunBenchmark(const BenchOptions& o) {
 
   // ---- Table 4.1 and EST-1, EST-2.
   {
-    const std::array<std::pair<const char*, const char*>, 3> rows{{{"EKF", "ekf"}, {"UKF", "ukf"}, {"SSUKF", "ssukf"}}};
-    const std::array<Thesis3, 3> thesis{{{3.3, 3.9, 13.4}, {3.2, 3.8, 11.3}, {3.2, 3.8, 10.9}}};
     Band b1{"EST-1", base_name + " baseline roll and pitch MAE <= 5 deg, no divergence (no reset, |q| = 1, finite)"};
     const long resets = base.Resets();
     long rejected = 0;
@@ -1295,21 +1306,21 @@ int RunBenchmark(const BenchOptions& o) {
     std::array<double, 2> spread{};
     for (int ax = 0; ax < 2; ++ax) {
       double lo = 1e300, hi = -1e300;
-      for (const auto& row : rows) {
-        lo = std::min(lo, res[row.second].Mae(ax));
-        hi = std::max(hi, res[row.second].Mae(ax));
+      for (const FilterRow& f : kFilters) {
+        lo = std::min(lo, res[std::string(est::PoseFilterKindName(f.kind))].Mae(ax));
+        hi = std::max(hi, res[std::string(est::PoseFilterKindName(f.kind))].Mae(ax));
       }
       spread[static_cast<size_t>(ax)] = hi - lo;
     }
     b2.met = spread[0] <= 1 && spread[1] <= 1;
     b2.reason = "roll spread " + F(spread[0]) + ", pitch spread " + F(spread[1]) + " deg vs 1";
     std::vector<Row> table;
-    for (size_t i = 0; i < rows.size(); ++i) {
-      const Aggregate& a = res[rows[i].second];
+    for (const FilterRow& f : kFilters) {
+      const Aggregate& a = res[std::string(est::PoseFilterKindName(f.kind))];
       std::string band = "EST-2 " + b2.Verdict();
-      if (rows[i].second == base_id) band = "EST-1 " + b1.Verdict() + "; " + band;
-      table.push_back(MaeRow(rows[i].first, a, thesis[i], band));
-      csv.AddMae("4.1", rows[i].first, a, thesis[i]);
+      if (f.kind == o.baseline) band = "EST-1 " + b1.Verdict() + "; " + band;
+      table.push_back(MaeRow(f.label, a, f.thesis, band));
+      csv.AddMae("4.1", f.label, a, f.thesis);
     }
     md += "## Table 4.1: filter comparison (state-based noise adjustment on)\n\n" + MarkdownTable(kMaeHeader, table) +
           "\n";
