@@ -114,16 +114,18 @@ constexpr int kImuObservedJoints = kModules - 1;
 
 using Thesis3 = std::array<double, 3>;
 
-// The three filters of Table 4.1: the report's label, the kind (its configuration id is
-// PoseFilterKindName) and the thesis's roll / pitch / yaw MAE.
+// The three filters of Tables 4.1 and 4.2: the report's label, the kind (its configuration id
+// is PoseFilterKindName) and the thesis's roll / pitch / yaw MAE, with state-based noise
+// adjustment (Table 4.1) and without (Table 4.2).
 struct FilterRow {
   const char* label;
   est::PoseFilterKind kind;
-  Thesis3 thesis;
+  Thesis3 thesis, thesis_no_adjustment;
 };
-constexpr std::array<FilterRow, 3> kFilters{{{"EKF", est::PoseFilterKind::kEkf, {3.3, 3.9, 13.4}},
-                                             {"UKF", est::PoseFilterKind::kUkf, {3.2, 3.8, 11.3}},
-                                             {"SSUKF", est::PoseFilterKind::kSsukf, {3.2, 3.8, 10.9}}}};
+constexpr std::array<FilterRow, 3> kFilters{
+    {{"EKF", est::PoseFilterKind::kEkf, {3.3, 3.9, 13.4}, {2.9, 3.4, 36.3}},
+     {"UKF", est::PoseFilterKind::kUkf, {3.2, 3.8, 11.3}, {2.9, 3.4, 34.7}},
+     {"SSUKF", est::PoseFilterKind::kSsukf, {3.2, 3.8, 10.9}, {3.1, 3.3, 24.3}}}};
 
 const FilterRow& FilterRowOf(est::PoseFilterKind kind) {
   for (const FilterRow& f : kFilters) {
@@ -862,6 +864,82 @@ double Slope(const std::vector<double>& x, const std::vector<double>& y) {
   return sxx > 0 ? sxy / sxx : std::nan("");
 }
 
+// Fig. 4.9's drift slopes over n = 1..8 and 8..16 (log-log) from the per-n mean drift over the
+// seeds in `seeds` (indices into each Aggregate's runs, repeats allowed).
+struct DriftSlopes {
+  double lo = 0, hi = 0;
+  bool positive = true;  // every mean drift rate > 0 (the logarithm needs it)
+  bool Falls() const { return positive && lo >= -0.75 && lo <= -0.25; }
+  bool Flattens() const { return positive && hi >= -0.25 && hi <= 0.25; }
+};
+
+DriftSlopes SlopesOver(std::span<const Aggregate* const> by_n, std::span<const size_t> seeds) {
+  std::vector<double> log_n, log_drift, log_n_hi, log_drift_hi;
+  DriftSlopes d;
+  for (size_t k = 0; k < by_n.size(); ++k) {
+    const double n = static_cast<double>(k + 1);
+    double drift = 0;
+    for (size_t s : seeds) drift += by_n[k]->runs[s].yaw_drift_deg_s;
+    drift /= static_cast<double>(seeds.size());
+    d.positive = d.positive && drift > 0;
+    const double ld = std::log(std::max(drift, 1e-12));
+    if (n <= 8) {
+      log_n.push_back(std::log(n));
+      log_drift.push_back(ld);
+    }
+    if (n >= 8) {
+      log_n_hi.push_back(std::log(n));
+      log_drift_hi.push_back(ld);
+    }
+  }
+  d.lo = Slope(log_n, log_drift);
+  d.hi = Slope(log_n_hi, log_drift_hi);
+  return d;
+}
+
+// How much EST-8's slopes owe to the seeds drawn: the seeds resampled with replacement (the
+// same draw for every n, as the trials are shared), kResamples times from a fixed local seed.
+// Reported beside the verdict, which stays that of the seeds run; with 3 seeds only 10 distinct
+// resamples exist, so this is a coarse measure there.
+struct SlopeSpread {
+  double lo_se = 0, hi_se = 0;  // standard deviation of the resampled slopes
+  double falls = 0, flattens = 0, both = 0;  // fraction of resamples in which the band's part holds
+};
+
+SlopeSpread BootstrapSlopes(std::span<const Aggregate* const> by_n) {
+  constexpr int kResamples = 2000;
+  const size_t seeds = by_n.front()->runs.size();
+  snake::Rng rng(0x4f19);
+  std::vector<size_t> draw(seeds);
+  std::vector<double> lo, hi;
+  int falls = 0, flattens = 0, both = 0;
+  for (int b = 0; b < kResamples; ++b) {
+    for (size_t& i : draw) i = static_cast<size_t>(rng.Below(seeds));
+    const DriftSlopes d = SlopesOver(by_n, draw);
+    lo.push_back(d.lo);
+    hi.push_back(d.hi);
+    falls += d.Falls() ? 1 : 0;
+    flattens += d.Flattens() ? 1 : 0;
+    both += d.Falls() && d.Flattens() ? 1 : 0;
+  }
+  const double n = kResamples;
+  // Two passes, shifted by the first draw: one seed's draws are all equal, and their spread must
+  // come out as exactly 0.
+  const auto sd = [n](const std::vector<double>& v) {
+    double mean = 0, ss = 0;
+    for (double x : v) mean += (x - v.front()) / n;
+    for (double x : v) ss += (x - v.front() - mean) * (x - v.front() - mean);
+    return std::sqrt(ss / n);
+  };
+  SlopeSpread out;
+  out.lo_se = sd(lo);
+  out.hi_se = sd(hi);
+  out.falls = falls / n;
+  out.flattens = flattens / n;
+  out.both = both / n;
+  return out;
+}
+
 // ------------------------------------------------------------------------------------------
 // Report: markdown, CSV, bands.
 
@@ -1330,24 +1408,23 @@ int RunBenchmark(const BenchOptions& o) {
 
   // ---- Table 4.2 and EST-3.
   {
-    const std::array<std::pair<const char*, const char*>, 3> rows{{{"EKF", "ekf"}, {"UKF", "ukf"}, {"SSUKF", "ssukf"}}};
-    const std::array<Thesis3, 3> thesis{{{2.9, 3.4, 36.3}, {2.9, 3.4, 34.7}, {3.1, 3.3, 24.3}}};
     Band b3{"EST-3", "adjustment off vs on: roll/pitch within +-1 deg, yaw with <= without (each filter)"};
     b3.met = true;
     std::vector<std::string> reasons;
     std::vector<Row> table;
-    for (size_t i = 0; i < rows.size(); ++i) {
-      const Aggregate& on = res[rows[i].second];
-      const Aggregate& off = res[std::string(rows[i].second) + "_no_adjustment"];
+    for (const FilterRow& f : kFilters) {
+      const std::string id(est::PoseFilterKindName(f.kind));
+      const Aggregate& on = res[id];
+      const Aggregate& off = res[id + "_no_adjustment"];
       const double dr = off.Mae(0) - on.Mae(0), dp = off.Mae(1) - on.Mae(1);
       const bool ok = std::abs(dr) <= 1 && std::abs(dp) <= 1 && on.Mae(2) <= off.Mae(2);
       b3.met = b3.met && ok;
-      const std::string why = std::string(rows[i].first) + ": off-on roll " + F(dr) + ", pitch " + F(dp) +
+      const std::string why = std::string(f.label) + ": off-on roll " + F(dr) + ", pitch " + F(dp) +
                               " deg; yaw on " + F(on.Mae(2)) + " vs off " + F(off.Mae(2));
       reasons.push_back(why);
-      table.push_back(
-          MaeRow(rows[i].first, off, thesis[i], std::string("EST-3 ") + (ok ? "MET" : "NOT MET") + " (" + why + ")"));
-      csv.AddMae("4.2", rows[i].first, off, thesis[i]);
+      table.push_back(MaeRow(f.label, off, f.thesis_no_adjustment,
+                             std::string("EST-3 ") + (ok ? "MET" : "NOT MET") + " (" + why + ")"));
+      csv.AddMae("4.2", f.label, off, f.thesis_no_adjustment);
     }
     b3.reason = Join(reasons, "; ");
     md += "## Table 4.2: without state-based noise adjustment\n\n" + MarkdownTable(kMaeHeader, table) + "\n";
@@ -1509,25 +1586,16 @@ int RunBenchmark(const BenchOptions& o) {
   // ---- Fig. 4.9 and EST-8.
   {
     std::vector<Row> table;
-    std::vector<double> log_n, log_drift, log_n_hi, log_drift_hi;
     std::array<double, 2> lo{1e300, 1e300}, hi{-1e300, -1e300};
     const double drift1 = res["imus_1"].Mean([](const RunResult& r) { return r.yaw_drift_deg_s; });
-    bool positive = true;
+    std::vector<const Aggregate*> by_n;
     for (int n = 1; n <= kModules; ++n) {
       const Aggregate& a = res["imus_" + std::to_string(n)];
+      by_n.push_back(&a);
       const double drift = a.Mean([](const RunResult& r) { return r.yaw_drift_deg_s; });
-      positive = positive && drift > 0;
       for (int ax = 0; ax < 2; ++ax) {
         lo[static_cast<size_t>(ax)] = std::min(lo[static_cast<size_t>(ax)], a.Mae(ax));
         hi[static_cast<size_t>(ax)] = std::max(hi[static_cast<size_t>(ax)], a.Mae(ax));
-      }
-      if (n <= 8) {
-        log_n.push_back(std::log(n));
-        log_drift.push_back(std::log(std::max(drift, 1e-12)));
-      }
-      if (n >= 8) {
-        log_n_hi.push_back(std::log(n));
-        log_drift_hi.push_back(std::log(std::max(drift, 1e-12)));
       }
       table.push_back({std::to_string(n), F(a.Mae(0)), F(a.Mae(1)), F(a.Mae(2)), F(drift, 3), F(drift / drift1),
                        F(1 / std::sqrt(n)), n == kModules ? base_thesis_text : "-"});
@@ -1535,26 +1603,37 @@ int RunBenchmark(const BenchOptions& o) {
       csv.AddMae("4.9", cond, a, n == kModules ? std::optional<Thesis3>(base_thesis) : std::nullopt);
       csv.Add("4.9", cond, "yaw_drift", drift, "deg/s");
     }
-    const double slope_lo = Slope(log_n, log_drift), slope_hi = Slope(log_n_hi, log_drift_hi);
+    std::vector<size_t> all_seeds(by_n.front()->runs.size());
+    for (size_t i = 0; i < all_seeds.size(); ++i) all_seeds[i] = i;
+    const DriftSlopes slopes = SlopesOver(by_n, all_seeds);
+    const SlopeSpread spread = BootstrapSlopes(by_n);
     Band b8{"EST-8",
             "IMUs 1..16: roll/pitch nearly flat (max - min over n <= 1.5 deg); yaw drift rate ~ 1/sqrt(n) "
             "up to 8 (log-log slope over n = 1..8 in [-0.75, -0.25]), then flat (slope over 8..16 in "
             "[-0.25, 0.25])"};
     const bool flat = hi[0] - lo[0] <= 1.5 && hi[1] - lo[1] <= 1.5;
-    const bool falls = positive && slope_lo >= -0.75 && slope_lo <= -0.25;
-    const bool flattens = positive && slope_hi >= -0.25 && slope_hi <= 0.25;
-    b8.met = flat && falls && flattens;
+    b8.met = flat && slopes.Falls() && slopes.Flattens();
     b8.reason = "roll range " + F(hi[0] - lo[0]) + ", pitch range " + F(hi[1] - lo[1]) + " deg; drift slope n=1..8 " +
-                F(slope_lo) + ", n=8..16 " + F(slope_hi) + (positive ? "" : "; a drift rate is not positive");
-    csv.Add("4.9", "all", "yaw_drift_loglog_slope_1_8", slope_lo, "1");
-    csv.Add("4.9", "all", "yaw_drift_loglog_slope_8_16", slope_hi, "1");
+                F(slopes.lo) + ", n=8..16 " + F(slopes.hi) + (slopes.positive ? "" : "; a drift rate is not positive") +
+                "; seeds resampled: slope s.e. " + F(spread.lo_se) + " / " + F(spread.hi_se) +
+                ", the drift part holds in " + F(100 * spread.both, 0) + " % of resamples";
+    csv.Add("4.9", "all", "yaw_drift_loglog_slope_1_8", slopes.lo, "1");
+    csv.Add("4.9", "all", "yaw_drift_loglog_slope_8_16", slopes.hi, "1");
+    csv.Add("4.9", "all", "yaw_drift_loglog_slope_1_8_bootstrap_se", spread.lo_se, "1");
+    csv.Add("4.9", "all", "yaw_drift_loglog_slope_8_16_bootstrap_se", spread.hi_se, "1");
+    csv.Add("4.9", "all", "yaw_drift_slopes_in_band_bootstrap_fraction", spread.both, "fraction");
     md += "## Fig. 4.9: " + base_name + ", number of IMUs used (modules 1..n from the head; all encoders kept)\n\n" +
           MarkdownTable({"IMUs n", "Roll", "Pitch", "Yaw", "Yaw drift (deg/s)", "drift / drift(1)", "1/sqrt(n)",
                          "Thesis roll / pitch / yaw"},
                         table) +
           "\nThe thesis's per-n values cannot be read from the text; its axes span roll 0-5, pitch 0-4 and yaw "
           "0-60 deg. EST-8: " +
-          b8.Verdict() + "\n\n";
+          b8.Verdict() +
+          "\n\nSeeds resampled (2000 draws with replacement from the " + std::to_string(all_seeds.size()) +
+          (all_seeds.size() == 1 ? " seed" : " seeds") + ", the same draw for every n): slope n=1..8 s.e. " + F(spread.lo_se) + ", in [-0.75, -0.25] in " +
+          F(100 * spread.falls, 0) + " % of draws; slope n=8..16 s.e. " + F(spread.hi_se) + ", in [-0.25, 0.25] in " +
+          F(100 * spread.flattens, 0) + " %; both in " + F(100 * spread.both, 0) +
+          " %. This says how much the verdict owes to the seeds drawn; the verdict is that of the seeds run.\n\n";
     bands.push_back(b8);
   }
 
@@ -1636,19 +1715,19 @@ int RunBenchmark(const BenchOptions& o) {
   {
     Band b10{"EST-10", "one SSUKF and one EKF step (m = 16) under 50 ms"};
     std::vector<Row> table;
-    const std::array<std::pair<const char*, const char*>, 3> rows{{{"EKF", "ekf"}, {"UKF", "ukf"}, {"SSUKF", "ssukf"}}};
     std::vector<std::string> reasons;
     b10.met = true;
-    for (const auto& [name, id] : rows) {
-      const double step_s = res[id].Mean([](const RunResult& r) { return r.mean_step_s; });
-      const bool judged = std::string(id) != "ukf";
+    for (const FilterRow& f : kFilters) {
+      const double step_s =
+          res[std::string(est::PoseFilterKindName(f.kind))].Mean([](const RunResult& r) { return r.mean_step_s; });
+      const bool judged = f.kind != est::PoseFilterKind::kUkf;  // the band names the SSUKF and the EKF
       if (judged) {
         b10.met = b10.met && step_s < 0.050;
-        reasons.push_back(std::string(name) + " " + F(step_s * 1e3, 3) + " ms");
+        reasons.push_back(std::string(f.label) + " " + F(step_s * 1e3, 3) + " ms");
       }
-      table.push_back({name, F(step_s * 1e3, 3),
+      table.push_back({f.label, F(step_s * 1e3, 3),
                        judged ? (step_s < 0.050 ? "< 50 ms: MET" : "< 50 ms: NOT MET") : "reported only"});
-      csv.Add("EST-10", name, "step_wall_time", step_s, "s");
+      csv.Add("EST-10", f.label, "step_wall_time", step_s, "s");
     }
     b10.reason = Join(reasons, ", ") + " vs 50 ms";
     md += "## EST-10: mean wall time per filter step (Predict + Update, baseline data, this machine)\n\n" +

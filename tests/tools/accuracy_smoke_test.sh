@@ -55,6 +55,13 @@ bad=$(awk -F, 'NR > 1 {
 [ -z "$bad" ] || fail "CSV: $bad"
 grep -q "^bands,EST-1,met,[01],bool,,ok$" "$csv" || fail "EST-1 band row: $(grep "^bands,EST-1," "$csv")"
 grep -q "^Profile: \*\*thesis\*\*" "$md" || fail "the default run does not say it is the thesis profile"
+# EST-8's seed resampling: one seed (--quick) has no spread, so every draw is that seed.
+for m in yaw_drift_loglog_slope_1_8_bootstrap_se yaw_drift_loglog_slope_8_16_bootstrap_se; do
+  grep -q "^4.9,all,$m,0,1,,ok$" "$csv" || fail "one seed: $m is not 0: $(grep "^4.9,all,$m," "$csv")"
+done
+grep -Eq "^4.9,all,yaw_drift_slopes_in_band_bootstrap_fraction,[01],fraction,,ok$" "$csv" \
+  || fail "one seed: the in-band fraction is not 0 or 1: $(grep "in_band_bootstrap" "$csv")"
+grep -q "^Seeds resampled (2000 draws with replacement from the 1 seed," "$md" || fail "Fig. 4.9 does not report the resampling"
 
 # The refined profile: the same tables, and it says so (5 s trial: its options, not its numbers).
 "$prog" --quick --duration 5 --profile refined --out "$work/refined" >/dev/null 2>"$work/stderr_refined.txt" \
