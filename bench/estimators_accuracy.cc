@@ -1296,9 +1296,9 @@ int RunBenchmark(const BenchOptions& o) {
       const auto t0 = std::chrono::steady_clock::now();
       res.by_id[v.id].runs.push_back(RunFilter(trial, v, seed == 1 && v.id == base_id));
       const RunResult& r = res.by_id[v.id].runs.back();
-      std::fprintf(stderr, "  %-24s %-5s roll %6.2f pitch %6.2f yaw %7.2f deg  (%.1f s)\n", v.id.c_str(),
+      std::fprintf(stderr, "  %-24s %-5s roll %6.2f pitch %6.2f yaw %7.2f deg, yaw drift %.3f deg/s  (%.1f s)\n", v.id.c_str(),
                    std::string(est::PoseFilterKindName(v.kind)).c_str(), r.mae_deg[0],
-                   r.mae_deg[1], r.mae_deg[2],
+                   r.mae_deg[1], r.mae_deg[2], r.yaw_drift_deg_s,
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     }
   }
