@@ -904,20 +904,30 @@ DriftSlopes SlopesOver(std::span<const Aggregate* const> by_n, std::span<const s
 struct SlopeSpread {
   double lo_se = 0, hi_se = 0;  // standard deviation of the resampled slopes
   double falls = 0, flattens = 0, both = 0;  // fraction of resamples in which the band's part holds
+  int unsloped = 0;  // draws with a mean drift of 0 at some n: outside the band, not in the spread
 };
 
 SlopeSpread BootstrapSlopes(std::span<const Aggregate* const> by_n) {
   constexpr int kResamples = 2000;
   const size_t seeds = by_n.front()->runs.size();
+  for (const Aggregate* a : by_n) {
+    if (a->runs.size() != seeds) throw std::logic_error("Fig. 4.9: the configurations ran different seeds");
+  }
   snake::Rng rng(0x4f19);
   std::vector<size_t> draw(seeds);
   std::vector<double> lo, hi;
-  int falls = 0, flattens = 0, both = 0;
+  int falls = 0, flattens = 0, both = 0, out_unsloped = 0;
   for (int b = 0; b < kResamples; ++b) {
     for (size_t& i : draw) i = static_cast<size_t>(rng.Below(seeds));
     const DriftSlopes d = SlopesOver(by_n, draw);
-    lo.push_back(d.lo);
-    hi.push_back(d.hi);
+    // A draw with a mean drift of 0 at some n has no log-log slope (the floor's would swamp the
+    // spread); it counts as outside the band and is left out of the spread.
+    if (d.positive) {
+      lo.push_back(d.lo);
+      hi.push_back(d.hi);
+    } else {
+      ++out_unsloped;
+    }
     falls += d.Falls() ? 1 : 0;
     flattens += d.Flattens() ? 1 : 0;
     both += d.Falls() && d.Flattens() ? 1 : 0;
@@ -925,15 +935,18 @@ SlopeSpread BootstrapSlopes(std::span<const Aggregate* const> by_n) {
   const double n = kResamples;
   // Two passes, shifted by the first draw: one seed's draws are all equal, and their spread must
   // come out as exactly 0.
-  const auto sd = [n](const std::vector<double>& v) {
+  const auto sd = [](const std::vector<double>& v) {
+    if (v.empty()) return std::nan("");
+    const double k = static_cast<double>(v.size());
     double mean = 0, ss = 0;
-    for (double x : v) mean += (x - v.front()) / n;
+    for (double x : v) mean += (x - v.front()) / k;
     for (double x : v) ss += (x - v.front() - mean) * (x - v.front() - mean);
-    return std::sqrt(ss / n);
+    return std::sqrt(ss / k);
   };
   SlopeSpread out;
   out.lo_se = sd(lo);
   out.hi_se = sd(hi);
+  out.unsloped = out_unsloped;
   out.falls = falls / n;
   out.flattens = flattens / n;
   out.both = both / n;
@@ -1619,8 +1632,11 @@ int RunBenchmark(const BenchOptions& o) {
                 ", the drift part holds in " + F(100 * spread.both, 0) + " % of resamples";
     csv.Add("4.9", "all", "yaw_drift_loglog_slope_1_8", slopes.lo, "1");
     csv.Add("4.9", "all", "yaw_drift_loglog_slope_8_16", slopes.hi, "1");
-    csv.Add("4.9", "all", "yaw_drift_loglog_slope_1_8_bootstrap_se", spread.lo_se, "1");
-    csv.Add("4.9", "all", "yaw_drift_loglog_slope_8_16_bootstrap_se", spread.hi_se, "1");
+    // NA when no draw had a slope (a zero mean drift in every one).
+    csv.Add("4.9", "all", "yaw_drift_loglog_slope_1_8_bootstrap_se", spread.lo_se, "1", std::nullopt,
+            std::isfinite(spread.lo_se) ? "ok" : "not_run");
+    csv.Add("4.9", "all", "yaw_drift_loglog_slope_8_16_bootstrap_se", spread.hi_se, "1", std::nullopt,
+            std::isfinite(spread.hi_se) ? "ok" : "not_run");
     csv.Add("4.9", "all", "yaw_drift_slopes_in_band_bootstrap_fraction", spread.both, "fraction");
     md += "## Fig. 4.9: " + base_name + ", number of IMUs used (modules 1..n from the head; all encoders kept)\n\n" +
           MarkdownTable({"IMUs n", "Roll", "Pitch", "Yaw", "Yaw drift (deg/s)", "drift / drift(1)", "1/sqrt(n)",
@@ -1633,7 +1649,9 @@ int RunBenchmark(const BenchOptions& o) {
           (all_seeds.size() == 1 ? " seed" : " seeds") + ", the same draw for every n): slope n=1..8 s.e. " + F(spread.lo_se) + ", in [-0.75, -0.25] in " +
           F(100 * spread.falls, 0) + " % of draws; slope n=8..16 s.e. " + F(spread.hi_se) + ", in [-0.25, 0.25] in " +
           F(100 * spread.flattens, 0) + " %; both in " + F(100 * spread.both, 0) +
-          " %. This says how much the verdict owes to the seeds drawn; the verdict is that of the seeds run.\n\n";
+          " %" + (spread.unsloped > 0 ? " (" + std::to_string(spread.unsloped) + " draws with a zero mean drift left out of the spread)" : std::string()) +
+          ". This says how much the drift part of the verdict owes to the seeds drawn (the roll/pitch part is not "
+          "resampled); the verdict is that of the seeds run.\n\n";
     bands.push_back(b8);
   }
 

@@ -62,6 +62,17 @@ done
 grep -Eq "^4.9,all,yaw_drift_slopes_in_band_bootstrap_fraction,[01],fraction,,ok$" "$csv" \
   || fail "one seed: the in-band fraction is not 0 or 1: $(grep "in_band_bootstrap" "$csv")"
 grep -q "^Seeds resampled (2000 draws with replacement from the 1 seed," "$md" || fail "Fig. 4.9 does not report the resampling"
+# Two seeds: the draws mix them, so both spreads are positive and the share is a fraction.
+"$prog" --seeds 2 --duration 5 --out "$work/two_seeds" >/dev/null 2>&1 || fail "--seeds 2 --duration 5 failed"
+two="$work/two_seeds/accuracy.csv"
+for m in yaw_drift_loglog_slope_1_8_bootstrap_se yaw_drift_loglog_slope_8_16_bootstrap_se; do
+  awk -F, -v m="$m" '$1 == "4.9" && $3 == m && $7 == "ok" && $4 > 0 { found = 1 } END { exit !found }' "$two" \
+    || fail "two seeds: $m is not positive: $(grep ",$m," "$two")"
+done
+awk -F, '$3 == "yaw_drift_slopes_in_band_bootstrap_fraction" && $4 >= 0 && $4 <= 1 { found = 1 } END { exit !found }' "$two" \
+  || fail "two seeds: the in-band fraction is not in [0, 1]: $(grep in_band_bootstrap "$two")"
+grep -q "^Seeds resampled (2000 draws with replacement from the 2 seeds," "$work/two_seeds/accuracy_tables.md" \
+  || fail "two seeds: Fig. 4.9 does not report the resampling of 2 seeds"
 
 # The refined profile: the same tables, and it says so (5 s trial: its options, not its numbers).
 "$prog" --quick --duration 5 --profile refined --out "$work/refined" >/dev/null 2>"$work/stderr_refined.txt" \
