@@ -71,6 +71,7 @@
 #include <map>
 #include <memory>
 #include <numbers>
+#include <numeric>
 #include <optional>
 #include <span>
 #include <stdexcept>
@@ -121,6 +122,7 @@ struct FilterRow {
   const char* label;
   est::PoseFilterKind kind;
   Thesis3 thesis, thesis_no_adjustment;
+  std::string Id() const { return std::string(est::PoseFilterKindName(kind)); }  // its configuration's id
 };
 constexpr std::array<FilterRow, 3> kFilters{
     {{"EKF", est::PoseFilterKind::kEkf, {3.3, 3.9, 13.4}, {2.9, 3.4, 36.3}},
@@ -287,7 +289,7 @@ std::optional<BenchOptions> ParseOptions(int argc, char** argv) {
     } else if (a == "--baseline") {
       const std::string k = value();
       const auto it = std::find_if(kFilters.begin(), kFilters.end(),
-                                   [&](const FilterRow& f) { return est::PoseFilterKindName(f.kind) == k; });
+                                   [&](const FilterRow& f) { return f.Id() == k; });
       if (it == kFilters.end()) throw UsageError("--baseline: '" + k + "' is not ssukf, ukf or ekf");
       o.baseline = it->kind;
     } else if (a == "--ssukf-alpha") {
@@ -1185,7 +1187,7 @@ std::vector<Variant> Variants(bool refined, est::PoseFilterKind baseline, const 
   std::vector<Variant> v;
   for (const FilterRow& f : kFilters) {
     Variant a;
-    a.id = est::PoseFilterKindName(f.kind);
+    a.id = f.Id();
     a.kind = f.kind;
     v.push_back(a);
     Variant b = a;
@@ -1398,8 +1400,8 @@ int RunBenchmark(const BenchOptions& o) {
     for (int ax = 0; ax < 2; ++ax) {
       double lo = 1e300, hi = -1e300;
       for (const FilterRow& f : kFilters) {
-        lo = std::min(lo, res[std::string(est::PoseFilterKindName(f.kind))].Mae(ax));
-        hi = std::max(hi, res[std::string(est::PoseFilterKindName(f.kind))].Mae(ax));
+        lo = std::min(lo, res[f.Id()].Mae(ax));
+        hi = std::max(hi, res[f.Id()].Mae(ax));
       }
       spread[static_cast<size_t>(ax)] = hi - lo;
     }
@@ -1407,7 +1409,7 @@ int RunBenchmark(const BenchOptions& o) {
     b2.reason = "roll spread " + F(spread[0]) + ", pitch spread " + F(spread[1]) + " deg vs 1";
     std::vector<Row> table;
     for (const FilterRow& f : kFilters) {
-      const Aggregate& a = res[std::string(est::PoseFilterKindName(f.kind))];
+      const Aggregate& a = res[f.Id()];
       std::string band = "EST-2 " + b2.Verdict();
       if (f.kind == o.baseline) band = "EST-1 " + b1.Verdict() + "; " + band;
       table.push_back(MaeRow(f.label, a, f.thesis, band));
@@ -1426,9 +1428,8 @@ int RunBenchmark(const BenchOptions& o) {
     std::vector<std::string> reasons;
     std::vector<Row> table;
     for (const FilterRow& f : kFilters) {
-      const std::string id(est::PoseFilterKindName(f.kind));
-      const Aggregate& on = res[id];
-      const Aggregate& off = res[id + "_no_adjustment"];
+      const Aggregate& on = res[f.Id()];
+      const Aggregate& off = res[f.Id() + "_no_adjustment"];
       const double dr = off.Mae(0) - on.Mae(0), dp = off.Mae(1) - on.Mae(1);
       const bool ok = std::abs(dr) <= 1 && std::abs(dp) <= 1 && on.Mae(2) <= off.Mae(2);
       b3.met = b3.met && ok;
@@ -1617,7 +1618,7 @@ int RunBenchmark(const BenchOptions& o) {
       csv.Add("4.9", cond, "yaw_drift", drift, "deg/s");
     }
     std::vector<size_t> all_seeds(by_n.front()->runs.size());
-    for (size_t i = 0; i < all_seeds.size(); ++i) all_seeds[i] = i;
+    std::iota(all_seeds.begin(), all_seeds.end(), size_t{0});
     const DriftSlopes slopes = SlopesOver(by_n, all_seeds);
     const SlopeSpread spread = BootstrapSlopes(by_n);
     Band b8{"EST-8",
@@ -1736,8 +1737,7 @@ int RunBenchmark(const BenchOptions& o) {
     std::vector<std::string> reasons;
     b10.met = true;
     for (const FilterRow& f : kFilters) {
-      const double step_s =
-          res[std::string(est::PoseFilterKindName(f.kind))].Mean([](const RunResult& r) { return r.mean_step_s; });
+      const double step_s = res[f.Id()].Mean([](const RunResult& r) { return r.mean_step_s; });
       const bool judged = f.kind != est::PoseFilterKind::kUkf;  // the band names the SSUKF and the EKF
       if (judged) {
         b10.met = b10.met && step_s < 0.050;
